@@ -1,0 +1,407 @@
+r"""The Smooth Operator: maximise smooth STL robustness with CasADi + IPOPT (dissertation Ch. 3).
+
+Problem P_ρ (3.1), with multiple shooting over states x_1..x_N and inputs u_0..u_{N-1}:
+
+.. math::
+
+    \max_{u, x, s}\; s - \gamma \sum_k l(x_{k+1}, u_k)
+    \quad\text{s.t.}\quad x_{k+1} = f(x_k, u_k),\; x \in X,\; u \in U,\;
+    s \le \tilde\rho_j(x) \;\forall j,\; [s \ge \rho_{\min}]
+
+where :math:`\tilde\rho_j` are the top-level conjuncts of the smooth robustness (the
+top-level minimum is kept exact through the epigraph variable s; every other min/max is a
+log-sum-exp with constant k). IPOPT runs with exact first and second derivatives.
+
+Modes:
+  * ``"R"`` maximises to a local optimum.
+  * ``"B"`` stops at the first IPOPT iterate whose rolled-out trajectory (the inputs
+    applied to the true dynamics from x0) has exact robustness > ``b_margin``. The smooth
+    certificate ``ρ̃ > hi`` (see :mod:`groundstation.stl.smooth_value`) implies that too.
+
+Every result reports the **exact** robustness of the rolled-out trajectory: that is the
+number that counts; a result with exact ρ <= 0 is never reported as satisfying.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Sequence
+
+import casadi as ca
+import numpy as np
+
+from groundstation.stl.exact import robustness_signal
+from groundstation.stl.smooth import smooth_robustness
+from groundstation.stl.smooth_value import SmoothValue
+from groundstation.stl.spec import Spec
+from groundstation.systems import DiscreteSystem
+
+MODES = ("R", "B")
+
+
+@dataclass
+class SolveResult:
+    """What one solve produced.
+
+    Attributes:
+        x: states x_0..x_N, shape (N+1, nx) (the inputs rolled out through the dynamics).
+        u: inputs u_0..u_{N-1}, shape (N, nu).
+        rho: exact robustness of ``x`` at t = 0 (what counts).
+        rho_smooth: value of the smooth objective at the solution (min of the smooth conjuncts).
+        delta: Theorem 3.1 bound |ρ - ρ̃| <= delta for the smooth expression used.
+        smooth_lo, smooth_hi: one-sided bounds, -lo <= ρ̃ - ρ <= hi.
+        satisfied: rho > 0.
+        mode, status (IPOPT's return status), iterations, solve_s (wall time of the solve,
+        all starts), build_s (one-off model build, reported apart), starts (number tried).
+    """
+
+    x: np.ndarray
+    u: np.ndarray
+    rho: float
+    rho_smooth: float
+    delta: float
+    smooth_lo: float
+    smooth_hi: float
+    mode: str
+    status: str
+    iterations: int
+    solve_s: float
+    build_s: float
+    starts: int
+    lam_g: np.ndarray = field(default=None, repr=False)
+    lam_x: np.ndarray = field(default=None, repr=False)
+    w: np.ndarray = field(default=None, repr=False)
+
+    @property
+    def satisfied(self) -> bool:
+        return bool(self.rho > 0)
+
+    def summary(self) -> str:
+        verdict = "satisfied" if self.satisfied else "NOT satisfied"
+        return (
+            f"mode {self.mode}: exact robustness {self.rho:.4f} ({verdict}); smooth "
+            f"{self.rho_smooth:.4f}, bound δ_φ {self.delta:.4f}; IPOPT {self.status} after "
+            f"{self.iterations} iterations, {self.starts} start(s); solve {self.solve_s * 1e3:.1f} ms, "
+            f"build {self.build_s * 1e3:.1f} ms"
+        )
+
+
+class _Stop(ca.Callback):
+    """IPOPT iteration callback for mode B: stop once the rolled-out iterate satisfies."""
+
+    def __init__(self, n_w: int, n_g: int, n_p: int, check: Callable[[np.ndarray], bool]):
+        ca.Callback.__init__(self)
+        self.sizes, self.check = (n_w, n_g, n_p), check
+        self.construct("smooth_operator_stop", {"enable_fd": False})
+
+    def get_n_in(self):
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self):
+        return 1
+
+    def get_name_in(self, i):
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i):
+        return "ret"
+
+    def get_sparsity_in(self, i):
+        n_w, n_g, n_p = self.sizes
+        n = {"x": n_w, "f": 1, "g": n_g, "lam_x": n_w, "lam_g": n_g, "lam_p": n_p}[ca.nlpsol_out(i)]
+        return ca.Sparsity.dense(n, 1)
+
+    def eval(self, arg):
+        return [1 if self.check(np.asarray(arg[0]).ravel()) else 0]
+
+
+class SmoothOperator:
+    """Build once, solve many times (different x0, warm starts).
+
+    Args:
+        spec: grounded STL spec whose signals are the system's outputs.
+        system: the discrete-time dynamics and bounds.
+        N: number of steps; the trajectory has N+1 samples (needs N >= spec horizon).
+        mode: "R" (maximise) or "B" (stop at the first satisfying iterate).
+        k: log-sum-exp constant (larger = tighter, stiffer).
+        gamma, stage_cost: optional control cost gamma * Σ stage_cost(x_{k+1}, u_k), a
+            CasADi-compatible callable.
+        rho_min: optional constraint on the smooth robustness, s >= rho_min.
+        b_margin: mode B stops once the exact robustness exceeds this (metres).
+        max_iter, tol: IPOPT limits.
+        samples: size of the batch of sampled input sequences the initial guess is picked
+            from (0: start from zero inputs). Needs finite input bounds.
+        max_starts: how many distinct sampled starts to try, in order, while the result
+            does not satisfy the spec (exact ρ <= b_margin).
+    """
+
+    def __init__(
+        self,
+        spec: Spec,
+        system: DiscreteSystem,
+        N: int,
+        *,
+        mode: str = "R",
+        k: float = 50.0,
+        gamma: float = 0.0,
+        stage_cost: Callable | None = None,
+        rho_min: float | None = None,
+        b_margin: float = 0.0,
+        max_iter: int = 300,
+        tol: float = 1e-6,
+        samples: int = 256,
+        max_starts: int = 4,
+    ):
+        if mode not in MODES:
+            raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+        if N < spec.horizon_steps:
+            raise ValueError(f"N = {N} steps is shorter than the formula's horizon ({spec.horizon_steps})")
+        missing = set(spec.signals) - set(system.outputs)
+        if missing:
+            raise ValueError(f"the system has no output for signal(s) {sorted(missing)}")
+        for name, comps in spec.signals.items():
+            if len(system.outputs[name]) != len(comps):
+                raise ValueError(
+                    f"signal {name!r} has {len(comps)} components, the system output {len(system.outputs[name])}"
+                )
+        self.spec, self.system, self.N, self.mode, self.k = spec, system, N, mode, k
+        self.b_margin, self.max_starts = b_margin, max_starts
+        self.samples = samples if np.all(np.isfinite(system.u_lb)) and np.all(np.isfinite(system.u_ub)) else 0
+        t_build = time.perf_counter()
+        self._build(gamma, stage_cost, rho_min, max_iter, tol)
+        self.build_s = time.perf_counter() - t_build
+
+    # --- model --------------------------------------------------------------------------
+    def _build(self, gamma, stage_cost, rho_min, max_iter, tol) -> None:
+        sysm, N = self.system, self.N
+        nx, nu = sysm.nx, sysm.nu
+        U = ca.SX.sym("U", nu, N)
+        X = ca.SX.sym("X", nx, N)  # x_1..x_N
+        s = ca.SX.sym("s")
+        x0 = ca.SX.sym("x0", nx)
+        Xall = ca.horzcat(x0, X)
+        signals = {name: Xall[list(idx), :].T for name, idx in sysm.outputs.items()}
+        value: SmoothValue = smooth_robustness(self.spec, signals)
+        conjuncts = value.top_conjuncts()
+        parts = [c.bounds(self.k) for c in conjuncts]
+        self.smooth_lo = max(p[0] for p in parts)
+        self.smooth_hi = max(p[1] for p in parts)
+        self.delta = max(p[2] for p in parts)
+        aux_syms, aux_exprs = [], []
+
+        def lift(expr):
+            y = ca.SX.sym(f"lse{len(aux_syms)}")
+            aux_syms.append(y)
+            aux_exprs.append(expr)
+            return y
+
+        rho_terms = ca.vertcat(*[c.build(self.k, lift=lift) for c in conjuncts])
+        Y = ca.vertcat(*aux_syms) if aux_syms else ca.SX(0, 1)
+
+        dyn = sysm.dynamics.map(N)
+        defects = ca.reshape(dyn(Xall[:, :N], U) - X, nx * N, 1)
+        epigraph = s - rho_terms  # <= 0
+        n_aux = Y.shape[0]
+        g = [defects, epigraph, Y - ca.vertcat(*aux_exprs) if n_aux else ca.SX(0, 1)]
+        lbg = [np.zeros(nx * N), np.full(rho_terms.shape[0], -np.inf), np.zeros(n_aux)]
+        ubg = [np.zeros(nx * N), np.zeros(rho_terms.shape[0]), np.zeros(n_aux)]
+        if rho_min is not None:
+            g.append(s)
+            lbg.append([rho_min])
+            ubg.append([np.inf])
+        objective = -s
+        if gamma:
+            if stage_cost is None:
+                raise ValueError("gamma > 0 needs a stage_cost(x, u)")
+            objective += gamma * sum(stage_cost(X[:, i], U[:, i]) for i in range(N))
+
+        core = ca.vertcat(ca.reshape(U, nu * N, 1), ca.reshape(X, nx * N, 1), s)
+        w = ca.vertcat(core, Y)
+        self._n_u, self._n_x = nu * N, nx * N
+        self._lbw = np.concatenate([np.tile(sysm.u_lb, N), np.tile(sysm.x_lb, N), [-np.inf],
+                                    np.full(n_aux, -np.inf)])
+        self._ubw = np.concatenate([np.tile(sysm.u_ub, N), np.tile(sysm.x_ub, N), [np.inf],
+                                    np.full(n_aux, np.inf)])
+        # Values of the auxiliary variables at a point: each in terms of the ones before it.
+        flat: list = []
+        for expr in aux_exprs:
+            flat.append(ca.substitute([expr], aux_syms[: len(flat)], flat)[0] if flat else expr)
+        self._aux_values = ca.Function("aux_values", [core, x0], [ca.vertcat(*flat) if flat else ca.SX(0, 1)])
+        self._lbg, self._ubg = np.concatenate(lbg), np.concatenate(ubg)
+        self._smooth_value = ca.Function("smooth_value", [w, x0], [ca.mmin(rho_terms)])
+        self._rollout = sysm.rollout_function(N)
+        if self.samples:
+            self._rollout_batch = self._rollout.map(self.samples)
+
+        opts = {
+            "ipopt.print_level": 0,
+            "ipopt.sb": "yes",
+            "print_time": False,
+            "ipopt.max_iter": max_iter,
+            "ipopt.tol": tol,
+            "ipopt.acceptable_tol": 1e-4,
+            "ipopt.acceptable_iter": 5,
+            "ipopt.mu_strategy": "adaptive",
+        }
+        if self.mode == "B":
+            self._x0_now = np.zeros(nx)
+            self._stop = _Stop(w.shape[0], self._lbg.size, nx, self._iterate_satisfies)
+            opts["iteration_callback"] = self._stop
+            opts["iteration_callback_ignore_errors"] = False
+        nlp = {"x": w, "p": x0, "f": objective, "g": ca.vertcat(*g)}
+        self._solver = ca.nlpsol("smooth_operator", "ipopt", nlp, opts)
+
+    # --- solving ------------------------------------------------------------------------
+    def rollout(self, x0: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """States x_0..x_N (N+1, nx) from inputs u (N, nu) applied to the dynamics."""
+        return np.asarray(self._rollout(x0, u.T)).T
+
+    def exact_robustness(self, x: np.ndarray) -> float:
+        """Exact robustness at t = 0 of states x (N+1, nx)."""
+        return float(robustness_signal(self.spec, self.system.signals(x))[0])
+
+    def _split(self, w: np.ndarray) -> np.ndarray:
+        return w[: self._n_u].reshape(self.N, self.system.nu)  # column-major reshape of nu×N
+
+    def _iterate_satisfies(self, w: np.ndarray) -> bool:
+        u = np.clip(self._split(w), self.system.u_lb, self.system.u_ub)
+        x = self.rollout(self._x0_now, u)
+        if np.any(x < self.system.x_lb - 1e-9) or np.any(x > self.system.x_ub + 1e-9):
+            return False
+        rho = self.exact_robustness(x)
+        if rho > self.b_margin and rho > self._best_b[0]:
+            self._best_b = (rho, w.copy())
+        return rho > self.b_margin
+
+    def sample_inputs(self, rng: np.random.Generator) -> np.ndarray:
+        """A batch of piecewise-constant input sequences, shape (samples, N, nu).
+
+        Each has 1-3 segments with random switch times; each segment's input is uniform in
+        the input box, each component snapped to a bound with probability 1/2 (bang-bang
+        moves reach far). Sample 0 is all zeros.
+        """
+        M, N, lb, ub = self.samples, self.N, self.system.u_lb, self.system.u_ub
+        values = rng.uniform(lb, ub, size=(M, 3, lb.size))
+        snap = rng.random(values.shape) < 0.5
+        values = np.where(snap, np.where(rng.random(values.shape) < 0.5, lb, ub), values)
+        n_segments = rng.integers(1, 4, size=M)
+        switches = np.sort(rng.integers(1, max(N, 2), size=(M, 2)), axis=1)
+        switches[n_segments < 3, 1] = N
+        switches[n_segments < 2, 0] = N
+        k = np.arange(N)
+        segment = (k[None, :] >= switches[:, :1]).astype(int) + (k[None, :] >= switches[:, 1:])
+        u = np.take_along_axis(values, segment[:, :, None], axis=1)
+        u[0] = 0.0
+        return u
+
+    def diverse_samples(self, x0: np.ndarray, rng: np.random.Generator,
+                        count: int) -> list[tuple[np.ndarray, float]]:
+        """Up to ``count`` sampled input sequences, best score first, with distinct rollouts.
+
+        The score of a rollout is ``min(ρ, -state bound violation)`` (exact robustness).
+        Each pick after the first is the best-scoring sample whose rollout differs from every
+        earlier pick by at least a quarter of the batch's spread (∞-norm over time), so
+        restarts explore other homotopy classes (the other side of an obstacle, say).
+        """
+        u = self.sample_inputs(rng)
+        M, N, nx, nu = self.samples, self.N, self.system.nx, self.system.nu
+        X = np.asarray(self._rollout_batch(np.tile(x0[:, None], (1, M)),
+                                           u.transpose(2, 0, 1).reshape(nu, M * N)))
+        X = X.reshape(nx, M, N + 1).transpose(1, 2, 0)
+        rho = robustness_signal(self.spec, self.system.signals(X))[..., 0]
+        violation = np.maximum(X - self.system.x_ub, self.system.x_lb - X).max(axis=(1, 2))
+        score = np.minimum(rho, -np.maximum(violation, 0.0))
+        spread = 0.25 * float(np.max(X.max(axis=(0, 1)) - X.min(axis=(0, 1))))
+        picks: list[int] = []
+        alive = np.ones(M, dtype=bool)
+        while len(picks) < count and alive.any():
+            best = int(np.argmax(np.where(alive, score, -np.inf)))
+            picks.append(best)
+            alive &= np.abs(X - X[best]).max(axis=(1, 2)) >= spread
+        return [(u[i], float(score[i])) for i in picks]
+
+    def initial_guess(self, x0: np.ndarray, u: np.ndarray | None = None) -> np.ndarray:
+        """A dynamically consistent starting point: inputs u (default zero) rolled out."""
+        u = np.zeros((self.N, self.system.nu)) if u is None else np.asarray(u, float)
+        x = self.rollout(x0, u)
+        s = self.exact_robustness(x)
+        x = np.clip(x, self.system.x_lb, self.system.x_ub)
+        core = np.concatenate([u.ravel(), x[1:].ravel(), [s]])
+        return np.concatenate([core, np.asarray(self._aux_values(core, x0)).ravel()])
+
+    def solve(
+        self,
+        x0: Sequence[float],
+        *,
+        starts: Sequence[np.ndarray] | None = None,
+        n_random_starts: int = 0,
+        seed: int = 0,
+        warm: SolveResult | None = None,
+    ) -> SolveResult:
+        """Solve from initial state ``x0`` (nx,).
+
+        Starting points: ``warm`` (a previous result, multipliers included), else the given
+        ``starts`` (input sequences (N, nu)), else the best of a batch of sampled input
+        sequences (``samples``; zero inputs if 0); plus ``n_random_starts`` uniform random
+        input sequences. The start with the best exact robustness wins. In mode B the search
+        ends at the first satisfying point, which may be the sampled guess itself
+        (``iterations == 0``, status ``"initial_guess_satisfies"``).
+        """
+        x0 = np.asarray(x0, dtype=float)
+        if x0.shape != (self.system.nx,) or not np.all(np.isfinite(x0)):
+            raise ValueError(f"x0 must be {self.system.nx} finite numbers, got {x0!r}")
+        t0 = time.perf_counter()
+        guesses: list[tuple[np.ndarray, dict]] = []
+        if warm is not None:
+            guesses.append((warm.w, {"lam_g0": warm.lam_g, "lam_x0": warm.lam_x}))
+        elif starts is not None:
+            for u in starts:
+                guesses.append((self.initial_guess(x0, u), {}))
+        rng = np.random.default_rng(seed)
+        if warm is None and starts is None:
+            picks = self.diverse_samples(x0, rng, self.max_starts) if self.samples else [(None, -np.inf)]
+            if self.mode == "B" and picks[0][1] > self.b_margin:
+                return self._result(x0, self.initial_guess(x0, picks[0][0]), "initial_guess_satisfies",
+                                    0, time.perf_counter() - t0)
+            guesses.extend((self.initial_guess(x0, u), {}) for u, _ in picks)
+        for _ in range(n_random_starts):
+            u = rng.uniform(self.system.u_lb, self.system.u_ub, size=(self.N, self.system.nu))
+            guesses.append((self.initial_guess(x0, u), {}))
+
+        best: SolveResult | None = None
+        iterations = 0
+        for n, (w0, extra) in enumerate(guesses, start=1):
+            result = self._solve_one(x0, w0, extra)
+            iterations += result.iterations
+            if best is None or result.rho > best.rho:
+                best = result
+            if best.rho > self.b_margin:
+                break  # satisfied: further starts only run when a start fails
+        best.iterations, best.starts = iterations, n
+        best.solve_s = time.perf_counter() - t0
+        return best
+
+    def _solve_one(self, x0: np.ndarray, w0: np.ndarray, extra: dict) -> SolveResult:
+        if self.mode == "B":
+            self._x0_now, self._best_b = x0, (-np.inf, None)
+        sol = self._solver(x0=w0, p=x0, lbx=self._lbw, ubx=self._ubw, lbg=self._lbg, ubg=self._ubg, **extra)
+        stats = self._solver.stats()
+        w = np.asarray(sol["x"]).ravel()
+        if self.mode == "B" and self._best_b[1] is not None:
+            w = self._best_b[1]
+        result = self._result(x0, w, stats["return_status"], stats["iter_count"], 0.0)
+        result.lam_g, result.lam_x = np.asarray(sol["lam_g"]).ravel(), np.asarray(sol["lam_x"]).ravel()
+        return result
+
+    def _result(self, x0: np.ndarray, w: np.ndarray, status: str, iterations: int,
+                solve_s: float) -> SolveResult:
+        u = np.clip(self._split(w), self.system.u_lb, self.system.u_ub)
+        x = self.rollout(x0, u)
+        return SolveResult(
+            x=x, u=u, rho=self.exact_robustness(x),
+            rho_smooth=float(self._smooth_value(w, x0)),
+            delta=self.delta, smooth_lo=self.smooth_lo, smooth_hi=self.smooth_hi,
+            mode=self.mode, status=status, iterations=iterations,
+            solve_s=solve_s, build_s=self.build_s, starts=1, w=w,
+        )
