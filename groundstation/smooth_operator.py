@@ -38,6 +38,9 @@ from groundstation.stl.spec import Spec
 from groundstation.systems import DiscreteSystem
 
 MODES = ("R", "B")
+ELITE = 16  # samples kept per cross-entropy round
+LIFT_GROUP = 8
+LIFT_ABOVE = 8
 
 
 @dataclass
@@ -134,6 +137,8 @@ class SmoothOperator:
             from (0: start from zero inputs). Needs finite input bounds.
         max_starts: how many distinct sampled starts to try, in order, while the result
             does not satisfy the spec (exact ρ <= b_margin).
+        refine_rounds: cross-entropy rounds that refine the sampled batch (see
+            :meth:`diverse_samples`); default min(3, 60 // N) in mode B, 0 in mode R.
     """
 
     def __init__(
@@ -149,9 +154,10 @@ class SmoothOperator:
         rho_min: float | None = None,
         b_margin: float = 0.0,
         max_iter: int = 300,
-        tol: float = 1e-6,
+        tol: float = 1e-4,
         samples: int = 256,
         max_starts: int = 4,
+        refine_rounds: int | None = None,
     ):
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
@@ -167,6 +173,9 @@ class SmoothOperator:
                 )
         self.spec, self.system, self.N, self.mode, self.k = spec, system, N, mode, k
         self.b_margin, self.max_starts = b_margin, max_starts
+        if refine_rounds is None:  # rounds are cheap next to IPOPT only for short horizons
+            refine_rounds = min(3, 60 // N) if mode == "B" else 0
+        self.refine_rounds = refine_rounds
         self.samples = samples if np.all(np.isfinite(system.u_lb)) and np.all(np.isfinite(system.u_ub)) else 0
         t_build = time.perf_counter()
         self._build(gamma, stage_cost, rho_min, max_iter, tol)
@@ -196,7 +205,8 @@ class SmoothOperator:
             aux_exprs.append(expr)
             return y
 
-        rho_terms = ca.vertcat(*[c.build(self.k, lift=lift) for c in conjuncts])
+        rho_terms = ca.vertcat(*[c.build(self.k, lift=lift, group=LIFT_GROUP, lift_above=LIFT_ABOVE)
+                                for c in conjuncts])
         Y = ca.vertcat(*aux_syms) if aux_syms else ca.SX(0, 1)
 
         dyn = sysm.dynamics.map(N)
@@ -231,8 +241,7 @@ class SmoothOperator:
         self._lbg, self._ubg = np.concatenate(lbg), np.concatenate(ubg)
         self._smooth_value = ca.Function("smooth_value", [w, x0], [ca.mmin(rho_terms)])
         self._rollout = sysm.rollout_function(N)
-        if self.samples:
-            self._rollout_batch = self._rollout.map(self.samples)
+        self._rollout_batch = sysm.batch_rollout(N)
 
         opts = {
             "ipopt.print_level": 0,
@@ -242,7 +251,8 @@ class SmoothOperator:
             "ipopt.tol": tol,
             "ipopt.acceptable_tol": 1e-4,
             "ipopt.acceptable_iter": 5,
-            "ipopt.mu_strategy": "adaptive",
+            "ipopt.mu_strategy": "monotone",
+            "ipopt.mu_init": 1e-2,
         }
         if self.mode == "B":
             self._x0_now = np.zeros(nx)
@@ -279,7 +289,8 @@ class SmoothOperator:
 
         Each has 1-3 segments with random switch times; each segment's input is uniform in
         the input box, each component snapped to a bound with probability 1/2 (bang-bang
-        moves reach far). Sample 0 is all zeros.
+        moves reach far), then the whole sequence is shrunk towards the box's middle by a
+        log-uniform factor in [min(0.3, 6/N), 1]. Sample 0 is all zeros.
         """
         M, N, lb, ub = self.samples, self.N, self.system.u_lb, self.system.u_ub
         values = rng.uniform(lb, ub, size=(M, 3, lb.size))
@@ -292,29 +303,52 @@ class SmoothOperator:
         k = np.arange(N)
         segment = (k[None, :] >= switches[:, :1]).astype(int) + (k[None, :] >= switches[:, 1:])
         u = np.take_along_axis(values, segment[:, :, None], axis=1)
+        # Long horizons: full-range inputs for N steps leave any bounded state set, so each
+        # sequence is scaled towards the middle of the input box by a log-uniform factor.
+        mid = (lb + ub) / 2
+        scale = np.exp(rng.uniform(np.log(min(0.3, 6.0 / N)), 0.0, size=(M, 1, 1)))
+        u = mid + scale * (u - mid)
         u[0] = 0.0
         return u
 
-    def diverse_samples(self, x0: np.ndarray, rng: np.random.Generator,
-                        count: int) -> list[tuple[np.ndarray, float]]:
+    def score_rollouts(self, x0: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Rollouts X (M, N+1, nx) of inputs u (M, N, nu) and their scores (M,).
+
+        The score is the exact robustness; a rollout leaving the state bounds scores at most
+        minus its violation.
+        """
+        X = self._rollout_batch(x0, u)
+        rho = robustness_signal(self.spec, self.system.signals(X))[..., 0]
+        violation = np.maximum(X - self.system.x_ub, self.system.x_lb - X).max(axis=(1, 2))
+        return X, np.where(violation > 0, np.minimum(rho, -violation), rho)
+
+    def diverse_samples(self, x0: np.ndarray, rng: np.random.Generator, count: int,
+                        rounds: int = 0) -> list[tuple[np.ndarray, float]]:
         """Up to ``count`` sampled input sequences, best score first, with distinct rollouts.
 
-        The score of a rollout is ``min(ρ, -state bound violation)`` (exact robustness).
+        After the first batch (:meth:`sample_inputs`), each of ``rounds`` cross-entropy
+        rounds draws a new batch around the 16 best so far (Gaussian, σ = 15 % of the input
+        range, halved each round); rounds stop early once a sample satisfies in mode B.
         Each pick after the first is the best-scoring sample whose rollout differs from every
         earlier pick by at least a quarter of the batch's spread (∞-norm over time), so
         restarts explore other homotopy classes (the other side of an obstacle, say).
         """
         u = self.sample_inputs(rng)
-        M, N, nx, nu = self.samples, self.N, self.system.nx, self.system.nu
-        X = np.asarray(self._rollout_batch(np.tile(x0[:, None], (1, M)),
-                                           u.transpose(2, 0, 1).reshape(nu, M * N)))
-        X = X.reshape(nx, M, N + 1).transpose(1, 2, 0)
-        rho = robustness_signal(self.spec, self.system.signals(X))[..., 0]
-        violation = np.maximum(X - self.system.x_ub, self.system.x_lb - X).max(axis=(1, 2))
-        score = np.minimum(rho, -np.maximum(violation, 0.0))
+        X, score = self.score_rollouts(x0, u)
+        lb, ub = self.system.u_lb, self.system.u_ub
+        for r in range(rounds):
+            if self.mode == "B" and score.max() > self.b_margin:
+                break
+            elite = u[np.argsort(score)[-ELITE:]]
+            sigma = 0.15 * (ub - lb) * 0.5**r
+            new = elite[rng.integers(0, ELITE, self.samples)]
+            new = np.clip(new + rng.normal(size=new.shape) * sigma, lb, ub)
+            X_new, score_new = self.score_rollouts(x0, new)
+            u, X, score = (np.concatenate([u, new]), np.concatenate([X, X_new]),
+                           np.concatenate([score, score_new]))
         spread = 0.25 * float(np.max(X.max(axis=(0, 1)) - X.min(axis=(0, 1))))
         picks: list[int] = []
-        alive = np.ones(M, dtype=bool)
+        alive = np.ones(score.size, dtype=bool)
         while len(picks) < count and alive.any():
             best = int(np.argmax(np.where(alive, score, -np.inf)))
             picks.append(best)
@@ -352,26 +386,27 @@ class SmoothOperator:
         if x0.shape != (self.system.nx,) or not np.all(np.isfinite(x0)):
             raise ValueError(f"x0 must be {self.system.nx} finite numbers, got {x0!r}")
         t0 = time.perf_counter()
-        guesses: list[tuple[np.ndarray, dict]] = []
-        if warm is not None:
-            guesses.append((warm.w, {"lam_g0": warm.lam_g, "lam_x0": warm.lam_x}))
-        elif starts is not None:
-            for u in starts:
-                guesses.append((self.initial_guess(x0, u), {}))
         rng = np.random.default_rng(seed)
+        inputs: list[np.ndarray | None] = [] if starts is None else [np.asarray(u, float) for u in starts]
         if warm is None and starts is None:
-            picks = self.diverse_samples(x0, rng, self.max_starts) if self.samples else [(None, -np.inf)]
+            picks = (self.diverse_samples(x0, rng, self.max_starts, self.refine_rounds) if self.samples
+                     else [(None, -np.inf)])
             if self.mode == "B" and picks[0][1] > self.b_margin:
                 return self._result(x0, self.initial_guess(x0, picks[0][0]), "initial_guess_satisfies",
                                     0, time.perf_counter() - t0)
-            guesses.extend((self.initial_guess(x0, u), {}) for u, _ in picks)
-        for _ in range(n_random_starts):
-            u = rng.uniform(self.system.u_lb, self.system.u_ub, size=(self.N, self.system.nu))
-            guesses.append((self.initial_guess(x0, u), {}))
+            inputs += [u for u, _ in picks]
+        inputs += [rng.uniform(self.system.u_lb, self.system.u_ub, size=(self.N, self.system.nu))
+                   for _ in range(n_random_starts)]
+
+        def starting_points():  # made one at a time: later ones only when a start fails
+            if warm is not None:
+                yield warm.w, {"lam_g0": warm.lam_g, "lam_x0": warm.lam_x}
+            for u in inputs:
+                yield self.initial_guess(x0, u), {}
 
         best: SolveResult | None = None
         iterations = 0
-        for n, (w0, extra) in enumerate(guesses, start=1):
+        for n, (w0, extra) in enumerate(starting_points(), start=1):
             result = self._solve_one(x0, w0, extra)
             iterations += result.iterations
             if best is None or result.rho > best.rho:

@@ -7,7 +7,7 @@ state and input bounds. Units are the caller's; the examples use metres and seco
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Mapping, Sequence
+from typing import Callable, Mapping, Sequence
 
 import casadi as ca
 import numpy as np
@@ -59,7 +59,56 @@ class DiscreteSystem:
         """CasADi Function (x0: nx, U: nu×N) -> X: nx×(N+1), the states x_0..x_N."""
         acc = self.dynamics.mapaccum("rollout", N)
         x0, U = ca.MX.sym("x0", self.nx), ca.MX.sym("U", self.nu, N)
-        return ca.Function("rollout", [x0, U], [ca.horzcat(x0, acc(x0, U))])
+        rollout = ca.Function("rollout", [x0, U], [ca.horzcat(x0, acc(x0, U))])
+        try:
+            return rollout.expand()  # an SX graph evaluates several times faster
+        except RuntimeError:  # dynamics that cannot be expanded (e.g. external functions)
+            return rollout
+
+    def affine_form(self) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """(A, B, c) with ``f(x, u) = A x + B u + c`` if the dynamics are affine, else None."""
+        x, u = ca.SX.sym("x", self.nx), ca.SX.sym("u", self.nu)
+        try:
+            f = self.dynamics(x, u)
+        except RuntimeError:
+            return None
+        A, B = ca.jacobian(f, x), ca.jacobian(f, u)
+        if ca.depends_on(ca.vertcat(ca.vec(A), ca.vec(B)), ca.vertcat(x, u)):
+            return None
+        c = ca.substitute(f, ca.vertcat(x, u), ca.DM.zeros(self.nx + self.nu))
+        to_np = lambda e: np.asarray(ca.Function("e", [], [e])()["o0"], dtype=float)  # noqa: E731
+        return to_np(A), to_np(B), to_np(c).ravel()
+
+    def batch_rollout(self, N: int) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+        """A function (x0: (nx,), U: (M, N, nu)) -> X: (M, N+1, nx) rolling out M input sequences.
+
+        Affine dynamics roll out in numpy; others through the dynamics mapped over the batch,
+        one CasADi call per step.
+        """
+        affine = self.affine_form()
+        if affine is not None:
+            A, B, c = affine
+
+            def rollout_affine(x0: np.ndarray, U: np.ndarray) -> np.ndarray:
+                X = np.empty((U.shape[0], N + 1, self.nx))
+                X[:, 0] = x0
+                for k in range(N):
+                    X[:, k + 1] = X[:, k] @ A.T + U[:, k] @ B.T + c
+                return X
+
+            return rollout_affine
+        mapped: dict[int, ca.Function] = {}
+
+        def rollout_mapped(x0: np.ndarray, U: np.ndarray) -> np.ndarray:
+            M = U.shape[0]
+            f = mapped.setdefault(M, self.dynamics.map(M))
+            X = np.empty((M, N + 1, self.nx))
+            X[:, 0] = x0
+            for k in range(N):
+                X[:, k + 1] = np.asarray(f(X[:, k].T, U[:, k].T)).T
+            return X
+
+        return rollout_mapped
 
     def signals(self, X: np.ndarray) -> dict[str, np.ndarray]:
         """STL signals from states X of shape (..., T, nx): name -> (..., T, len(indices))."""

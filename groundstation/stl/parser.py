@@ -171,20 +171,18 @@ class _Parser:
         return left
 
     def disjunction(self) -> Formula:
-        start = self.tok
-        args = [self.conjunction()]
-        while self.at("|"):
-            self.i += 1
-            args.append(self.conjunction())
-        return args[0] if len(args) == 1 else Or(tuple(args), pos=self.pos(start))
+        return self.junction("|", self.conjunction, Or)
 
     def conjunction(self) -> Formula:
+        return self.junction("&", self.until, And)
+
+    def junction(self, op: str, operand, node) -> Formula:
         start = self.tok
-        args = [self.until()]
-        while self.at("&"):
+        args = [operand()]
+        while self.at(op):
             self.i += 1
-            args.append(self.until())
-        return args[0] if len(args) == 1 else And(tuple(args), pos=self.pos(start))
+            args.append(operand())
+        return args[0] if len(args) == 1 else node(tuple(args), pos=self.pos(start))
 
     def until(self) -> Formula:
         start = self.tok

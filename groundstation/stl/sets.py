@@ -75,7 +75,8 @@ class Box(Set):
             self.hi[i] - p[i] for i in range(self.dim)
         ]
         return SmoothValue.minimum(
-            [SmoothValue.atom(f, (key, j)) for j, f in enumerate(faces)], key=key
+            [SmoothValue.atom(f, (key, j)) for j, f in enumerate(faces)], key=key,
+            sharpness=FACE_SHARPNESS,
         )
 
     def __repr__(self) -> str:
@@ -112,12 +113,17 @@ class Polytope(Set):
             self.b[i] - sum(self.A[i, j] * p[j] for j in range(self.dim)) for i in range(self.b.size)
         ]
         return SmoothValue.minimum(
-            [SmoothValue.atom(r, (key, i)) for i, r in enumerate(rows)], key=key
+            [SmoothValue.atom(r, (key, i)) for i, r in enumerate(rows)], key=key,
+            sharpness=FACE_SHARPNESS,
         )
 
     def __repr__(self) -> str:
         return f"Polytope(A={self.A.tolist()}, b={self.b.tolist()})"
 
+
+# The min over a set's faces is smoothed with k * FACE_SHARPNESS: face margins are exact
+# affine functions, and a sharper min keeps the margin's corner error (ln 2 / k') small.
+FACE_SHARPNESS = 4.0
 
 # Smoothing of the Euclidean norm: sqrt(|d|^2 + eps^2) is within eps of |d| and smooth at 0.
 NORM_EPS_M = 1e-3

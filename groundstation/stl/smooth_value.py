@@ -29,7 +29,9 @@ class SmoothValue:
     ``expr`` is a CasADi scalar for atoms. ``terms`` are the children of min/max. ``key``
     identifies the value (sub-formula, time) so repeated terms are merged. ``lo``/``hi``
     are the one-sided error bounds of the atom itself (e.g. a smoothed norm); the node's
-    bounds are computed by :meth:`bounds`.
+    bounds are computed by :meth:`bounds`. ``sharpness`` multiplies k for this node (set
+    margins use a sharper min over their faces); only nodes of the same kind and sharpness
+    are flattened together.
     """
 
     kind: str
@@ -38,6 +40,7 @@ class SmoothValue:
     key: object = None
     atom_lo: float = 0.0
     atom_hi: float = 0.0
+    sharpness: float = 1.0
 
     # constructors ----------------------------------------------------------------------
     @staticmethod
@@ -45,32 +48,37 @@ class SmoothValue:
         return SmoothValue("atom", expr=expr, key=key, atom_lo=lo, atom_hi=hi)
 
     @staticmethod
-    def minimum(values: Iterable[SmoothValue], key: object = None) -> SmoothValue:
-        return SmoothValue._combine("min", values, key)
+    def minimum(values: Iterable[SmoothValue], key: object = None,
+                sharpness: float = 1.0) -> SmoothValue:
+        return SmoothValue._combine("min", values, key, sharpness)
 
     @staticmethod
-    def maximum(values: Iterable[SmoothValue], key: object = None) -> SmoothValue:
-        return SmoothValue._combine("max", values, key)
+    def maximum(values: Iterable[SmoothValue], key: object = None,
+                sharpness: float = 1.0) -> SmoothValue:
+        return SmoothValue._combine("max", values, key, sharpness)
 
     @staticmethod
-    def _combine(kind: str, values: Iterable[SmoothValue], key: object) -> SmoothValue:
+    def _combine(kind: str, values: Iterable[SmoothValue], key: object,
+                 sharpness: float) -> SmoothValue:
         flat: dict[object, SmoothValue] = {}
         for v in values:
-            for t in v.terms if v.kind == kind else (v,):
+            same = v.kind == kind and v.sharpness == sharpness
+            for t in v.terms if same else (v,):
                 flat.setdefault(t.key if t.key is not None else id(t), t)
         if not flat:
             raise ValueError(f"smooth {kind} of no terms")
         terms = tuple(flat.values())
         if len(terms) == 1:
             return terms[0]
-        return SmoothValue(kind, terms=terms, key=key)
+        return SmoothValue(kind, terms=terms, key=key, sharpness=sharpness)
 
     def negate(self) -> SmoothValue:
         key = ("neg", self.key) if self.key is not None else None
         if self.kind == "atom":
             return SmoothValue("atom", -self.expr, key=key, atom_lo=self.atom_hi, atom_hi=self.atom_lo)
         kind = "max" if self.kind == "min" else "min"
-        return SmoothValue(kind, terms=tuple(t.negate() for t in self.terms), key=key)
+        return SmoothValue(kind, terms=tuple(t.negate() for t in self.terms), key=key,
+                           sharpness=self.sharpness)
 
     # evaluation ------------------------------------------------------------------------
     def bounds(self, k: float) -> tuple[float, float, float]:
@@ -84,7 +92,7 @@ class SmoothValue:
                 out = (v.atom_lo, v.atom_hi, max(v.atom_lo, v.atom_hi))
             else:
                 parts = [rec(t) for t in v.terms]
-                add = math.log(len(v.terms)) / k
+                add = math.log(len(v.terms)) / (k * v.sharpness)
                 lo = max(p[0] for p in parts) + (add if v.kind == "min" else 0.0)
                 hi = max(p[1] for p in parts) + (add if v.kind == "max" else 0.0)
                 out = (lo, hi, max(p[2] for p in parts) + add)
@@ -93,10 +101,11 @@ class SmoothValue:
 
         return rec(self)
 
-    def build(self, k: float, lift: Callable | None = None, group: int = 8):
+    def build(self, k: float, lift: Callable | None = None, group: int = 8, lift_above: int = 8):
         """The CasADi expression, log-sum-exp computed shifted by its max (never overflows).
 
-        With ``lift``, a min/max of more than ``group`` terms is split into groups whose
+        With ``lift``, a min/max of more than ``lift_above`` terms is split into groups of
+        ``group`` terms whose
         log-sum-exp values become auxiliary variables: ``lift(expr)`` must return a new
         symbol y and add the equality ``y == expr``. Nested log-sum-exps of groups equal the
         flat one exactly, so the value is unchanged; the Hessian becomes block-sparse
@@ -106,19 +115,22 @@ class SmoothValue:
 
         memo: dict[int, object] = {}
 
-        def lse(kind: str, exprs: list):
+        def lse(kind: str, exprs: list, kk: float):
             if len(exprs) == 1:
                 return exprs[0]
-            if lift is not None and len(exprs) > group:
-                exprs = [lift(lse(kind, exprs[i : i + group])) for i in range(0, len(exprs), group)]
-                return lse(kind, exprs)
+            if lift is not None and len(exprs) > max(group, lift_above):
+                parts = [lift(lse(kind, exprs[i : i + group], kk)) for i in range(0, len(exprs), group)]
+                return lse(kind, parts, kk)
             a = ca.vertcat(*exprs)
-            return ca.logsumexp(k * a) / k if kind == "max" else -ca.logsumexp(-k * a) / k
+            return ca.logsumexp(kk * a) / kk if kind == "max" else -ca.logsumexp(-kk * a) / kk
 
         def rec(v: SmoothValue):
             if id(v) in memo:
                 return memo[id(v)]
-            out = v.expr if v.kind == "atom" else lse(v.kind, [rec(t) for t in v.terms])
+            if v.kind == "atom":
+                out = v.expr
+            else:
+                out = lse(v.kind, [rec(t) for t in v.terms], k * v.sharpness)
             memo[id(v)] = out
             return out
 

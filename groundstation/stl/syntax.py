@@ -171,8 +171,8 @@ class Implies(Formula):
 
 
 @dataclass(frozen=True, eq=True)
-class Always(Formula):
-    """``G[lo,hi] arg``: arg holds at every time in [t+lo, t+hi] (seconds)."""
+class _TimedUnary(Formula):
+    """A unary temporal operator over the window [t+lo, t+hi] (seconds)."""
 
     lo: float
     hi: float
@@ -187,19 +187,13 @@ class Always(Formula):
 
 
 @dataclass(frozen=True, eq=True)
-class Eventually(Formula):
+class Always(_TimedUnary):
+    """``G[lo,hi] arg``: arg holds at every time in [t+lo, t+hi] (seconds)."""
+
+
+@dataclass(frozen=True, eq=True)
+class Eventually(_TimedUnary):
     """``F[lo,hi] arg``: arg holds at some time in [t+lo, t+hi] (seconds)."""
-
-    lo: float
-    hi: float
-    arg: Formula
-    pos: Position = field(default=None, compare=False, repr=False)
-
-    def children(self) -> tuple[Formula, ...]:
-        return (self.arg,)
-
-    def horizon(self) -> float:
-        return self.hi + self.arg.horizon()
 
 
 @dataclass(frozen=True, eq=True)

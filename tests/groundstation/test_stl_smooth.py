@@ -6,6 +6,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from groundstation.stl import Ball, Box, Spec, smooth_robustness
+from groundstation.stl.sets import FACE_SHARPNESS
 from tests.groundstation.stl_random import random_formula, random_trace, spec_of
 
 
@@ -75,8 +76,8 @@ def test_ball_and_distance_atoms_smooth_within_bounds():
 
 
 def test_box_bound_value():
-    """One box atom: a smooth min of 4 faces under-estimates by at most ln(4)/k."""
+    """One box atom: a smooth min of 4 faces under-estimates by at most ln(4)/k_faces."""
     spec = Spec.build("x in A", signals={"x": ("x", "y")}, sets={"A": Box([0, 0], [1, 1])})
     X = ca.SX.sym("X", 1, 2)
     lo, hi, delta = smooth_robustness(spec, {"x": X}).bounds(10.0)
-    assert (lo, hi) == (np.log(4) / 10, 0.0) and delta == lo
+    assert (lo, hi) == (np.log(4) / (10 * FACE_SHARPNESS), 0.0) and delta == lo
