@@ -32,15 +32,11 @@ import casadi as ca
 import numpy as np
 
 from groundstation.stl.exact import robustness_signal
-from groundstation.stl.smooth import smooth_robustness
-from groundstation.stl.smooth_value import SmoothValue
+from groundstation.robust_nlp import MODES, RobustnessNLP, RobustnessProblem
 from groundstation.stl.spec import Spec
 from groundstation.systems import DiscreteSystem
 
-MODES = ("R", "B")
 ELITE = 16  # samples kept per cross-entropy round
-LIFT_GROUP = 8
-LIFT_ABOVE = 8
 
 
 @dataclass
@@ -88,35 +84,6 @@ class SolveResult:
             f"{self.iterations} iterations, {self.starts} start(s); solve {self.solve_s * 1e3:.1f} ms, "
             f"build {self.build_s * 1e3:.1f} ms"
         )
-
-
-class _Stop(ca.Callback):
-    """IPOPT iteration callback for mode B: stop once the rolled-out iterate satisfies."""
-
-    def __init__(self, n_w: int, n_g: int, n_p: int, check: Callable[[np.ndarray], bool]):
-        ca.Callback.__init__(self)
-        self.sizes, self.check = (n_w, n_g, n_p), check
-        self.construct("smooth_operator_stop", {"enable_fd": False})
-
-    def get_n_in(self):
-        return ca.nlpsol_n_out()
-
-    def get_n_out(self):
-        return 1
-
-    def get_name_in(self, i):
-        return ca.nlpsol_out(i)
-
-    def get_name_out(self, i):
-        return "ret"
-
-    def get_sparsity_in(self, i):
-        n_w, n_g, n_p = self.sizes
-        n = {"x": n_w, "f": 1, "g": n_g, "lam_x": n_w, "lam_g": n_g, "lam_p": n_p}[ca.nlpsol_out(i)]
-        return ca.Sparsity.dense(n, 1)
-
-    def eval(self, arg):
-        return [1 if self.check(np.asarray(arg[0]).ravel()) else 0]
 
 
 class SmoothOperator:
@@ -187,80 +154,31 @@ class SmoothOperator:
         nx, nu = sysm.nx, sysm.nu
         U = ca.SX.sym("U", nu, N)
         X = ca.SX.sym("X", nx, N)  # x_1..x_N
-        s = ca.SX.sym("s")
         x0 = ca.SX.sym("x0", nx)
         Xall = ca.horzcat(x0, X)
-        signals = {name: Xall[list(idx), :].T for name, idx in sysm.outputs.items()}
-        value: SmoothValue = smooth_robustness(self.spec, signals)
-        conjuncts = value.top_conjuncts()
-        parts = [c.bounds(self.k) for c in conjuncts]
-        self.smooth_lo = max(p[0] for p in parts)
-        self.smooth_hi = max(p[1] for p in parts)
-        self.delta = max(p[2] for p in parts)
-        aux_syms, aux_exprs = [], []
-
-        def lift(expr):
-            y = ca.SX.sym(f"lse{len(aux_syms)}")
-            aux_syms.append(y)
-            aux_exprs.append(expr)
-            return y
-
-        rho_terms = ca.vertcat(*[c.build(self.k, lift=lift, group=LIFT_GROUP, lift_above=LIFT_ABOVE)
-                                for c in conjuncts])
-        Y = ca.vertcat(*aux_syms) if aux_syms else ca.SX(0, 1)
-
-        dyn = sysm.dynamics.map(N)
-        defects = ca.reshape(dyn(Xall[:, :N], U) - X, nx * N, 1)
-        epigraph = s - rho_terms  # <= 0
-        n_aux = Y.shape[0]
-        g = [defects, epigraph, Y - ca.vertcat(*aux_exprs) if n_aux else ca.SX(0, 1)]
-        lbg = [np.zeros(nx * N), np.full(rho_terms.shape[0], -np.inf), np.zeros(n_aux)]
-        ubg = [np.zeros(nx * N), np.zeros(rho_terms.shape[0]), np.zeros(n_aux)]
-        if rho_min is not None:
-            g.append(s)
-            lbg.append([rho_min])
-            ubg.append([np.inf])
-        objective = -s
+        cost = 0.0
         if gamma:
             if stage_cost is None:
                 raise ValueError("gamma > 0 needs a stage_cost(x, u)")
-            objective += gamma * sum(stage_cost(X[:, i], U[:, i]) for i in range(N))
-
-        core = ca.vertcat(ca.reshape(U, nu * N, 1), ca.reshape(X, nx * N, 1), s)
-        w = ca.vertcat(core, Y)
-        self._n_u, self._n_x = nu * N, nx * N
-        self._lbw = np.concatenate([np.tile(sysm.u_lb, N), np.tile(sysm.x_lb, N), [-np.inf],
-                                    np.full(n_aux, -np.inf)])
-        self._ubw = np.concatenate([np.tile(sysm.u_ub, N), np.tile(sysm.x_ub, N), [np.inf],
-                                    np.full(n_aux, np.inf)])
-        # Values of the auxiliary variables at a point: each in terms of the ones before it.
-        flat: list = []
-        for expr in aux_exprs:
-            flat.append(ca.substitute([expr], aux_syms[: len(flat)], flat)[0] if flat else expr)
-        self._aux_values = ca.Function("aux_values", [core, x0], [ca.vertcat(*flat) if flat else ca.SX(0, 1)])
-        self._lbg, self._ubg = np.concatenate(lbg), np.concatenate(ubg)
-        self._smooth_value = ca.Function("smooth_value", [w, x0], [ca.mmin(rho_terms)])
+            cost = gamma * sum(stage_cost(X[:, i], U[:, i]) for i in range(N))
+        problem = RobustnessProblem(
+            spec=self.spec,
+            z=ca.vertcat(ca.reshape(U, nu * N, 1), ca.reshape(X, nx * N, 1)),
+            z_lb=np.concatenate([np.tile(sysm.u_lb, N), np.tile(sysm.x_lb, N)]),
+            z_ub=np.concatenate([np.tile(sysm.u_ub, N), np.tile(sysm.x_ub, N)]),
+            p=x0,
+            signals={name: Xall[list(idx), :].T for name, idx in sysm.outputs.items()},
+            g=ca.reshape(sysm.dynamics.map(N)(Xall[:, :N], U) - X, nx * N, 1),
+            g_lb=np.zeros(nx * N), g_ub=np.zeros(nx * N),
+            cost=cost, rho_min=rho_min,
+        )
+        self._n_u = nu * N
+        self._nlp = RobustnessNLP(problem, k=self.k, mode=self.mode, max_iter=max_iter, tol=tol,
+                                  stop_check=self._iterate_satisfies, name="smooth_operator")
+        self.smooth_lo, self.smooth_hi, self.delta = (self._nlp.smooth_lo, self._nlp.smooth_hi,
+                                                      self._nlp.delta)
         self._rollout = sysm.rollout_function(N)
         self._rollout_batch = sysm.batch_rollout(N)
-
-        opts = {
-            "ipopt.print_level": 0,
-            "ipopt.sb": "yes",
-            "print_time": False,
-            "ipopt.max_iter": max_iter,
-            "ipopt.tol": tol,
-            "ipopt.acceptable_tol": 1e-4,
-            "ipopt.acceptable_iter": 5,
-            "ipopt.mu_strategy": "monotone",
-            "ipopt.mu_init": 1e-2,
-        }
-        if self.mode == "B":
-            self._x0_now = np.zeros(nx)
-            self._stop = _Stop(w.shape[0], self._lbg.size, nx, self._iterate_satisfies)
-            opts["iteration_callback"] = self._stop
-            opts["iteration_callback_ignore_errors"] = False
-        nlp = {"x": w, "p": x0, "f": objective, "g": ca.vertcat(*g)}
-        self._solver = ca.nlpsol("smooth_operator", "ipopt", nlp, opts)
 
     # --- solving ------------------------------------------------------------------------
     def rollout(self, x0: np.ndarray, u: np.ndarray) -> np.ndarray:
@@ -274,14 +192,14 @@ class SmoothOperator:
     def _split(self, w: np.ndarray) -> np.ndarray:
         return w[: self._n_u].reshape(self.N, self.system.nu)  # column-major reshape of nu×N
 
-    def _iterate_satisfies(self, w: np.ndarray) -> bool:
-        u = np.clip(self._split(w), self.system.u_lb, self.system.u_ub)
-        x = self.rollout(self._x0_now, u)
+    def _iterate_satisfies(self, z: np.ndarray, x0: np.ndarray) -> bool:
+        u = np.clip(self._split(z), self.system.u_lb, self.system.u_ub)
+        x = self.rollout(x0, u)
         if np.any(x < self.system.x_lb - 1e-9) or np.any(x > self.system.x_ub + 1e-9):
             return False
         rho = self.exact_robustness(x)
         if rho > self.b_margin and rho > self._best_b[0]:
-            self._best_b = (rho, w.copy())
+            self._best_b = (rho, z.copy())
         return rho > self.b_margin
 
     def sample_inputs(self, rng: np.random.Generator) -> np.ndarray:
@@ -356,13 +274,10 @@ class SmoothOperator:
         return [(u[i], float(score[i])) for i in picks]
 
     def initial_guess(self, x0: np.ndarray, u: np.ndarray | None = None) -> np.ndarray:
-        """A dynamically consistent starting point: inputs u (default zero) rolled out."""
+        """Start vector of the NLP from inputs u (N, nu) (default zero) rolled out from x0."""
         u = np.zeros((self.N, self.system.nu)) if u is None else np.asarray(u, float)
-        x = self.rollout(x0, u)
-        s = self.exact_robustness(x)
-        x = np.clip(x, self.system.x_lb, self.system.x_ub)
-        core = np.concatenate([u.ravel(), x[1:].ravel(), [s]])
-        return np.concatenate([core, np.asarray(self._aux_values(core, x0)).ravel()])
+        x = np.clip(self.rollout(x0, u), self.system.x_lb, self.system.x_ub)
+        return self._nlp.start_point(np.concatenate([u.ravel(), x[1:].ravel()]), x0)
 
     def solve(
         self,
@@ -418,15 +333,13 @@ class SmoothOperator:
         return best
 
     def _solve_one(self, x0: np.ndarray, w0: np.ndarray, extra: dict) -> SolveResult:
-        if self.mode == "B":
-            self._x0_now, self._best_b = x0, (-np.inf, None)
-        sol = self._solver(x0=w0, p=x0, lbx=self._lbw, ubx=self._ubw, lbg=self._lbg, ubg=self._ubg, **extra)
-        stats = self._solver.stats()
-        w = np.asarray(sol["x"]).ravel()
+        self._best_b = (-np.inf, None)
+        sol = self._nlp.solve(w0, x0, **extra)
+        w = sol.w
         if self.mode == "B" and self._best_b[1] is not None:
-            w = self._best_b[1]
-        result = self._result(x0, w, stats["return_status"], stats["iter_count"], 0.0)
-        result.lam_g, result.lam_x = np.asarray(sol["lam_g"]).ravel(), np.asarray(sol["lam_x"]).ravel()
+            w = self._nlp.start_point(self._best_b[1], x0)
+        result = self._result(x0, w, sol.status, sol.iterations, 0.0)
+        result.lam_g, result.lam_x = sol.lam_g, sol.lam_x
         return result
 
     def _result(self, x0: np.ndarray, w: np.ndarray, status: str, iterations: int,
@@ -434,8 +347,7 @@ class SmoothOperator:
         u = np.clip(self._split(w), self.system.u_lb, self.system.u_ub)
         x = self.rollout(x0, u)
         return SolveResult(
-            x=x, u=u, rho=self.exact_robustness(x),
-            rho_smooth=float(self._smooth_value(w, x0)),
+            x=x, u=u, rho=self.exact_robustness(x), rho_smooth=self._nlp.smooth_value(w, x0),
             delta=self.delta, smooth_lo=self.smooth_lo, smooth_hi=self.smooth_hi,
             mode=self.mode, status=status, iterations=iterations,
             solve_s=solve_s, build_s=self.build_s, starts=1, w=w,

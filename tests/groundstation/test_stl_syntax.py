@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from groundstation.stl import (
-    Always, And, Box, Compare, Distance, Eventually, F, Forall, G, Implies, InSet, Not, Or,
+    And, Box, Compare, Distance, Eventually, F, Forall, G, Implies, InSet, Not, Or,
     STLSyntaxError, Spec, SpecError, Until, parse, to_text,
 )
 from tests.groundstation.stl_random import random_formula
