@@ -16,6 +16,7 @@ lifted into auxiliary variables (:meth:`SmoothValue.build`), so the Hessian stay
 IPOPT runs with exact first and second derivatives (CasADi SX graphs).
 
 Mode B passes ``stop_check(z, p) -> bool``: IPOPT stops at the first iterate it accepts.
+``on_iterate(iteration, z, s)`` (optional) sees every iterate, for progress displays.
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ IPOPT_DEFAULTS = {
     "ipopt.acceptable_tol": 1e-4,
     "ipopt.acceptable_iter": 5,
     "ipopt.mu_strategy": "monotone",
-    "ipopt.mu_init": 1e-2,
+    "ipopt.mu_init": 1e-2,  # planners with good initial guesses pass a smaller one
 }
 
 
@@ -128,6 +129,7 @@ class RobustnessNLP:
         max_iter: int = 300,
         tol: float = 1e-4,
         stop_check: Callable[[np.ndarray, np.ndarray], bool] | None = None,
+        on_iterate: Callable[[int, np.ndarray, float], None] | None = None,
         name: str = "robustness_nlp",
         ipopt_options: dict | None = None,
     ):
@@ -183,10 +185,17 @@ class RobustnessNLP:
         self._smooth = ca.Function("smooth", [w, p], [ca.mmin(rho_terms)])
 
         opts = {**IPOPT_DEFAULTS, "ipopt.max_iter": max_iter, "ipopt.tol": tol, **(ipopt_options or {})}
-        if mode == "B":
-            self._p_now = np.zeros(p.shape[0])
-            self._stop = _Stop(w.shape[0], self._lbg.size, p.shape[0],
-                               lambda wk: stop_check(wk[: self.n_z], self._p_now))
+        self._p_now = np.zeros(p.shape[0])
+        if mode == "B" or on_iterate is not None:
+            self._iteration = 0
+
+            def hook(wk: np.ndarray) -> bool:
+                self._iteration += 1
+                if on_iterate is not None:
+                    on_iterate(self._iteration, wk[: self.n_z], float(wk[self.n_z]))
+                return mode == "B" and stop_check(wk[: self.n_z], self._p_now)
+
+            self._stop = _Stop(w.shape[0], self._lbg.size, p.shape[0], hook)
             opts["iteration_callback"] = self._stop
             opts["iteration_callback_ignore_errors"] = False
         nlp = {"x": w, "p": p, "f": -s + problem.cost, "g": ca.vertcat(*g)}
@@ -201,14 +210,20 @@ class RobustnessNLP:
         return float(self._smooth(w, p))
 
     def solve(self, w0: np.ndarray, p: np.ndarray, *, lam_g0: np.ndarray | None = None,
-              lam_x0: np.ndarray | None = None) -> NLPSolution:
-        """Run IPOPT from w0 (see :meth:`start_point`) with parameters p."""
-        self._p_now = np.asarray(p, dtype=float)
+              lam_x0: np.ndarray | None = None, z_lb: np.ndarray | None = None,
+              z_ub: np.ndarray | None = None) -> NLPSolution:
+        """Run IPOPT from w0 (see :meth:`start_point`) with parameters p; ``z_lb``/``z_ub``
+        replace the problem's bounds on z for this run (to fix variables, say)."""
+        self._p_now, self._iteration = np.asarray(p, dtype=float), 0
         extra = {}
         if lam_g0 is not None and lam_x0 is not None:
             extra = {"lam_g0": lam_g0, "lam_x0": lam_x0}
-        sol = self._solver(x0=w0, p=p, lbx=self._lbw, ubx=self._ubw, lbg=self._lbg, ubg=self._ubg,
-                           **extra)
+        lbw, ubw = self._lbw.copy(), self._ubw.copy()
+        if z_lb is not None:
+            lbw[: self.n_z] = z_lb
+        if z_ub is not None:
+            ubw[: self.n_z] = z_ub
+        sol = self._solver(x0=w0, p=p, lbx=lbw, ubx=ubw, lbg=self._lbg, ubg=self._ubg, **extra)
         stats = self._solver.stats()
         w = np.asarray(sol["x"]).ravel()
         return NLPSolution(

@@ -1,0 +1,250 @@
+"""Mission files: YAML, validated into a typed :class:`Mission` with errors that name the
+file, the key path and what was expected.
+
+Example (all keys; ``origin``, ``separation``, ``sysid`` and per-drone ``limits`` optional)::
+
+    name: reach-avoid-4
+    frame: enu                      # metres, x east, y north, z up
+    origin: {lat: 47.397742, lon: 8.545594, alt: 488.0}
+    period: 1.0                     # waypoint period T, s
+    sample_rate: 20                 # Hz, samples per second for robustness and references
+    horizon: 6.0                    # s
+    workspace: {min: [-2, -2, 0], max: [2, 2, 2]}
+    limits: {v_max: 0.751, a_max: 1.0}   # per axis; a drone may override
+    separation: 0.2                 # m: forall d, e: G[0,horizon] dist(d, e) >= 0.2
+    trajectory: free-velocity       # or stop-and-go
+    sets:
+      unsafe: {box: {min: [-1, -1, 0], max: [1, 1, 1.5]}}
+      goal:   {box: {min: [1.5, 1.5, 0.5], max: [2, 2, 1]}}
+    drones:
+      - {id: d1, start: [-1.5, -1.5, 1.75]}            # sysid defaults to 1, 2, ...
+      - {id: d2, sysid: 7, start: [-1.8, 0.5, 1.75], limits: {v_max: 0.5}}
+    spec: |
+      forall d: G[0,6] !(d in unsafe) & F[0,6] (d in goal)
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+from groundstation.stl import STLSyntaxError, Spec, SpecError
+from groundstation.stl.sets import Box, Set, set_from_dict
+
+DRONE_ID = r"^[A-Za-z_][A-Za-z0-9_]*$"
+POSITION = ("x", "y", "z")
+
+
+class MissionError(ValueError):
+    """A mission that cannot be used; the message names the file, key path and problem."""
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class Origin(_Strict):
+    lat: float = Field(ge=-90, le=90, description="degrees")
+    lon: float = Field(ge=-180, le=180, description="degrees")
+    alt: float = Field(description="metres above mean sea level")
+
+
+class Limits(_Strict):
+    v_max: float = Field(gt=0, description="per-axis speed limit, m/s")
+    a_max: float = Field(gt=0, description="per-axis acceleration limit, m/s²")
+
+
+class LimitsOverride(_Strict):
+    v_max: float | None = Field(default=None, gt=0)
+    a_max: float | None = Field(default=None, gt=0)
+
+
+class Workspace(_Strict):
+    min: tuple[float, float, float]
+    max: tuple[float, float, float]
+
+
+class DroneConfig(_Strict):
+    id: str = Field(pattern=DRONE_ID, description="letters, digits and '_'")
+    start: tuple[float, float, float]
+    sysid: int | None = Field(default=None, ge=1, le=255, description="MAVLink system id")
+    limits: LimitsOverride | None = None
+
+
+class MissionFile(_Strict):
+    """The file as written (before cross-field checks)."""
+
+    name: str = "mission"
+    frame: Literal["enu"] = "enu"
+    origin: Origin | None = None
+    period: float = Field(gt=0, description="waypoint period T, s")
+    sample_rate: float = Field(default=20.0, gt=0, description="Hz")
+    horizon: float = Field(gt=0, description="s")
+    workspace: Workspace
+    limits: Limits
+    separation: float | None = Field(default=None, ge=0, description="m")
+    trajectory: Literal["free-velocity", "stop-and-go"] = "free-velocity"
+    sets: dict[str, dict] = Field(default_factory=dict)
+    drones: list[DroneConfig] = Field(min_length=1)
+    spec: str
+
+    @field_validator("sets")
+    @classmethod
+    def _set_names(cls, v: dict) -> dict:
+        for name in v:
+            if not re.match(DRONE_ID, str(name)):
+                raise ValueError(f"set name {name!r} must be letters, digits and '_'")
+        return v
+
+
+class Drone(BaseModel):
+    """One drone of a validated mission."""
+
+    model_config = ConfigDict(frozen=True, arbitrary_types_allowed=True)
+    id: str
+    sysid: int
+    start: np.ndarray
+    v_max: float
+    a_max: float
+
+
+class Mission(BaseModel):
+    """A validated mission: everything the planner needs, units in metres and seconds."""
+
+    model_config = ConfigDict(frozen=True, arbitrary_types_allowed=True)
+    name: str
+    source: str
+    origin: Origin | None
+    period: float
+    sample_period: float
+    horizon: float
+    workspace: Box
+    trajectory: str
+    sets: dict[str, Set]
+    drones: list[Drone]
+    separation: float | None
+    spec_text: str
+    spec: Spec
+
+    @property
+    def n_waypoints(self) -> int:
+        """Segments K = horizon / period (waypoints 0..K)."""
+        return round(self.horizon / self.period)
+
+    @property
+    def samples_per_segment(self) -> int:
+        return round(self.period / self.sample_period)
+
+    @property
+    def drone_ids(self) -> list[str]:
+        return [d.id for d in self.drones]
+
+
+def _multiple(a: float, b: float) -> bool:
+    n = round(a / b)
+    return n >= 1 and abs(n * b - a) <= 1e-9 * max(1.0, a)
+
+
+def _format_validation(source: str, err: ValidationError) -> str:
+    lines = []
+    for e in err.errors():
+        path = ".".join(str(p) for p in e["loc"]) or "(top level)"
+        got = e.get("input")
+        got_text = "" if e["type"] == "missing" else f" (got {got!r})"
+        lines.append(f"{source}: {path}: {e['msg']}{got_text}")
+    return "\n".join(lines)
+
+
+def mission_from_dict(doc: object, source: str = "<mission>") -> Mission:
+    """Validate a parsed mission document; raises MissionError listing every problem found."""
+    if not isinstance(doc, dict):
+        raise MissionError(f"{source}: expected a mapping of mission keys at the top level")
+    try:
+        raw = MissionFile.model_validate(doc)
+    except ValidationError as e:
+        raise MissionError(_format_validation(source, e)) from None
+    problems: list[str] = []
+
+    def problem(path: str, msg: str) -> None:
+        problems.append(f"{source}: {path}: {msg}")
+
+    sample_period = 1.0 / raw.sample_rate
+    if not _multiple(raw.period, sample_period):
+        problem("period", f"{raw.period:g} s must be a whole number of samples at {raw.sample_rate:g} Hz")
+    if not _multiple(raw.horizon, raw.period):
+        problem("horizon", f"{raw.horizon:g} s must be a whole number of periods of {raw.period:g} s")
+    try:
+        workspace = Box(raw.workspace.min, raw.workspace.max)
+    except ValueError as e:
+        problem("workspace", str(e))
+        workspace = None
+    sets: dict[str, Set] = {}
+    for name, body in raw.sets.items():
+        try:
+            sets[name] = set_from_dict(body)
+        except ValueError as e:
+            problem(f"sets.{name}", str(e))
+            continue
+        if sets[name].dim != 3:
+            problem(f"sets.{name}", f"sets are 3-D (x, y, z in metres), this one is {sets[name].dim}-D")
+    drones, seen_ids, seen_sysids = [], set(), set()
+    for i, d in enumerate(raw.drones):
+        if d.id in seen_ids:
+            problem(f"drones.{i}.id", f"duplicate drone id {d.id!r}")
+        if d.id in sets:
+            problem(f"drones.{i}.id", f"drone id {d.id!r} is also a set name")
+        seen_ids.add(d.id)
+        sysid = d.sysid if d.sysid is not None else i + 1
+        if sysid in seen_sysids:
+            problem(f"drones.{i}.sysid", f"MAVLink system id {sysid} is used twice")
+        seen_sysids.add(sysid)
+        start = np.array(d.start, dtype=float)
+        if workspace is not None and workspace.margin(start) < 0:
+            problem(f"drones.{i}.start", f"{list(d.start)} is outside the workspace")
+        over = d.limits or LimitsOverride()
+        drones.append(Drone(id=d.id, sysid=sysid, start=start,
+                            v_max=over.v_max or raw.limits.v_max, a_max=over.a_max or raw.limits.a_max))
+    spec_text = raw.spec.strip()
+    if raw.separation is not None and len(drones) > 1:
+        spec_text = f"({spec_text}) & (forall d, e: G[0,{raw.horizon:g}] dist(d, e) >= {raw.separation:g})"
+    spec = None
+    if not problems:
+        try:
+            spec = Spec.build(spec_text, signals={d.id: POSITION for d in drones}, sets=sets,
+                              period=sample_period)
+        except (STLSyntaxError, SpecError) as e:
+            problem("spec", str(e))
+        else:
+            if spec.horizon_steps * sample_period > raw.horizon + 1e-9:
+                problem("spec", f"the formula looks {spec.horizon_steps * sample_period:g} s ahead, "
+                                f"past the mission horizon of {raw.horizon:g} s")
+    if problems:
+        raise MissionError("\n".join(problems))
+    return Mission(
+        name=raw.name, source=source, origin=raw.origin, period=raw.period,
+        sample_period=sample_period, horizon=raw.horizon, workspace=workspace,
+        trajectory=raw.trajectory, sets=sets, drones=drones, separation=raw.separation,
+        spec_text=spec_text, spec=spec,
+    )
+
+
+def load_mission(path: str | Path) -> Mission:
+    """Read and validate a mission YAML file."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as e:
+        raise MissionError(f"{path}: cannot read ({e.strerror})") from None
+    try:
+        doc = yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""
+        raise MissionError(f"{path}: {where}not valid YAML ({getattr(e, 'problem', e)})") from None
+    return mission_from_dict(doc, str(path))
+

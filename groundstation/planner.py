@@ -1,0 +1,553 @@
+r"""Fly-by-Logic fleet planner: a mission's STL spec -> one trajectory per drone.
+
+Decision variables per drone: waypoints p_1..p_K every T seconds (p_0 is the start) and,
+for free-velocity trajectories, the waypoint velocities v_1..v_K. Between waypoints the
+jerk-minimising segments of :mod:`groundstation.trajectory` make every sample at the
+mission's sample rate a *linear* function of (p, v), so the STL signals are sparse linear
+maps of the decision variables; speed and acceleration limits are linear constraints; the
+workspace bounds the waypoints (and, for free velocity, every sample).
+
+The robustness NLP (:mod:`groundstation.robust_nlp`) maximises the smooth robustness with
+IPOPT, starting from a per-drone initial guess: each drone's own conjuncts (reach, avoid)
+scored with the exact robustness over a batch of steered candidate paths; the pairwise
+terms (separation) are left to IPOPT.
+
+After the solve the plan is verified in continuous time: the trajectories are sampled 10×
+denser and the exact robustness computed there; between dense samples a drone moves at
+most v_max·h/20 per axis, and every atom is L-Lipschitz in that displacement (L = 1 for
+boxes and components, √3 for balls and polytopes, 2√3 for distances between two drones),
+so ``rho = ρ_dense − L·v_max·h/20`` is a lower bound of the continuous-time robustness
+(the strictification of Fly-by-Logic §4). That ``rho`` is what counts.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import casadi as ca
+import numpy as np
+
+from groundstation.mission import POSITION, Mission
+from groundstation.robust_nlp import RobustnessNLP, RobustnessProblem
+from groundstation.stl import And, Compare, Distance, InSet, Spec
+from groundstation.stl.exact import explain, robustness_signal
+from groundstation.stl.sets import Ball, Box, Complement, Polytope
+from groundstation.stl.syntax import Formula
+from groundstation.trajectory import Trajectory, limit_constants, segment_basis
+
+DENSE_FACTOR = 10  # continuous-time verification samples this many times the sample rate
+CANDIDATES = 256  # steered candidate paths per drone for the initial guess
+
+
+# --- structure of the spec ---------------------------------------------------------------
+
+
+def signals_of(f: Formula) -> set[str]:
+    """Signal names that a formula mentions."""
+    out: set[str] = set()
+    for node in f.walk():
+        if isinstance(node, (InSet, Compare)):
+            out.add(node.signal)
+        elif isinstance(node, Distance):
+            out.update((node.a, node.b))
+    return out
+
+
+def top_conjuncts(f: Formula) -> list[Formula]:
+    """The formula as a flat list of top-level conjuncts."""
+    if isinstance(f, And):
+        return [c for a in f.args for c in top_conjuncts(a)]
+    return [f]
+
+
+def lipschitz(spec: Spec) -> float:
+    """Largest change of any atom's margin per metre of per-axis (∞-norm) displacement."""
+    L = 1.0
+    for node in spec.formula.walk():
+        if isinstance(node, Distance):
+            L = max(L, 2 * math.sqrt(3))
+        elif isinstance(node, InSet):
+            s = spec.sets[node.set_name]
+            inner = s.inner if isinstance(s, Complement) else s
+            if isinstance(inner, (Ball, Polytope)):
+                L = max(L, math.sqrt(inner.dim))
+    return L
+
+
+# --- the plan ----------------------------------------------------------------------------
+
+
+@dataclass
+class DronePlan:
+    """One drone's planned trajectory.
+
+    Attributes:
+        id, sysid: drone id and MAVLink system id.
+        trajectory: waypoints every T s and the segment variant (sample it at any time).
+        t: reference sample times (S,), s since the plan's t0, at the mission sample rate.
+        p, v, a: reference position/velocity/acceleration (S, 3), ENU metres, m/s, m/s².
+        tube: robustness tube half-width per sample (S,), metres, ∞-norm: staying within
+            it of p at every sample keeps the spec satisfied.
+        rho_own: exact (dense, strictified) robustness of this drone's own conjuncts.
+        v_used, a_used: max |v| and |a| per axis over the trajectory (3,), dense sampling.
+        min_separation: closest approach to any other drone (dense sampling), metres.
+    """
+
+    id: str
+    sysid: int
+    trajectory: Trajectory
+    t: np.ndarray
+    p: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+    tube: np.ndarray
+    rho_own: float
+    v_used: np.ndarray
+    a_used: np.ndarray
+    min_separation: float
+
+
+@dataclass
+class FleetPlan:
+    """A planned mission.
+
+    Attributes:
+        rho: continuous-time lower bound of the exact robustness (what counts).
+        rho_sampled: exact robustness at the mission's sample rate.
+        rho_dense: exact robustness at DENSE_FACTOR × the sample rate.
+        rho_smooth, delta: the smooth objective's value and its Theorem 3.1 bound.
+        decided_by: the chain (sub-formula, time s, robustness) that decides rho_dense.
+        mode, status, iterations, solve_s, build_s, starts: solver facts.
+    """
+
+    mission: Mission
+    drones: list[DronePlan]
+    rho: float
+    rho_sampled: float
+    rho_dense: float
+    rho_smooth: float
+    delta: float
+    decided_by: list[tuple[str, float, float]]
+    mode: str
+    status: str
+    iterations: int
+    solve_s: float
+    build_s: float
+    starts: int
+    z: np.ndarray = field(repr=False, default=None)
+    w: np.ndarray = field(repr=False, default=None)
+
+    @property
+    def satisfied(self) -> bool:
+        return bool(self.rho > 0)
+
+
+# --- the planner -------------------------------------------------------------------------
+
+
+class FleetPlanner:
+    """Build once per mission; :meth:`plan` solves, :meth:`replan` re-solves the rest.
+
+    Args:
+        mission: a validated mission.
+        mode: "R" (maximise robustness) or "B" (stop at the first plan whose exact sampled
+            robustness exceeds the strictification margin, so it satisfies in continuous time).
+        k: log-sum-exp constant.
+        max_iter, tol: IPOPT limits.
+        max_starts: initial guesses to try (the next per-drone candidates) while ρ <= 0.
+        progress: optional ``progress(iteration, smooth_value)`` called every IPOPT iteration.
+    """
+
+    def __init__(self, mission: Mission, *, mode: str = "R", k: float = 50.0, max_iter: int = 400,
+                 tol: float = 1e-4, max_starts: int = 2,
+                 progress: Callable[[int, float], None] | None = None):
+        self.mission, self.mode, self.k, self.max_starts = mission, mode, k, max_starts
+        m = mission
+        self.K, self.n = m.n_waypoints, m.samples_per_segment
+        self.S = self.K * self.n + 1
+        self.free = m.trajectory == "free-velocity"
+        self.h, self.T = m.sample_period, m.period
+        self.v_max = np.array([d.v_max for d in m.drones])
+        self.a_max = np.array([d.a_max for d in m.drones])
+        self.L = lipschitz(m.spec)
+        self.margin_sampled = self.L * float(self.v_max.max()) * self.h / 2
+        self.dense_spec = Spec.build(m.spec_text, signals={d.id: POSITION for d in m.drones},
+                                     sets=m.sets, period=self.h / DENSE_FACTOR)
+        self.own_specs = self._own_specs()
+        self._pair_specs: dict[tuple[str, str], Spec | None] = {}
+        self.own_dense_specs = {
+            name: (Spec.build(sp.formula, signals={name: POSITION}, sets=m.sets,
+                              period=self.h / DENSE_FACTOR) if sp is not None else None)
+            for name, sp in self.own_specs.items()
+        }
+        self._A_p, self._A_v = self._sample_maps()
+        self._D_p, self._D_v = self._sample_maps(self.n * DENSE_FACTOR)
+        t_build = time.perf_counter()
+        self._build(max_iter, tol, progress)
+        self.build_s = time.perf_counter() - t_build
+
+    # --- structure ----------------------------------------------------------------------
+    def _own_specs(self) -> dict[str, Spec | None]:
+        """Per drone: the spec of the top-level conjuncts that mention only that drone."""
+        parts = top_conjuncts(self.mission.spec.formula)
+        out = {}
+        for d in self.mission.drones:
+            mine = [c for c in parts if signals_of(c) == {d.id}]
+            out[d.id] = (Spec.build(And(tuple(mine)) if len(mine) > 1 else mine[0],
+                                    signals={d.id: POSITION}, sets=self.mission.sets,
+                                    period=self.h) if mine else None)
+        return out
+
+    def _sample_maps(self, per_segment: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(A_p, A_v), each (S, K+1): samples = A_p @ waypoints + A_v @ waypoint velocities,
+        at ``per_segment`` samples per segment (default: the mission's sample rate)."""
+        n = per_segment or self.n
+        S = self.K * n + 1
+        i = np.arange(S)
+        k = np.minimum(i // n, self.K - 1)
+        s = (i - k * n) / n
+        b = segment_basis(self.mission.trajectory, s, self.T)
+        A_p, A_v = np.zeros((S, self.K + 1)), np.zeros((S, self.K + 1))
+        A_p[i, k] += b["p_p0"]
+        A_p[i, k + 1] += b["p_p1"]
+        A_v[i, k] += b["p_v0"]
+        return A_p, A_v
+
+    # --- model --------------------------------------------------------------------------
+    def _build(self, max_iter: int, tol: float, progress) -> None:
+        m, K, T = self.mission, self.K, self.T
+        K_v, K_a = limit_constants(m.trajectory)
+        ws_lo = m.workspace.lo + self.margin_sampled
+        ws_hi = m.workspace.hi - self.margin_sampled
+        A_p, A_v = ca.DM(self._A_p), ca.DM(self._A_v)
+        zs, z_lb, z_ub, ps, gs, g_lb, g_ub, signals = [], [], [], [], [], [], [], {}
+        self._layout = []
+        offset = 0
+        for d in m.drones:
+            P = ca.SX.sym(f"P_{d.id}", K, 3)
+            p0, v0 = ca.SX.sym(f"p0_{d.id}", 1, 3), ca.SX.sym(f"v0_{d.id}", 1, 3)
+            P_full = ca.vertcat(p0, P)
+            # The sampled positions are variables too, tied to the waypoints by linear
+            # equalities: every STL atom then touches 3 (or 6) variables, not 9 (or 18),
+            # which keeps the Hessian and the KKT system small for large fleets.
+            Q = ca.SX.sym(f"Q_{d.id}", self.S, 3)
+            zs.append(ca.vec(P))
+            z_lb.append(np.repeat(ws_lo, K))
+            z_ub.append(np.repeat(ws_hi, K))
+            ps += [p0.T, v0.T]
+            if self.free:
+                V = ca.SX.sym(f"V_{d.id}", K, 3)
+                V_full = ca.vertcat(v0, V)
+                zs.append(ca.vec(V))
+                z_lb.append(np.full(3 * K, -d.v_max))
+                z_ub.append(np.full(3 * K, d.v_max))
+                delta = P_full[1:, :] - P_full[:-1, :] - V_full[:-1, :] * T
+                gs.append(ca.vec(V_full[1:, :] - V_full[:-1, :] - K_v * delta / T))
+                g_lb.append(np.zeros(3 * K))
+                g_ub.append(np.zeros(3 * K))
+                bound = d.a_max * T**2 / K_a
+                samples = ca.mtimes(A_p, P_full) + ca.mtimes(A_v, V_full)
+            else:
+                delta = P_full[1:, :] - P_full[:-1, :]
+                bound = min(d.v_max * T / K_v, d.a_max * T**2 / K_a)
+                samples = ca.mtimes(A_p, P_full)
+            gs.append(ca.vec(delta))
+            g_lb.append(np.full(3 * K, -bound))
+            g_ub.append(np.full(3 * K, bound))
+            zs.append(ca.vec(Q))
+            z_lb.append(np.repeat(ws_lo, self.S))
+            z_ub.append(np.repeat(ws_hi, self.S))
+            gs.append(ca.vec(Q - samples))
+            g_lb.append(np.zeros(3 * self.S))
+            g_ub.append(np.zeros(3 * self.S))
+            signals[d.id] = Q
+            n_pv = 3 * K * (2 if self.free else 1)
+            self._layout.append((d.id, offset, n_pv, 3 * self.S))
+            offset += n_pv + 3 * self.S
+        problem = RobustnessProblem(
+            spec=m.spec, z=ca.vertcat(*zs), z_lb=np.concatenate(z_lb), z_ub=np.concatenate(z_ub),
+            p=ca.vertcat(*ps), signals=signals, g=ca.vertcat(*gs),
+            g_lb=np.concatenate(g_lb), g_ub=np.concatenate(g_ub),
+        )
+        on_iterate = None
+        if progress is not None:
+            on_iterate = lambda it, z, s: progress(it, s)  # noqa: E731
+        # The initial guess is already good: a small barrier parameter keeps IPOPT from
+        # first pushing s far down towards the analytic centre of the many epigraph rows.
+        # METIS ordering halves MUMPS's time on these KKT systems (one row per atom).
+        self._nlp = RobustnessNLP(problem, k=self.k, mode=self.mode, max_iter=max_iter, tol=tol,
+                                  stop_check=self._stop_check, on_iterate=on_iterate,
+                                  name="fly_by_logic",
+                                  ipopt_options={"ipopt.mu_init": 1e-4, "ipopt.mumps_pivot_order": 5})
+        self._z_lb, self._z_ub = problem.z_lb.copy(), problem.z_ub.copy()
+
+    # --- decision vector <-> trajectories ------------------------------------------------
+    def unpack(self, z: np.ndarray, params: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Per drone (waypoints (K+1, 3), waypoint velocities (K+1, 3)) from z and params."""
+        out, K = [], self.K
+        for j, (_, offset, _, _) in enumerate(self._layout):
+            p0, v0 = params[6 * j : 6 * j + 3], params[6 * j + 3 : 6 * j + 6]
+            P = z[offset : offset + 3 * K].reshape(3, K).T
+            V = z[offset + 3 * K : offset + 6 * K].reshape(3, K).T if self.free else np.zeros((K, 3))
+            out.append((np.vstack([p0, P]), np.vstack([v0 if self.free else np.zeros(3), V])))
+        return out
+
+    def pack(self, paths: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
+        """Inverse of :meth:`unpack` (without the fixed first waypoint), samples included."""
+        parts = []
+        for P, V in paths:
+            parts.append(P[1:].T.ravel())
+            if self.free:
+                parts.append(V[1:].T.ravel())
+            parts.append((self._A_p @ P + self._A_v @ V).T.ravel())
+        return np.concatenate(parts)
+
+    def sampled_signals(self, paths) -> dict[str, np.ndarray]:
+        """STL signals at the sample rate: drone id -> (S, 3)."""
+        return {d.id: self._A_p @ P + self._A_v @ V for d, (P, V) in zip(self.mission.drones, paths)}
+
+    def _stop_check(self, z: np.ndarray, params: np.ndarray) -> bool:
+        """Mode B: stop once the iterate is feasible and verified in continuous time."""
+        paths = self.unpack(z, params)
+        if not self._feasible(paths):
+            return False
+        if robustness_signal(self.mission.spec, self.sampled_signals(paths))[0] <= 0:
+            return False  # cheap filter before the dense check
+        rho_dense = float(robustness_signal(self.dense_spec, self._dense_signals(paths))[0])
+        return rho_dense - self.L * self._v_step_dense > 0
+
+    @property
+    def _v_step_dense(self) -> float:
+        """Largest per-axis move between dense samples, metres."""
+        return float(self.v_max.max()) * self.h / DENSE_FACTOR / 2
+
+    def _dense_signals(self, paths) -> dict[str, np.ndarray]:
+        """Positions at DENSE_FACTOR × the sample rate: drone id -> (K n DENSE_FACTOR + 1, 3)."""
+        return {d.id: self._D_p @ P + self._D_v @ V for d, (P, V) in zip(self.mission.drones, paths)}
+
+    def _feasible(self, paths, tol: float = 1e-7) -> bool:
+        """Do waypoints/velocities satisfy the limits and workspace (the IPOPT iterate may not)?"""
+        K_v, K_a = limit_constants(self.mission.trajectory)
+        for d, (P, V) in zip(self.mission.drones, paths):
+            if self.free:
+                delta = P[1:] - P[:-1] - V[:-1] * self.T
+                if np.abs(V[1:] - V[:-1] - K_v * delta / self.T).max() > tol:
+                    return False
+                if np.abs(delta).max() > d.a_max * self.T**2 / K_a + tol or np.abs(V).max() > d.v_max + tol:
+                    return False
+            elif np.abs(np.diff(P, axis=0)).max() > min(d.v_max * self.T / K_v,
+                                                        d.a_max * self.T**2 / K_a) + tol:
+                return False
+        return True
+
+    # --- initial guess -------------------------------------------------------------------
+    def candidates(self, drone_index: int, p0: np.ndarray, v0: np.ndarray,
+                   rng: np.random.Generator, count: int = CANDIDATES) -> tuple[np.ndarray, np.ndarray]:
+        """Steered candidate paths for one drone: waypoints and velocities (count, K+1, 3).
+
+        Each heads for a via point (a set's centre or a random workspace point) and, from a
+        random waypoint on, for a set's centre, taking the largest step towards it that the
+        speed and acceleration limits allow. Candidate 0 stays at p0.
+        """
+        m, K, T = self.mission, self.K, self.T
+        d = m.drones[drone_index]
+        K_v, K_a = limit_constants(m.trajectory)
+        lo, hi = m.workspace.lo + self.margin_sampled, m.workspace.hi - self.margin_sampled
+        centres = [np.clip(_centre(s), lo, hi) for s in m.sets.values() if _centre(s) is not None]
+        centres = np.array(centres) if centres else rng.uniform(lo, hi, size=(1, 3))
+        first = np.where(rng.random((count, 1)) < 0.5, centres[rng.integers(0, len(centres), count)],
+                         rng.uniform(lo, hi, size=(count, 3)))
+        second = centres[rng.integers(0, len(centres), count)]
+        switch = rng.integers(0, K + 1, size=count)
+        speed = rng.uniform(0.4, 1.0, size=(count, 1))  # slower candidates arrive later
+        P = np.empty((count, K + 1, 3))
+        V = np.zeros((count, K + 1, 3))
+        P[:, 0], V[:, 0] = p0, (v0 if self.free else 0.0)
+        a_step = d.a_max * T**2 / K_a
+        for k in range(1, K + 1):
+            target = np.where((k <= switch)[:, None], first, second)
+            if self.free:
+                drift = P[:, k - 1] + V[:, k - 1] * T
+                v_lim = speed * d.v_max
+                lo_d = np.maximum(-a_step, (-v_lim - V[:, k - 1]) * T / K_v)
+                hi_d = np.minimum(a_step, (v_lim - V[:, k - 1]) * T / K_v)
+                delta = np.clip(target - drift, lo_d, hi_d)
+                P[:, k] = drift + delta
+                V[:, k] = V[:, k - 1] + K_v * delta / T
+            else:
+                step = speed * min(d.v_max * T / K_v, a_step)
+                P[:, k] = P[:, k - 1] + np.clip(target - P[:, k - 1], -step, step)
+        P[0], V[0] = p0, 0.0
+        return P, V
+
+    def _score(self, drone_index: int, P: np.ndarray, V: np.ndarray) -> np.ndarray:
+        """Exact robustness of each candidate on the drone's own conjuncts, minus bound violation."""
+        d = self.mission.drones[drone_index]
+        X = np.einsum("sk,ckj->csj", self._A_p, P) + np.einsum("sk,ckj->csj", self._A_v, V)
+        ws = self.mission.workspace
+        violation = np.maximum(X - (ws.hi - self.margin_sampled), (ws.lo + self.margin_sampled) - X)
+        violation = violation.max(axis=(1, 2))
+        spec = self.own_specs[d.id]
+        rho = (robustness_signal(spec, {d.id: X})[..., 0] if spec is not None
+               else np.zeros(P.shape[0]))
+        return np.where(violation > 0, np.minimum(rho, -violation), rho)
+
+    def initial_paths(self, params: np.ndarray, rng: np.random.Generator,
+                      rank: int = 0) -> list[tuple[np.ndarray, np.ndarray]]:
+        """A path per drone, chosen drone by drone (prioritised planning).
+
+        Each drone's candidates are scored by the exact robustness of its own conjuncts and
+        of the conjuncts it shares with the drones chosen before it (separation, say), with
+        their chosen paths fixed; ``rank`` picks the rank-th best (0 = best) for restarts.
+        """
+        m = self.mission
+        chosen: dict[str, np.ndarray] = {}  # drone id -> sampled positions (S, 3)
+        paths = []
+        for j, d in enumerate(m.drones):
+            p0, v0 = params[6 * j : 6 * j + 3], params[6 * j + 3 : 6 * j + 6]
+            P, V = self.candidates(j, p0, v0, rng)
+            X = np.einsum("sk,ckj->csj", self._A_p, P) + np.einsum("sk,ckj->csj", self._A_v, V)
+            score = self._score(j, P, V)
+            for other, Xo in chosen.items():
+                spec = self._pair_spec(d.id, other)
+                if spec is not None:
+                    shared = robustness_signal(spec, {d.id: X, other: np.broadcast_to(Xo, X.shape)})
+                    score = np.minimum(score, shared[..., 0])
+            best = np.argsort(-score, kind="stable")[min(rank, len(score) - 1)]
+            chosen[d.id] = X[best]
+            paths.append((P[best], V[best]))
+        return paths
+
+    def _pair_spec(self, a: str, b: str) -> Spec | None:
+        """The spec of the top-level conjuncts that mention exactly drones a and b."""
+        key = tuple(sorted((a, b)))
+        if key not in self._pair_specs:
+            mine = [c for c in top_conjuncts(self.mission.spec.formula) if signals_of(c) == set(key)]
+            self._pair_specs[key] = (
+                Spec.build(And(tuple(mine)) if len(mine) > 1 else mine[0],
+                           signals={a: POSITION, b: POSITION}, sets=self.mission.sets, period=self.h)
+                if mine else None)
+        return self._pair_specs[key]
+
+    # --- solving ------------------------------------------------------------------------
+    def params(self, starts: np.ndarray | None = None, velocities: np.ndarray | None = None) -> np.ndarray:
+        """Parameter vector: per drone start position and start velocity."""
+        starts = np.array([d.start for d in self.mission.drones]) if starts is None else starts
+        velocities = np.zeros_like(starts) if velocities is None else velocities
+        return np.concatenate([np.concatenate([p, v]) for p, v in zip(starts, velocities)])
+
+    def plan(self, *, seed: int = 0, initial: list[tuple[np.ndarray, np.ndarray]] | None = None,
+             warm: FleetPlan | None = None) -> FleetPlan:
+        """Plan the mission from the drones' start positions (at rest)."""
+        return self._solve(self.params(), seed=seed, initial=initial, warm=warm,
+                           z_lb=self._z_lb, z_ub=self._z_ub)
+
+    def replan(self, previous: FleetPlan, t_now: float, positions: np.ndarray,
+               velocities: np.ndarray | None = None, *, seed: int = 0) -> FleetPlan:
+        """Shrinking horizon: keep the elapsed waypoints, put the current waypoint at the
+        measured state (positions/velocities (M, 3) at t_now, a waypoint time), re-solve the
+        rest warm-started from ``previous``. Elapsed samples are taken from ``previous``."""
+        j = round(t_now / self.T)
+        if abs(j * self.T - t_now) > 1e-9 or not 0 < j < self.K:
+            raise ValueError(f"t_now = {t_now:g} s must be a waypoint time strictly inside the horizon")
+        positions = np.asarray(positions, dtype=float)
+        if positions.shape != (len(self.mission.drones), 3) or not np.all(np.isfinite(positions)):
+            raise ValueError(f"positions must be finite, shape ({len(self.mission.drones)}, 3)")
+        velocities = np.zeros_like(positions) if velocities is None else np.asarray(velocities, float)
+        paths = [(dp.trajectory.waypoints.copy(), dp.trajectory.velocities.copy()) for dp in previous.drones]
+        for i, (P, V) in enumerate(paths):
+            P[j], V[j] = positions[i], (velocities[i] if self.free else 0.0)
+        fixed = self.pack(paths)
+        lb, ub = self._z_lb.copy(), self._z_ub.copy()
+        K, n_fixed = self.K, j * self.n + 1  # samples up to and including waypoint j
+        for _, offset, n_pv, _ in self._layout:
+            for block in range(n_pv // K):  # each block is one axis of P or V, K entries
+                idx = offset + block * K + np.arange(j)  # waypoints 1..j are fixed
+                lb[idx] = ub[idx] = fixed[idx]
+            for axis in range(3):  # and so are the samples before them
+                idx = offset + n_pv + axis * self.S + np.arange(n_fixed)
+                lb[idx] = ub[idx] = fixed[idx]
+        if np.any(lb > ub + 1e-12):
+            raise ValueError("the measured state violates the mission's workspace or speed limits")
+        return self._solve(self.params(), seed=seed, initial=paths, warm=None, z_lb=lb, z_ub=ub)
+
+    def _solve(self, params, *, seed, initial, warm, z_lb, z_ub) -> FleetPlan:
+        t0 = time.perf_counter()
+        rng = np.random.default_rng(seed)
+        best, iterations, n = None, 0, 0
+        for n in range(1, self.max_starts + 1):
+            if warm is not None and n == 1:
+                w0, extra = warm.w, {}  # primal warm start
+            else:
+                paths = initial if (initial is not None and n == 1) else self.initial_paths(params, rng, rank=n - 1)
+                z0 = np.clip(self.pack(paths), z_lb, z_ub)
+                w0, extra = self._nlp.start_point(z0, params), {}
+            sol = self._nlp.solve(w0, params, z_lb=z_lb, z_ub=z_ub, **extra)
+            iterations += sol.iterations
+            plan = self._make_plan(sol.z, sol.w, params, sol.smooth, sol.status)
+            if best is None or plan.rho > best.rho:
+                best = plan
+            if best.rho > 0:
+                break
+        best.iterations, best.starts = iterations, n
+        best.solve_s = time.perf_counter() - t0
+        return best
+
+    # --- verification -------------------------------------------------------------------
+    def _make_plan(self, z, w, params, smooth, status) -> FleetPlan:
+        m = self.mission
+        paths = self.unpack(z, params)
+        rho_sampled = float(robustness_signal(m.spec, self.sampled_signals(paths))[0])
+        trajectories = [Trajectory(P, self.T, m.trajectory, V[0] if self.free else None)
+                        for P, V in paths]
+        t_ref = np.arange(self.S) * self.h
+        dense = self._dense_signals(paths)
+        rho_dense = float(robustness_signal(self.dense_spec, dense)[0])
+        v_step = self._v_step_dense
+        limits_ok = True
+        rho = rho_dense - self.L * v_step
+        decided = [(str(s.formula), s.time_s, s.value) for s in explain(self.dense_spec, dense)]
+        drones = []
+        for j, (d, tr) in enumerate(zip(m.drones, trajectories)):
+            p, v, a = tr.sample(t_ref)
+            v_used, a_used = tr.limits_used()
+            limits_ok &= bool(np.all(v_used <= d.v_max + 1e-6) and np.all(a_used <= d.a_max + 1e-6))
+            others = [dense[e.id] for e in m.drones if e.id != d.id]
+            min_sep = (float(min(np.linalg.norm(dense[d.id] - o, axis=1).min() for o in others))
+                       if others else math.inf)
+            own = self.own_dense_specs[d.id]
+            own_rho = (float(robustness_signal(own, {d.id: dense[d.id]})[0]) - self.L * v_step
+                       if own is not None else math.inf)
+            drones.append(DronePlan(
+                id=d.id, sysid=d.sysid, trajectory=tr, t=t_ref, p=p, v=v, a=a,
+                tube=np.full(self.S, max(rho, 0.0) / self.L), rho_own=own_rho,
+                v_used=v_used, a_used=a_used, min_separation=min_sep,
+            ))
+        inside = all(m.workspace.margin(dense[d.id]).min() >= -1e-9 for d in m.drones)
+        if not (limits_ok and inside):  # never report a plan that breaks limits as satisfying
+            rho = min(rho, -1e-9)
+            status = f"{status} (limits or workspace violated)"
+        return FleetPlan(
+            mission=m, drones=drones, rho=rho, rho_sampled=rho_sampled, rho_dense=rho_dense,
+            rho_smooth=smooth, delta=self._nlp.delta, decided_by=decided, mode=self.mode,
+            status=status, iterations=0, solve_s=0.0, build_s=self.build_s, starts=1, z=z, w=w,
+        )
+
+
+def _centre(s) -> np.ndarray | None:
+    """A representative interior point of a set (None for complements): a box's or ball's
+    centre, a polytope's Chebyshev centre (the centre of its largest inscribed ball)."""
+    if isinstance(s, (Box, Ball)):
+        return s.center
+    if isinstance(s, Polytope):
+        from scipy.optimize import linprog
+
+        # max r  s.t.  a_i·x + r <= b_i  (rows of A have unit norm)
+        n = s.dim
+        res = linprog(c=np.r_[np.zeros(n), -1.0], A_ub=np.c_[s.A, np.ones(len(s.b))], b_ub=s.b,
+                      bounds=[(None, None)] * n + [(0, None)], method="highs")
+        return res.x[:n] if res.status == 0 else None
+    return None
