@@ -9,6 +9,8 @@ Example 5: the same spec, unicycle dynamics at 10 Hz, 20 steps, from (-2, -2, 0)
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from groundstation.stl import Box, Spec
@@ -128,3 +130,17 @@ def multi_mission(M: int, *, trajectory: str = "free-velocity") -> dict:
         "spec": " & ".join(["forall d: G[0,20] !(d in nofly_1) & G[0,20] !(d in nofly_2)"]
                            + delivery + patrol),
     }
+
+
+MISSIONS_DIR = Path(__file__).parent / "missions"
+
+
+def builtin_mission(name: str):
+    """A mission shipped with the package (``groundstation/missions/<name>.yaml``)."""
+    from groundstation.mission import load_mission
+
+    path = MISSIONS_DIR / f"{name}.yaml"
+    if not path.is_file():
+        known = ", ".join(sorted(p.stem for p in MISSIONS_DIR.glob("*.yaml")))
+        raise ValueError(f"no built-in mission {name!r} (built-in: {known})")
+    return load_mission(path)

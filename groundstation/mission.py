@@ -33,7 +33,9 @@ import numpy as np
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
-from groundstation.stl import STLSyntaxError, Spec, SpecError
+from groundstation.stl import (
+    Always, And, Distance, Forall, Formula, STLSyntaxError, Spec, SpecError, parse,
+)
 from groundstation.stl.sets import Box, Set, set_from_dict
 
 DRONE_ID = r"^[A-Za-z_][A-Za-z0-9_]*$"
@@ -128,7 +130,8 @@ class Mission(BaseModel):
     sets: dict[str, Set]
     drones: list[Drone]
     separation: float | None
-    spec_text: str
+    spec_text: str  # the spec as written
+    formula: Formula  # with the separation shorthand added, before grounding
     spec: Spec
 
     @property
@@ -205,17 +208,20 @@ def mission_from_dict(doc: object, source: str = "<mission>") -> Mission:
         seen_sysids.add(sysid)
         start = np.array(d.start, dtype=float)
         if workspace is not None and workspace.margin(start) < 0:
-            problem(f"drones.{i}.start", f"{list(d.start)} is outside the workspace")
+            problem(f"drones.{i}.start", f"{start.tolist()} is outside the workspace")
         over = d.limits or LimitsOverride()
         drones.append(Drone(id=d.id, sysid=sysid, start=start,
                             v_max=over.v_max or raw.limits.v_max, a_max=over.a_max or raw.limits.a_max))
     spec_text = raw.spec.strip()
-    if raw.separation is not None and len(drones) > 1:
-        spec_text = f"({spec_text}) & (forall d, e: G[0,{raw.horizon:g}] dist(d, e) >= {raw.separation:g})"
-    spec = None
+    spec = formula = None
     if not problems:
         try:
-            spec = Spec.build(spec_text, signals={d.id: POSITION for d in drones}, sets=sets,
+            formula = parse(spec_text)
+            if raw.separation is not None and len(drones) > 1:
+                separation = Forall(("d", "e"), Always(0.0, raw.horizon,
+                                                       Distance("d", "e", ">=", raw.separation)))
+                formula = And((formula, separation))
+            spec = Spec.build(formula, signals={d.id: POSITION for d in drones}, sets=sets,
                               period=sample_period)
         except (STLSyntaxError, SpecError) as e:
             problem("spec", str(e))
@@ -229,7 +235,7 @@ def mission_from_dict(doc: object, source: str = "<mission>") -> Mission:
         name=raw.name, source=source, origin=raw.origin, period=raw.period,
         sample_period=sample_period, horizon=raw.horizon, workspace=workspace,
         trajectory=raw.trajectory, sets=sets, drones=drones, separation=raw.separation,
-        spec_text=spec_text, spec=spec,
+        spec_text=spec_text, formula=formula, spec=spec,
     )
 
 

@@ -158,12 +158,13 @@ class FleetPlanner:
         k: log-sum-exp constant.
         max_iter, tol: IPOPT limits.
         max_starts: initial guesses to try (the next per-drone candidates) while ρ <= 0.
-        progress: optional ``progress(iteration, smooth_value)`` called every IPOPT iteration.
+        progress: optional ``progress(iteration, smooth value, best exact sampled ρ so far)``
+            called every IPOPT iteration (for live displays; it costs an exact evaluation).
     """
 
     def __init__(self, mission: Mission, *, mode: str = "R", k: float = 50.0, max_iter: int = 400,
                  tol: float = 1e-4, max_starts: int = 2,
-                 progress: Callable[[int, float], None] | None = None):
+                 progress: Callable[[int, float, float], None] | None = None):
         self.mission, self.mode, self.k, self.max_starts = mission, mode, k, max_starts
         m = mission
         self.K, self.n = m.n_waypoints, m.samples_per_segment
@@ -174,7 +175,7 @@ class FleetPlanner:
         self.a_max = np.array([d.a_max for d in m.drones])
         self.L = lipschitz(m.spec)
         self.margin_sampled = self.L * float(self.v_max.max()) * self.h / 2
-        self.dense_spec = Spec.build(m.spec_text, signals={d.id: POSITION for d in m.drones},
+        self.dense_spec = Spec.build(m.formula, signals={d.id: POSITION for d in m.drones},
                                      sets=m.sets, period=self.h / DENSE_FACTOR)
         self.own_specs = self._own_specs()
         self._pair_specs: dict[tuple[str, str], Spec | None] = {}
@@ -224,7 +225,7 @@ class FleetPlanner:
         ws_hi = m.workspace.hi - self.margin_sampled
         A_p, A_v = ca.DM(self._A_p), ca.DM(self._A_v)
         zs, z_lb, z_ub, ps, gs, g_lb, g_ub, signals = [], [], [], [], [], [], [], {}
-        self._layout = []
+        self._layout, self._g_rows = [], []
         offset = 0
         for d in m.drones:
             P = ca.SX.sym(f"P_{d.id}", K, 3)
@@ -267,22 +268,34 @@ class FleetPlanner:
             n_pv = 3 * K * (2 if self.free else 1)
             self._layout.append((d.id, offset, n_pv, 3 * self.S))
             offset += n_pv + 3 * self.S
+            # rows of g per drone: [recursion (free only), limits] × (3 axes × K segments), samples
+            own_entries = 3 if self.free else 2
+            self._g_rows.append((sum(x.shape[0] for x in gs[:-own_entries]), n_pv))
         problem = RobustnessProblem(
             spec=m.spec, z=ca.vertcat(*zs), z_lb=np.concatenate(z_lb), z_ub=np.concatenate(z_ub),
             p=ca.vertcat(*ps), signals=signals, g=ca.vertcat(*gs),
             g_lb=np.concatenate(g_lb), g_ub=np.concatenate(g_ub),
         )
-        on_iterate = None
-        if progress is not None:
-            on_iterate = lambda it, z, s: progress(it, s)  # noqa: E731
+        self._best_seen = -math.inf
+
+        def on_iterate(it: int, z: np.ndarray, smooth: float) -> None:
+            paths = self.unpack(z, self._nlp.current_parameters)
+            if self._feasible(paths):
+                rho = float(robustness_signal(m.spec, self.sampled_signals(paths))[0])
+                self._best_seen = max(self._best_seen, rho)
+            progress(it, smooth, self._best_seen)
+
         # The initial guess is already good: a small barrier parameter keeps IPOPT from
         # first pushing s far down towards the analytic centre of the many epigraph rows.
         # METIS ordering halves MUMPS's time on these KKT systems (one row per atom).
         self._nlp = RobustnessNLP(problem, k=self.k, mode=self.mode, max_iter=max_iter, tol=tol,
-                                  stop_check=self._stop_check, on_iterate=on_iterate,
+                                  stop_check=self._stop_check,
+                                  on_iterate=on_iterate if progress is not None else None,
                                   name="fly_by_logic",
                                   ipopt_options={"ipopt.mu_init": 1e-4, "ipopt.mumps_pivot_order": 5})
         self._z_lb, self._z_ub = problem.z_lb.copy(), problem.z_ub.copy()
+        self._g_lb, self._g_ub = problem.g_lb.copy(), problem.g_ub.copy()
+        self._fixed_segments = 0  # replanning: segments before this one are history
 
     # --- decision vector <-> trajectories ------------------------------------------------
     def unpack(self, z: np.ndarray, params: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -331,7 +344,9 @@ class FleetPlanner:
     def _feasible(self, paths, tol: float = 1e-7) -> bool:
         """Do waypoints/velocities satisfy the limits and workspace (the IPOPT iterate may not)?"""
         K_v, K_a = limit_constants(self.mission.trajectory)
+        past = self._fixed_segments
         for d, (P, V) in zip(self.mission.drones, paths):
+            P, V = P[past:], V[past:]  # replanning: the elapsed segments are history
             if self.free:
                 delta = P[1:] - P[:-1] - V[:-1] * self.T
                 if np.abs(V[1:] - V[:-1] - K_v * delta / self.T).max() > tol:
@@ -443,7 +458,7 @@ class FleetPlanner:
              warm: FleetPlan | None = None) -> FleetPlan:
         """Plan the mission from the drones' start positions (at rest)."""
         return self._solve(self.params(), seed=seed, initial=initial, warm=warm,
-                           z_lb=self._z_lb, z_ub=self._z_ub)
+                           z_lb=self._z_lb, z_ub=self._z_ub, g_lb=self._g_lb, g_ub=self._g_ub)
 
     def replan(self, previous: FleetPlan, t_now: float, positions: np.ndarray,
                velocities: np.ndarray | None = None, *, seed: int = 0) -> FleetPlan:
@@ -472,10 +487,24 @@ class FleetPlanner:
                 lb[idx] = ub[idx] = fixed[idx]
         if np.any(lb > ub + 1e-12):
             raise ValueError("the measured state violates the mission's workspace or speed limits")
-        return self._solve(self.params(), seed=seed, initial=paths, warm=None, z_lb=lb, z_ub=ub)
+        g_lb, g_ub = self._g_lb.copy(), self._g_ub.copy()
+        for start, n_rows in self._g_rows:  # the elapsed segments are history: no limits
+            for block in range(n_rows // K):
+                idx = start + block * K + np.arange(j)
+                g_lb[idx], g_ub[idx] = -np.inf, np.inf
+            for axis in range(3):  # nor ties of the fixed samples to the fixed waypoints
+                idx = start + n_rows + axis * self.S + np.arange(n_fixed)
+                g_lb[idx], g_ub[idx] = -np.inf, np.inf
+        self._fixed_segments = j
+        try:
+            return self._solve(self.params(), seed=seed, initial=paths, warm=None, z_lb=lb, z_ub=ub,
+                               g_lb=g_lb, g_ub=g_ub)
+        finally:
+            self._fixed_segments = 0
 
-    def _solve(self, params, *, seed, initial, warm, z_lb, z_ub) -> FleetPlan:
+    def _solve(self, params, *, seed, initial, warm, z_lb, z_ub, g_lb, g_ub) -> FleetPlan:
         t0 = time.perf_counter()
+        self._best_seen = -math.inf
         rng = np.random.default_rng(seed)
         best, iterations, n = None, 0, 0
         for n in range(1, self.max_starts + 1):
@@ -485,7 +514,7 @@ class FleetPlanner:
                 paths = initial if (initial is not None and n == 1) else self.initial_paths(params, rng, rank=n - 1)
                 z0 = np.clip(self.pack(paths), z_lb, z_ub)
                 w0, extra = self._nlp.start_point(z0, params), {}
-            sol = self._nlp.solve(w0, params, z_lb=z_lb, z_ub=z_ub, **extra)
+            sol = self._nlp.solve(w0, params, z_lb=z_lb, z_ub=z_ub, g_lb=g_lb, g_ub=g_ub, **extra)
             iterations += sol.iterations
             plan = self._make_plan(sol.z, sol.w, params, sol.smooth, sol.status)
             if best is None or plan.rho > best.rho:
@@ -501,8 +530,7 @@ class FleetPlanner:
         m = self.mission
         paths = self.unpack(z, params)
         rho_sampled = float(robustness_signal(m.spec, self.sampled_signals(paths))[0])
-        trajectories = [Trajectory(P, self.T, m.trajectory, V[0] if self.free else None)
-                        for P, V in paths]
+        trajectories = [Trajectory(P, self.T, m.trajectory, given_velocities=V) for P, V in paths]
         t_ref = np.arange(self.S) * self.h
         dense = self._dense_signals(paths)
         rho_dense = float(robustness_signal(self.dense_spec, dense)[0])
@@ -513,7 +541,7 @@ class FleetPlanner:
         drones = []
         for j, (d, tr) in enumerate(zip(m.drones, trajectories)):
             p, v, a = tr.sample(t_ref)
-            v_used, a_used = tr.limits_used()
+            v_used, a_used = tr.limits_used(t_from=self._fixed_segments * self.T)
             limits_ok &= bool(np.all(v_used <= d.v_max + 1e-6) and np.all(a_used <= d.a_max + 1e-6))
             others = [dense[e.id] for e in m.drones if e.id != d.id]
             min_sep = (float(min(np.linalg.norm(dense[d.id] - o, axis=1).min() for o in others))

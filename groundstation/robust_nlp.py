@@ -206,14 +206,21 @@ class RobustnessNLP:
         s0, aux0 = self._start(z0, p)
         return np.concatenate([z0, [float(s0)], np.asarray(aux0).ravel()])
 
+    @property
+    def current_parameters(self) -> np.ndarray:
+        """The parameters of the solve in progress (for iteration hooks)."""
+        return self._p_now
+
     def smooth_value(self, w: np.ndarray, p: np.ndarray) -> float:
         return float(self._smooth(w, p))
 
     def solve(self, w0: np.ndarray, p: np.ndarray, *, lam_g0: np.ndarray | None = None,
               lam_x0: np.ndarray | None = None, z_lb: np.ndarray | None = None,
-              z_ub: np.ndarray | None = None) -> NLPSolution:
-        """Run IPOPT from w0 (see :meth:`start_point`) with parameters p; ``z_lb``/``z_ub``
-        replace the problem's bounds on z for this run (to fix variables, say)."""
+              z_ub: np.ndarray | None = None, g_lb: np.ndarray | None = None,
+              g_ub: np.ndarray | None = None) -> NLPSolution:
+        """Run IPOPT from w0 (see :meth:`start_point`) with parameters p. ``z_lb``/``z_ub``
+        replace the bounds on z and ``g_lb``/``g_ub`` those of the problem's own constraints
+        g for this run (to fix variables or drop constraints on the past, say)."""
         self._p_now, self._iteration = np.asarray(p, dtype=float), 0
         extra = {}
         if lam_g0 is not None and lam_x0 is not None:
@@ -223,7 +230,13 @@ class RobustnessNLP:
             lbw[: self.n_z] = z_lb
         if z_ub is not None:
             ubw[: self.n_z] = z_ub
-        sol = self._solver(x0=w0, p=p, lbx=lbw, ubx=ubw, lbg=self._lbg, ubg=self._ubg, **extra)
+        lbg, ubg = self._lbg.copy(), self._ubg.copy()
+        n_g = self.problem.g.shape[0]
+        if g_lb is not None:
+            lbg[:n_g] = g_lb
+        if g_ub is not None:
+            ubg[:n_g] = g_ub
+        sol = self._solver(x0=w0, p=p, lbx=lbw, ubx=ubw, lbg=lbg, ubg=ubg, **extra)
         stats = self._solver.stats()
         w = np.asarray(sol["x"]).ravel()
         return NLPSolution(

@@ -100,12 +100,15 @@ class Trajectory:
         T: segment duration, s.
         variant: "stop-and-go" or "free-velocity".
         v0: velocity at the first waypoint (dim,), m/s (free-velocity only).
+        given_velocities: velocities at every waypoint (K+1, dim), m/s, used as they are
+            instead of the recursion (a replanned trajectory whose history has a jump).
     """
 
     waypoints: np.ndarray
     T: float
     variant: str
     v0: np.ndarray | None = None
+    given_velocities: np.ndarray | None = None
 
     @property
     def duration(self) -> float:
@@ -114,6 +117,8 @@ class Trajectory:
     @property
     def velocities(self) -> np.ndarray:
         """Velocities at the waypoints (K+1, dim), m/s."""
+        if self.given_velocities is not None:
+            return np.asarray(self.given_velocities, dtype=float)
         return waypoint_velocities(self.variant, self.waypoints, self.T, self.v0)
 
     def sample(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -134,8 +139,9 @@ class Trajectory:
                        + b[f"{name}_v0"][:, None] * v0)
         return out[0], out[1], out[2]
 
-    def limits_used(self, rate_hz: float = 200.0) -> tuple[np.ndarray, np.ndarray]:
-        """Max |v| and |a| per axis over the whole trajectory, by dense sampling (dim,) each."""
-        t = np.linspace(0.0, self.duration, max(2, int(math.ceil(self.duration * rate_hz)) + 1))
+    def limits_used(self, rate_hz: float = 200.0, t_from: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        """Max |v| and |a| per axis from ``t_from`` on, by dense sampling (dim,) each."""
+        span = self.duration - t_from
+        t = np.linspace(t_from, self.duration, max(2, int(math.ceil(span * rate_hz)) + 1))
         _, v, a = self.sample(t)
         return np.abs(v).max(axis=0), np.abs(a).max(axis=0)

@@ -11,6 +11,7 @@ import sys
 from pathlib import Path
 from typing import Optional
 
+import numpy as np
 import typer
 
 app = typer.Typer(
@@ -109,33 +110,105 @@ def check(
     raise typer.Exit(0 if rho > 0 else 1)
 
 
+def _plan_and_report(mission, *, mode: str, out: Optional[Path], csv: Optional[Path],
+                     allow_violating: bool, live: bool = True) -> bool:
+    """Plan a mission, print progress and the per-drone table, write the requested files."""
+    from rich.console import Console
+    from rich.table import Table
+
+    from groundstation.plan_file import write_plan, write_reference_csv
+    from groundstation.planner import FleetPlanner
+
+    console = Console(stderr=True)
+    status = console.status("building the NLP...") if live else None
+    if status is not None:
+        status.start()
+
+    def progress(it: int, smooth: float, best: float) -> None:
+        if status is not None:
+            status.update(f"IPOPT iteration {it}: smooth robustness {smooth:+.4f}, "
+                          f"best exact (sampled) {best:+.4f}")
+
+    try:
+        planner = FleetPlanner(mission, mode=mode, progress=progress if live else None)
+        plan = planner.plan()
+    finally:
+        if status is not None:
+            status.stop()
+    table = Table(title=f"{mission.name}: {len(mission.drones)} drone(s), {mission.trajectory}, mode {mode}")
+    for col in ("drone", "sysid", "ρ own", "max |v| m/s", "max |a| m/s²", "min separation m"):
+        table.add_column(col, justify="right")
+    for d in plan.drones:
+        sep = "-" if not np.isfinite(d.min_separation) else f"{d.min_separation:.3f}"
+        own = "-" if not np.isfinite(d.rho_own) else f"{d.rho_own:+.4f}"
+        table.add_row(d.id, str(d.sysid), own, f"{d.v_used.max():.3f}", f"{d.a_used.max():.3f}", sep)
+    Console().print(table)
+    verdict = "satisfied" if plan.satisfied else "NOT satisfied"
+    typer.echo(f"robustness (continuous-time lower bound): {plan.rho:+.4f}  ({verdict})")
+    typer.echo(f"  sampled at {1 / mission.sample_period:g} Hz {plan.rho_sampled:+.4f}, "
+               f"dense ×10 {plan.rho_dense:+.4f}, smooth {plan.rho_smooth:+.4f}, δ_φ {plan.delta:.4f}")
+    formula, t_s, value = plan.decided_by[-1]
+    typer.echo(f"  decided by {plan.decided_by[1][0] if len(plan.decided_by) > 1 else formula}")
+    typer.echo(f"    at t = {t_s:.3f} s: {formula}  (ρ = {value:+.4f})")
+    typer.echo(f"  IPOPT {plan.status}, {plan.iterations} iterations, {plan.starts} start(s); "
+               f"solve {plan.solve_s:.2f} s, build {plan.build_s:.2f} s")
+    if not plan.satisfied and not allow_violating:
+        typer.echo("the plan does not satisfy the spec: no files written (--allow-violating writes them)",
+                   err=True)
+        return False
+    if out is not None:
+        write_plan(plan, out)
+        typer.echo(f"plan written to {out}")
+    if csv is not None:
+        write_reference_csv(plan, csv)
+        typer.echo(f"reference written to {csv}")
+    return plan.satisfied
+
+
 @app.command()
-def demo(
-    steps: int = typer.Option(20, "--steps", "-N", min=1, help="Horizon N of the example (steps of 1 s)."),
-    mode: str = typer.Option("R", "--mode", help="R: maximise robustness; B: stop once satisfied."),
+def plan(
+    mission: Path = typer.Argument(..., help="Mission YAML file."),
+    out: Optional[Path] = typer.Option(None, "--out", "-o", help="Write the plan JSON here."),
+    csv: Optional[Path] = typer.Option(None, "--csv", help="Write the dense reference CSV here."),
+    mode: str = typer.Option("R", "--mode", help="R: maximise robustness; B: stop once verified."),
+    allow_violating: bool = typer.Option(False, "--allow-violating",
+                                         help="Write the files even if the plan does not satisfy."),
 ) -> None:
-    """Plan the built-in reach-avoid example (dissertation Example 4) and print the result.
+    """Plan a fleet mission: one verified trajectory per drone, with its robustness tube.
 
-    This grows into the full SITL fleet demo as the onboard and SITL parts land.
+    Example: logicflight plan mission.yaml -o plan.json --csv reference.csv
     """
-    import numpy as np
-
-    from groundstation.examples import REACH_AVOID_OPTIMUM, example4
-    from groundstation.smooth_operator import SmoothOperator
+    from groundstation.mission import MissionError, load_mission
 
     if mode not in ("R", "B"):
         _fail(f"--mode must be R or B, got {mode!r}")
-    spec, system = example4(steps)
-    typer.echo(f"spec: {spec.formula}")
-    typer.echo(f"system: {system.name}, x0 = (-2, -2), N = {steps}")
-    solver = SmoothOperator(spec, system, steps, mode=mode)
-    result = solver.solve(np.array([-2.0, -2.0]))
-    typer.echo(result.summary())
-    typer.echo(f"optimum of this problem: ρ* = {REACH_AVOID_OPTIMUM}")
-    typer.echo("trajectory (x, y) m:")
-    for k in range(0, steps + 1, max(1, steps // 10)):
-        typer.echo(f"  t = {k:3d} s  ({result.x[k, 0]:+.3f}, {result.x[k, 1]:+.3f})")
-    raise typer.Exit(0 if result.satisfied else 1)
+    try:
+        m = load_mission(mission)
+    except MissionError as e:
+        _fail(str(e))
+    ok = _plan_and_report(m, mode=mode, out=out, csv=csv, allow_violating=allow_violating)
+    raise typer.Exit(0 if ok else 1)
+
+
+@app.command()
+def demo(
+    mode: str = typer.Option("R", "--mode", help="R: maximise robustness; B: stop once verified."),
+    out: Path = typer.Option(Path("out/demo"), "--out", help="Folder for the plan and reference."),
+) -> None:
+    """Plan the built-in 2-drone reach-avoid mission end to end and write plan.json there.
+
+    This grows into the full SITL fleet demo as the onboard and SITL parts land.
+    """
+    from groundstation.examples import builtin_mission
+
+    if mode not in ("R", "B"):
+        _fail(f"--mode must be R or B, got {mode!r}")
+    m = builtin_mission("reach-avoid-2")
+    typer.echo(f"mission {m.name}: {len(m.drones)} drones, spec: {m.formula}")
+    out.mkdir(parents=True, exist_ok=True)
+    ok = _plan_and_report(m, mode=mode, out=out / "plan.json", csv=out / "reference.csv",
+                          allow_violating=False, live=False)
+    raise typer.Exit(0 if ok else 1)
 
 
 def main() -> None:

@@ -49,7 +49,51 @@ def test_check_bad_inputs_exit_2_with_message(tmp_path):
     assert r.returncode == 2 and "not valid YAML" in r.stderr
 
 
-def test_demo_runs_the_built_in_example():
-    r = run("demo")
+def test_demo_plans_the_built_in_mission(tmp_path):
+    r = run("demo", "--out", str(tmp_path))
     assert r.returncode == 0, r.stdout + r.stderr
-    assert "exact robustness" in r.stdout and "(satisfied)" in r.stdout
+    assert "(satisfied)" in r.stdout and (tmp_path / "plan.json").is_file()
+
+
+MISSION = """
+name: cli-test
+period: 1.0
+sample_rate: 20
+horizon: 6.0
+workspace: {min: [-2, -2, 0], max: [2, 2, 2]}
+limits: {v_max: 0.751, a_max: 1.0}
+separation: 0.2
+sets:
+  unsafe: {box: {min: [-1, -1, 0], max: [1, 1, 1.5]}}
+  goal:   {box: {min: [1.5, 1.5, 0.5], max: [2, 2, 1]}}
+drones:
+  - {id: d1, start: [-1.5, -1.5, 1.75]}
+  - {id: d2, start: [-1.8, 0.5, 1.75]}
+spec: |
+  forall d: G[0,6] !(d in unsafe) & F[0,6] (d in goal)
+"""
+
+
+def test_plan_writes_plan_and_csv_that_check_accepts(tmp_path):
+    (tmp_path / "m.yaml").write_text(MISSION)
+    r = run("plan", str(tmp_path / "m.yaml"), "-o", str(tmp_path / "p.json"), "--csv", str(tmp_path / "r.csv"))
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "satisfied" in r.stdout and "min separation" in r.stdout
+    assert (tmp_path / "p.json").is_file()
+    r = run("check", str(tmp_path / "m.yaml"), str(tmp_path / "r.csv"))
+    assert r.returncode == 0 and "satisfied" in r.stdout
+
+
+def test_plan_refuses_to_write_a_violating_plan(tmp_path):
+    (tmp_path / "m.yaml").write_text(MISSION.replace("horizon: 6.0", "horizon: 2.0")
+                                     .replace("G[0,6]", "G[0,2]").replace("F[0,6]", "F[0,2]"))
+    r = run("plan", str(tmp_path / "m.yaml"), "-o", str(tmp_path / "p.json"))
+    assert r.returncode == 1 and "NOT satisfied" in r.stdout and not (tmp_path / "p.json").exists()
+    r = run("plan", str(tmp_path / "m.yaml"), "-o", str(tmp_path / "p.json"), "--allow-violating")
+    assert r.returncode == 1 and (tmp_path / "p.json").exists()
+
+
+def test_plan_bad_mission_exits_2(tmp_path):
+    (tmp_path / "m.yaml").write_text(MISSION.replace("d2, start: [-1.8, 0.5, 1.75]", "d2, start: [9, 0, 1]"))
+    r = run("plan", str(tmp_path / "m.yaml"))
+    assert r.returncode == 2 and "drones.1.start" in r.stderr and "Traceback" not in r.stderr

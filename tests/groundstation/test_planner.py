@@ -1,0 +1,114 @@
+"""The fleet planner on small missions: satisfying, verified, within limits, replannable."""
+
+import copy
+import json
+
+import numpy as np
+import pytest
+
+from groundstation.examples import builtin_mission
+from groundstation.mission import mission_from_dict
+from groundstation.plan_file import PlanFileError, read_plan, trajectories, write_plan, write_reference_csv
+from groundstation.planner import DENSE_FACTOR, FleetPlanner
+from groundstation.stl import Spec
+from groundstation.stl.trace import read_csv
+from tests.groundstation.test_mission import GOOD
+
+
+@pytest.fixture(scope="module")
+def mission():
+    return mission_from_dict(GOOD)  # d2 has its own v_max of 0.7 m/s
+
+
+@pytest.fixture(scope="module")
+def plan_r(mission):
+    return FleetPlanner(mission, mode="R").plan()
+
+
+def test_plan_satisfies_and_is_verified_in_continuous_time(mission, plan_r):
+    assert plan_r.satisfied and plan_r.rho > 0.05
+    assert plan_r.rho <= plan_r.rho_dense  # the reported value is the strictified lower bound
+    # recompute the dense robustness independently from the trajectories
+    t = np.linspace(0, mission.horizon, int(mission.horizon / mission.sample_period) * DENSE_FACTOR + 1)
+    dense = {d.id: d.trajectory.sample(t)[0] for d in plan_r.drones}
+    spec = Spec.build(mission.formula, signals={d.id: ("x", "y", "z") for d in mission.drones},
+                      sets=mission.sets, period=mission.sample_period / DENSE_FACTOR)
+    assert spec.robustness(dense) == pytest.approx(plan_r.rho_dense, abs=1e-9)
+    for d, cfg in zip(plan_r.drones, mission.drones):
+        assert np.all(d.v_used <= cfg.v_max + 1e-6) and np.all(d.a_used <= cfg.a_max + 1e-6)
+        assert d.min_separation >= 0.2 + plan_r.rho - 1e-6
+        assert mission.workspace.margin(dense[d.id]).min() >= 0
+        assert np.all(d.tube > 0) and d.tube.shape == d.t.shape
+        np.testing.assert_allclose(d.p[0], cfg.start)
+    assert plan_r.drones[1].v_used.max() <= 0.7 + 1e-6  # per-drone override
+
+
+def test_mode_b_stops_at_a_verified_plan(mission):
+    plan = FleetPlanner(mission, mode="B").plan()
+    assert plan.satisfied
+
+
+def test_stop_and_go_rests_at_waypoints():
+    doc = copy.deepcopy(GOOD)
+    # At rest at every waypoint a 1 s segment moves at most a_max T² √3/10 = 0.35 m at
+    # a_max = 2 m/s², so this drone starts within reach of the goal.
+    doc.update(trajectory="stop-and-go", separation=0.1, limits={"v_max": 0.751, "a_max": 2.0},
+               drones=[{"id": "d1", "start": [1.2, 1.2, 1.75]}])
+    plan = FleetPlanner(mission_from_dict(doc)).plan()
+    assert plan.satisfied
+    np.testing.assert_allclose(plan.drones[0].trajectory.velocities, 0.0)
+
+
+def test_infeasible_mission_is_reported_not_satisfying():
+    doc = copy.deepcopy(GOOD)
+    doc.update(horizon=2.0, spec="forall d: F[0,2] (d in goal)")  # 3 m away at 0.75 m/s
+    plan = FleetPlanner(mission_from_dict(doc)).plan()
+    assert not plan.satisfied and plan.rho < 0
+    assert "goal" in plan.decided_by[-1][0]
+
+
+def test_replan_keeps_the_past_and_reaches_the_goal(mission, plan_r):
+    planner = FleetPlanner(mission, mode="R")
+    now = np.array([d.trajectory.sample(np.array([2.0]))[0][0] for d in plan_r.drones])
+    now += [[0.03, -0.02, 0.0], [0.0, 0.02, -0.02]]  # the drones drifted a little
+    vel = np.array([d.trajectory.velocities[2] for d in plan_r.drones])
+    again = planner.replan(plan_r, 2.0, now, vel)
+    assert again.satisfied
+    for old, new in zip(plan_r.drones, again.drones):
+        np.testing.assert_allclose(new.trajectory.waypoints[:2], old.trajectory.waypoints[:2])
+    np.testing.assert_allclose([d.trajectory.waypoints[2] for d in again.drones], now)
+    with pytest.raises(ValueError, match="waypoint time"):
+        planner.replan(plan_r, 2.5, now)
+
+
+def test_plan_file_round_trip(tmp_path, plan_r):
+    write_plan(plan_r, tmp_path / "plan.json")
+    doc = read_plan(tmp_path / "plan.json")
+    assert doc["robustness"]["rho"] == plan_r.rho and doc["robustness"]["satisfied"]
+    for d, tr in zip(plan_r.drones, trajectories(doc).values()):
+        t = np.linspace(0, 6, 37)
+        np.testing.assert_allclose(tr.sample(t)[0], d.trajectory.sample(t)[0], atol=1e-12)
+    write_reference_csv(plan_r, tmp_path / "ref.csv")
+    trace = read_csv(tmp_path / "ref.csv")
+    assert trace.components["d1"] == ("x", "y", "z", "vx", "vy", "vz", "ax", "ay", "az")
+    np.testing.assert_allclose(trace.signals["d2"][:, :3], plan_r.drones[1].p, atol=1e-6)
+
+
+@pytest.mark.parametrize("corrupt, words", [
+    (lambda d: d.update(version=99), "version"),
+    (lambda d: d.update(schema="other"), "schema"),
+    (lambda d: d["drones"][0]["reference"].update(p_m=[[0, 0]]), "drones.0.reference.p_m"),
+    (lambda d: d["drones"][0]["reference"]["t_s"].__setitem__(3, float("nan")), "NaN"),
+    (lambda d: d["drones"][0].pop("tube_m"), "missing key 'tube_m'"),
+])
+def test_corrupt_plan_files_are_rejected(tmp_path, plan_r, corrupt, words):
+    write_plan(plan_r, tmp_path / "plan.json")
+    doc = json.loads((tmp_path / "plan.json").read_text())
+    corrupt(doc)
+    (tmp_path / "bad.json").write_text(json.dumps(doc))
+    with pytest.raises(PlanFileError, match=words):
+        read_plan(tmp_path / "bad.json")
+
+
+def test_builtin_mission_plans():
+    assert FleetPlanner(builtin_mission("reach-avoid-2"), mode="B").plan().satisfied
