@@ -158,12 +158,13 @@ class FleetPlanner:
         k: log-sum-exp constant.
         max_iter, tol: IPOPT limits.
         max_starts: initial guesses to try (the next per-drone candidates) while ρ <= 0.
+        time_limit_s: wall-clock limit of one IPOPT run (None: no limit).
         progress: optional ``progress(iteration, smooth value, best exact sampled ρ so far)``
             called every IPOPT iteration (for live displays; it costs an exact evaluation).
     """
 
     def __init__(self, mission: Mission, *, mode: str = "R", k: float = 50.0, max_iter: int = 400,
-                 tol: float = 1e-4, max_starts: int = 2,
+                 tol: float = 1e-4, max_starts: int = 2, time_limit_s: float | None = None,
                  progress: Callable[[int, float, float], None] | None = None):
         self.mission, self.mode, self.k, self.max_starts = mission, mode, k, max_starts
         m = mission
@@ -187,7 +188,7 @@ class FleetPlanner:
         self._A_p, self._A_v = self._sample_maps()
         self._D_p, self._D_v = self._sample_maps(self.n * DENSE_FACTOR)
         t_build = time.perf_counter()
-        self._build(max_iter, tol, progress)
+        self._build(max_iter, tol, progress, time_limit_s)
         self.build_s = time.perf_counter() - t_build
 
     # --- structure ----------------------------------------------------------------------
@@ -218,7 +219,7 @@ class FleetPlanner:
         return A_p, A_v
 
     # --- model --------------------------------------------------------------------------
-    def _build(self, max_iter: int, tol: float, progress) -> None:
+    def _build(self, max_iter: int, tol: float, progress, time_limit_s) -> None:
         m, K, T = self.mission, self.K, self.T
         K_v, K_a = limit_constants(m.trajectory)
         ws_lo = m.workspace.lo + self.margin_sampled
@@ -292,7 +293,9 @@ class FleetPlanner:
                                   stop_check=self._stop_check,
                                   on_iterate=on_iterate if progress is not None else None,
                                   name="fly_by_logic",
-                                  ipopt_options={"ipopt.mu_init": 1e-4, "ipopt.mumps_pivot_order": 5})
+                                  ipopt_options={"ipopt.mu_init": 1e-4, "ipopt.mumps_pivot_order": 5,
+                                                 **({"ipopt.max_wall_time": float(time_limit_s)}
+                                                    if time_limit_s else {})})
         self._z_lb, self._z_ub = problem.z_lb.copy(), problem.z_ub.copy()
         self._g_lb, self._g_ub = problem.g_lb.copy(), problem.g_ub.copy()
         self._fixed_segments = 0  # replanning: segments before this one are history
