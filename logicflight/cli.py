@@ -111,7 +111,7 @@ def check(
 
 
 def _plan_and_report(mission, *, mode: str, out: Optional[Path], csv: Optional[Path],
-                     allow_violating: bool, live: bool = True) -> bool:
+                     allow_violating: bool, live: bool = True, qgc: Optional[Path] = None) -> bool:
     """Plan a mission, print progress and the per-drone table, write the requested files."""
     from rich.console import Console
     from rich.table import Table
@@ -162,6 +162,11 @@ def _plan_and_report(mission, *, mode: str, out: Optional[Path], csv: Optional[P
     if csv is not None:
         write_reference_csv(plan, csv)
         typer.echo(f"reference written to {csv}")
+    if qgc is not None:
+        from groundstation.qgc import write_qgc_plans
+
+        paths = write_qgc_plans(plan, qgc)
+        typer.echo(f"QGroundControl plans written: {', '.join(str(p) for p in paths)}")
     return plan.satisfied
 
 
@@ -170,13 +175,14 @@ def plan(
     mission: Path = typer.Argument(..., help="Mission YAML file."),
     out: Optional[Path] = typer.Option(None, "--out", "-o", help="Write the plan JSON here."),
     csv: Optional[Path] = typer.Option(None, "--csv", help="Write the dense reference CSV here."),
+    qgc: Optional[Path] = typer.Option(None, "--qgc", help="Write one QGroundControl .plan per drone here."),
     mode: str = typer.Option("R", "--mode", help="R: maximise robustness; B: stop once verified."),
     allow_violating: bool = typer.Option(False, "--allow-violating",
                                          help="Write the files even if the plan does not satisfy."),
 ) -> None:
     """Plan a fleet mission: one verified trajectory per drone, with its robustness tube.
 
-    Example: logicflight plan mission.yaml -o plan.json --csv reference.csv
+    Example: logicflight plan mission.yaml -o plan.json --csv reference.csv --qgc qgc/
     """
     from groundstation.mission import MissionError, load_mission
 
@@ -186,7 +192,9 @@ def plan(
         m = load_mission(mission)
     except MissionError as e:
         _fail(str(e))
-    ok = _plan_and_report(m, mode=mode, out=out, csv=csv, allow_violating=allow_violating)
+    if qgc is not None and m.origin is None:
+        _fail(f"{mission}: origin: --qgc needs the mission's geodetic origin (lat, lon, alt)")
+    ok = _plan_and_report(m, mode=mode, out=out, csv=csv, allow_violating=allow_violating, qgc=qgc)
     raise typer.Exit(0 if ok else 1)
 
 
