@@ -111,7 +111,8 @@ def check(
 
 
 def _plan_and_report(mission, *, mode: str, out: Optional[Path], csv: Optional[Path],
-                     allow_violating: bool, live: bool = True, qgc: Optional[Path] = None) -> bool:
+                     allow_violating: bool, live: bool = True, qgc: Optional[Path] = None,
+                     plot: Optional[Path] = None) -> bool:
     """Plan a mission, print progress and the per-drone table, write the requested files."""
     from rich.console import Console
     from rich.table import Table
@@ -162,6 +163,11 @@ def _plan_and_report(mission, *, mode: str, out: Optional[Path], csv: Optional[P
     if csv is not None:
         write_reference_csv(plan, csv)
         typer.echo(f"reference written to {csv}")
+    if plot is not None:
+        from groundstation.plot import plot_plan
+
+        plot_plan(plan, plot)
+        typer.echo(f"picture written to {plot}")
     if qgc is not None:
         from groundstation.qgc import write_qgc_plans
 
@@ -176,13 +182,14 @@ def plan(
     out: Optional[Path] = typer.Option(None, "--out", "-o", help="Write the plan JSON here."),
     csv: Optional[Path] = typer.Option(None, "--csv", help="Write the dense reference CSV here."),
     qgc: Optional[Path] = typer.Option(None, "--qgc", help="Write one QGroundControl .plan per drone here."),
+    plot: Optional[Path] = typer.Option(None, "--plot", help="Write a picture (PNG) of the plan here."),
     mode: str = typer.Option("R", "--mode", help="R: maximise robustness; B: stop once verified."),
     allow_violating: bool = typer.Option(False, "--allow-violating",
                                          help="Write the files even if the plan does not satisfy."),
 ) -> None:
     """Plan a fleet mission: one verified trajectory per drone, with its robustness tube.
 
-    Example: logicflight plan mission.yaml -o plan.json --csv reference.csv --qgc qgc/
+    Example: logicflight plan mission.yaml -o plan.json --csv reference.csv --plot plan.png --qgc qgc/
     """
     from groundstation.mission import MissionError, load_mission
 
@@ -194,7 +201,8 @@ def plan(
         _fail(str(e))
     if qgc is not None and m.origin is None:
         _fail(f"{mission}: origin: --qgc needs the mission's geodetic origin (lat, lon, alt)")
-    ok = _plan_and_report(m, mode=mode, out=out, csv=csv, allow_violating=allow_violating, qgc=qgc)
+    ok = _plan_and_report(m, mode=mode, out=out, csv=csv, allow_violating=allow_violating, qgc=qgc,
+                          plot=plot)
     raise typer.Exit(0 if ok else 1)
 
 
@@ -215,7 +223,7 @@ def demo(
     typer.echo(f"mission {m.name}: {len(m.drones)} drones, spec: {m.formula}")
     out.mkdir(parents=True, exist_ok=True)
     ok = _plan_and_report(m, mode=mode, out=out / "plan.json", csv=out / "reference.csv",
-                          allow_violating=False, live=False)
+                          allow_violating=False, live=False, plot=out / "plan.png")
     raise typer.Exit(0 if ok else 1)
 
 

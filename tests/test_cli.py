@@ -97,3 +97,18 @@ def test_plan_bad_mission_exits_2(tmp_path):
     (tmp_path / "m.yaml").write_text(MISSION.replace("d2, start: [-1.8, 0.5, 1.75]", "d2, start: [9, 0, 1]"))
     r = run("plan", str(tmp_path / "m.yaml"))
     assert r.returncode == 2 and "drones.1.start" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_plan_writes_picture_and_qgc_plans(tmp_path):
+    (tmp_path / "m.yaml").write_text("origin: {lat: 47.397742, lon: 8.545594, alt: 488.0}\n" + MISSION)
+    r = run("plan", str(tmp_path / "m.yaml"), "--mode", "B", "--plot", str(tmp_path / "p.png"),
+            "--qgc", str(tmp_path / "qgc"))
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert (tmp_path / "p.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert sorted(p.name for p in (tmp_path / "qgc").iterdir()) == ["d1.plan", "d2.plan"]
+
+
+def test_qgc_without_origin_is_a_clear_error(tmp_path):
+    (tmp_path / "m.yaml").write_text(MISSION)
+    r = run("plan", str(tmp_path / "m.yaml"), "--qgc", str(tmp_path / "qgc"))
+    assert r.returncode == 2 and "origin" in r.stderr
