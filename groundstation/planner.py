@@ -25,7 +25,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import Callable, Sequence
 
 import casadi as ca
 import numpy as np
@@ -463,11 +463,12 @@ class FleetPlanner:
         return self._solve(self.params(), seed=seed, initial=initial, warm=warm,
                            z_lb=self._z_lb, z_ub=self._z_ub, g_lb=self._g_lb, g_ub=self._g_ub)
 
-    def replan(self, previous: FleetPlan, t_now: float, positions: np.ndarray,
+    def replan(self, previous: FleetPlan | Sequence[Trajectory], t_now: float, positions: np.ndarray,
                velocities: np.ndarray | None = None, *, seed: int = 0) -> FleetPlan:
         """Shrinking horizon: keep the elapsed waypoints, put the current waypoint at the
         measured state (positions/velocities (M, 3) at t_now, a waypoint time), re-solve the
-        rest warm-started from ``previous``. Elapsed samples are taken from ``previous``."""
+        rest warm-started from ``previous`` (a plan, or its trajectories in drone order, as
+        read back from a plan file). Elapsed samples are taken from ``previous``."""
         j = round(t_now / self.T)
         if abs(j * self.T - t_now) > 1e-9 or not 0 < j < self.K:
             raise ValueError(f"t_now = {t_now:g} s must be a waypoint time strictly inside the horizon")
@@ -475,7 +476,12 @@ class FleetPlanner:
         if positions.shape != (len(self.mission.drones), 3) or not np.all(np.isfinite(positions)):
             raise ValueError(f"positions must be finite, shape ({len(self.mission.drones)}, 3)")
         velocities = np.zeros_like(positions) if velocities is None else np.asarray(velocities, float)
-        paths = [(dp.trajectory.waypoints.copy(), dp.trajectory.velocities.copy()) for dp in previous.drones]
+        before = [dp.trajectory for dp in previous.drones] if isinstance(previous, FleetPlan) else list(previous)
+        if len(before) != len(self.mission.drones) or any(
+                tr.waypoints.shape != (self.K + 1, 3) for tr in before):
+            raise ValueError(f"the previous plan must have {len(self.mission.drones)} trajectories "
+                             f"of {self.K + 1} waypoints, like this mission")
+        paths = [(tr.waypoints.copy(), tr.velocities.copy()) for tr in before]
         for i, (P, V) in enumerate(paths):
             P[j], V[j] = positions[i], (velocities[i] if self.free else 0.0)
         fixed = self.pack(paths)

@@ -112,7 +112,7 @@ def check(
 
 def _plan_and_report(mission, *, mode: str, out: Optional[Path], csv: Optional[Path],
                      allow_violating: bool, live: bool = True, qgc: Optional[Path] = None,
-                     plot: Optional[Path] = None) -> bool:
+                     plot: Optional[Path] = None, replan: tuple | None = None) -> bool:
     """Plan a mission, print progress and the per-drone table, write the requested files."""
     from rich.console import Console
     from rich.table import Table
@@ -132,7 +132,11 @@ def _plan_and_report(mission, *, mode: str, out: Optional[Path], csv: Optional[P
 
     try:
         planner = FleetPlanner(mission, mode=mode, progress=progress if live else None)
-        plan = planner.plan()
+        plan = planner.plan() if replan is None else planner.replan(*replan)
+    except ValueError as e:  # replanning inputs that do not fit the mission
+        if status is not None:
+            status.stop()
+        _fail(str(e))
     finally:
         if status is not None:
             status.stop()
@@ -176,6 +180,40 @@ def _plan_and_report(mission, *, mode: str, out: Optional[Path], csv: Optional[P
     return plan.satisfied
 
 
+def _replan_inputs(mission, plan_path: Path, t_now: float, state_path: Path) -> tuple:
+    """(trajectories, t_now, positions, velocities) for FleetPlanner.replan, from files."""
+    import csv as csv_module
+
+    from groundstation.plan_file import PlanFileError, read_plan, trajectories
+
+    try:
+        doc = read_plan(plan_path)
+    except PlanFileError as e:
+        _fail(str(e))
+    by_id = trajectories(doc)
+    if sorted(by_id) != sorted(mission.drone_ids):
+        _fail(f"{plan_path}: drones {sorted(by_id)} do not match the mission's {sorted(mission.drone_ids)}")
+    try:
+        with state_path.open(newline="") as fh:
+            rows = list(csv_module.DictReader(fh))
+    except OSError as e:
+        _fail(f"{state_path}: cannot read ({e.strerror})")
+    states = {}
+    for i, row in enumerate(rows, start=2):
+        try:
+            pos = [float(row[k]) for k in ("x", "y", "z")]
+            vel = [float(row[k]) if row.get(k) not in (None, "") else 0.0 for k in ("vx", "vy", "vz")]
+        except (KeyError, TypeError, ValueError):
+            _fail(f"{state_path}: line {i}: expected columns id,x,y,z[,vx,vy,vz] with numbers")
+        states[row.get("id")] = (pos, vel)
+    missing = [d for d in mission.drone_ids if d not in states]
+    if missing:
+        _fail(f"{state_path}: no state for drone(s) {', '.join(missing)}")
+    ids = mission.drone_ids
+    return ([by_id[d] for d in ids], t_now, np.array([states[d][0] for d in ids]),
+            np.array([states[d][1] for d in ids]))
+
+
 @app.command()
 def plan(
     mission: Path = typer.Argument(..., help="Mission YAML file."),
@@ -183,6 +221,11 @@ def plan(
     csv: Optional[Path] = typer.Option(None, "--csv", help="Write the dense reference CSV here."),
     qgc: Optional[Path] = typer.Option(None, "--qgc", help="Write one QGroundControl .plan per drone here."),
     plot: Optional[Path] = typer.Option(None, "--plot", help="Write a picture (PNG) of the plan here."),
+    replan_from: Optional[Path] = typer.Option(None, "--replan-from",
+                                               help="Shrinking horizon: the plan JSON flown so far."),
+    at: Optional[float] = typer.Option(None, "--at", help="With --replan-from: now, s since t0 (a waypoint time)."),
+    state: Optional[Path] = typer.Option(None, "--state",
+                                         help="With --replan-from: CSV 'id,x,y,z[,vx,vy,vz]' of the drones now."),
     mode: str = typer.Option("R", "--mode", help="R: maximise robustness; B: stop once verified."),
     allow_violating: bool = typer.Option(False, "--allow-violating",
                                          help="Write the files even if the plan does not satisfy."),
@@ -201,8 +244,13 @@ def plan(
         _fail(str(e))
     if qgc is not None and m.origin is None:
         _fail(f"{mission}: origin: --qgc needs the mission's geodetic origin (lat, lon, alt)")
+    replan = None
+    if replan_from is not None or at is not None or state is not None:
+        if replan_from is None or at is None or state is None:
+            _fail("replanning needs all of --replan-from PLAN.json, --at SECONDS and --state STATE.csv")
+        replan = _replan_inputs(m, replan_from, at, state)
     ok = _plan_and_report(m, mode=mode, out=out, csv=csv, allow_violating=allow_violating, qgc=qgc,
-                          plot=plot)
+                          plot=plot, replan=replan)
     raise typer.Exit(0 if ok else 1)
 
 

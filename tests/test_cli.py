@@ -112,3 +112,32 @@ def test_qgc_without_origin_is_a_clear_error(tmp_path):
     (tmp_path / "m.yaml").write_text(MISSION)
     r = run("plan", str(tmp_path / "m.yaml"), "--qgc", str(tmp_path / "qgc"))
     assert r.returncode == 2 and "origin" in r.stderr
+
+
+def test_replan_from_a_plan_file_and_measured_states(tmp_path):
+    (tmp_path / "m.yaml").write_text(MISSION)
+    assert run("plan", str(tmp_path / "m.yaml"), "-o", str(tmp_path / "p.json")).returncode == 0
+    import json
+
+    doc = json.loads((tmp_path / "p.json").read_text())
+    lines = ["id,x,y,z,vx,vy,vz"]
+    for d in doc["drones"]:
+        (x, y, z), (vx, vy, vz) = d["waypoints"]["p_m"][2], d["waypoints"]["v_mps"][2]
+        lines.append(f"{d['id']},{x + 0.02},{y},{z},{vx},{vy},{vz}")
+    (tmp_path / "state.csv").write_text("\n".join(lines) + "\n")
+    r = run("plan", str(tmp_path / "m.yaml"), "--replan-from", str(tmp_path / "p.json"), "--at", "2",
+            "--state", str(tmp_path / "state.csv"), "-o", str(tmp_path / "p2.json"))
+    assert r.returncode == 0, r.stdout + r.stderr
+    new = json.loads((tmp_path / "p2.json").read_text())
+    assert new["drones"][0]["waypoints"]["p_m"][:2] == doc["drones"][0]["waypoints"]["p_m"][:2]
+    r = run("plan", str(tmp_path / "m.yaml"), "--replan-from", str(tmp_path / "p.json"), "--at", "2")
+    assert r.returncode == 2 and "--state" in r.stderr
+
+
+def test_replan_at_a_bad_time_is_a_clear_error(tmp_path):
+    (tmp_path / "m.yaml").write_text(MISSION)
+    assert run("plan", str(tmp_path / "m.yaml"), "-o", str(tmp_path / "p.json"), "--mode", "B").returncode == 0
+    (tmp_path / "s.csv").write_text("id,x,y,z\nd1,0,0,1.8\nd2,0.5,0.5,1.8\n")
+    r = run("plan", str(tmp_path / "m.yaml"), "--replan-from", str(tmp_path / "p.json"), "--at", "2.5",
+            "--state", str(tmp_path / "s.csv"))
+    assert r.returncode == 2 and "waypoint time" in r.stderr and "Traceback" not in r.stderr
