@@ -275,6 +275,22 @@ def demo(
     raise typer.Exit(0 if ok else 1)
 
 
+@app.command()
+def keys(
+    folder: Path = typer.Argument(..., help="Folder for the key files."),
+    name: str = typer.Option("groundstation", "--name", help="Base name of the key files."),
+) -> None:
+    """Generate the ground station's Ed25519 signing key pair: NAME.key (private, mode 0600)
+    and NAME.pub (public: give it to every drone). Never overwrites a private key."""
+    from wire.signing import generate_keys
+
+    try:
+        private, public = generate_keys(folder, name)
+    except (FileExistsError, OSError) as e:
+        _fail(str(e))
+    typer.echo(f"private key: {private}\npublic key:  {public}")
+
+
 def main() -> None:
     """Console-script entry point."""
     try:

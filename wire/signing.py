@@ -1,0 +1,152 @@
+"""Ed25519 signing of Plans and Commands, and the gate a drone lets them through.
+
+A signed message is ``msgpack({"key": <8-byte key id>, "msg": <encoded message>, "sig": <64 bytes>})``,
+the signature over the encoded message. :class:`Gate` (one per drone) accepts a Plan or
+Command only if it is signed by the configured ground-station key, addressed to this fleet
+and vehicle, newer than what it already has (plan ``version``, ``command_id``: no replay)
+and not expired; everything else is dropped with a counted reason. It never raises.
+
+Keys: :func:`generate_keys` writes ``<name>.key`` (private, PEM, mode 0600) and
+``<name>.pub`` (public, PEM); ``logicflight keys DIR`` calls it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import time
+from collections import Counter
+from pathlib import Path
+from typing import Callable
+
+import msgpack
+from cryptography.exceptions import InvalidSignature
+from cryptography.hazmat.primitives import serialization
+from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey, Ed25519PublicKey
+
+from wire.messages import MAX_MESSAGE_BYTES, Command, Message, Plan, decode, encode
+
+
+def key_id(public: Ed25519PublicKey) -> bytes:
+    raw = public.public_bytes(serialization.Encoding.Raw, serialization.PublicFormat.Raw)
+    return hashlib.sha256(raw).digest()[:8]
+
+
+def generate_keys(folder: str | Path, name: str = "groundstation") -> tuple[Path, Path]:
+    """Write a new key pair; refuses to overwrite an existing private key."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    private_path, public_path = folder / f"{name}.key", folder / f"{name}.pub"
+    if private_path.exists():
+        raise FileExistsError(f"{private_path} exists: not overwriting a private key")
+    key = Ed25519PrivateKey.generate()
+    pem = key.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8,
+                            serialization.NoEncryption())
+    fd = os.open(private_path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    with os.fdopen(fd, "wb") as fh:
+        fh.write(pem)
+    public_path.write_bytes(key.public_key().public_bytes(serialization.Encoding.PEM,
+                                                          serialization.PublicFormat.SubjectPublicKeyInfo))
+    return private_path, public_path
+
+
+def load_private_key(path: str | Path) -> Ed25519PrivateKey:
+    try:
+        key = serialization.load_pem_private_key(Path(path).read_bytes(), password=None)
+    except (OSError, ValueError) as e:
+        raise ValueError(f"{path}: not a readable PEM private key ({e})") from None
+    if not isinstance(key, Ed25519PrivateKey):
+        raise ValueError(f"{path}: not an Ed25519 key")
+    return key
+
+
+def load_public_key(path: str | Path) -> Ed25519PublicKey:
+    try:
+        key = serialization.load_pem_public_key(Path(path).read_bytes())
+    except (OSError, ValueError) as e:
+        raise ValueError(f"{path}: not a readable PEM public key ({e})") from None
+    if not isinstance(key, Ed25519PublicKey):
+        raise ValueError(f"{path}: not an Ed25519 key")
+    return key
+
+
+def sign(message: Message, key: Ed25519PrivateKey) -> bytes:
+    """Encode and sign a message (Plan or Command)."""
+    data = encode(message)
+    return msgpack.packb({"key": key_id(key.public_key()), "msg": data, "sig": key.sign(data)},
+                         use_bin_type=True)
+
+
+class Gate:
+    """What a drone lets in: signed, addressed to it, new, unexpired Plans and Commands.
+
+    Args:
+        fleet, vehicle: this drone's address.
+        trusted: the ground station's public key.
+        clock: UNIX time source (tests pass their own).
+
+    ``rejected`` counts drops by reason (reported in Health); ``last_reason`` is the latest.
+    """
+
+    def __init__(self, fleet: str, vehicle: str, trusted: Ed25519PublicKey,
+                 clock: Callable[[], float] = time.time):
+        self.fleet, self.vehicle, self.trusted, self.clock = fleet, vehicle, trusted, clock
+        self._key_id = key_id(trusted)
+        self.plan_version = 0
+        self.command_id = 0
+        self.rejected: Counter[str] = Counter()
+        self.last_reason: str | None = None
+
+    def _drop(self, reason: str) -> None:
+        self.rejected[reason.split(":")[0]] += 1
+        self.last_reason = reason
+        return None
+
+    def _open(self, data: object, expect: type) -> Message | None:
+        if not isinstance(data, (bytes, bytearray, memoryview)):
+            return self._drop("malformed: not bytes")
+        if len(data) > MAX_MESSAGE_BYTES + 256:
+            return self._drop("too large")
+        try:
+            env = msgpack.unpackb(bytes(data), raw=False, max_bin_len=MAX_MESSAGE_BYTES + 256)
+        except Exception:  # garbage in many shapes
+            return self._drop("malformed: not msgpack")
+        if not isinstance(env, dict) or set(env) != {"key", "msg", "sig"} or not all(
+                isinstance(env[k], bytes) for k in env):
+            return self._drop("unsigned")
+        if env["key"] != self._key_id:
+            return self._drop("unknown key")
+        try:
+            self.trusted.verify(env["sig"], env["msg"])
+        except InvalidSignature:
+            return self._drop("bad signature")
+        message, reason = decode(env["msg"], expect)
+        if message is None:
+            return self._drop(f"invalid: {reason}")
+        if message.fleet != self.fleet:
+            return self._drop("other fleet")
+        if message.vehicle != self.vehicle:
+            return self._drop("other vehicle")
+        if message.expires <= self.clock():
+            return self._drop("expired")
+        return message
+
+    def accept_plan(self, data: object) -> Plan | None:
+        """The plan if it may be flown (and remember its version), else None."""
+        plan = self._open(data, Plan)
+        if plan is None:
+            return None
+        if plan.version <= self.plan_version:
+            return self._drop(f"replayed: version {plan.version} <= {self.plan_version}")
+        self.plan_version = plan.version
+        return plan
+
+    def accept_command(self, data: object) -> Command | None:
+        """The command if it is to be executed, else None."""
+        cmd = self._open(data, Command)
+        if cmd is None:
+            return None
+        if cmd.command_id <= self.command_id:
+            return self._drop(f"replayed: command {cmd.command_id} <= {self.command_id}")
+        self.command_id = cmd.command_id
+        return cmd
