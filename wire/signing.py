@@ -133,20 +133,18 @@ class Gate:
 
     def accept_plan(self, data: object) -> Plan | None:
         """The plan if it may be flown (and remember its version), else None."""
-        plan = self._open(data, Plan)
-        if plan is None:
-            return None
-        if plan.version <= self.plan_version:
-            return self._drop(f"replayed: version {plan.version} <= {self.plan_version}")
-        self.plan_version = plan.version
-        return plan
+        return self._accept_newer(data, Plan, "version", "plan_version")
 
     def accept_command(self, data: object) -> Command | None:
-        """The command if it is to be executed, else None."""
-        cmd = self._open(data, Command)
-        if cmd is None:
+        """The command if it is to be executed (and remember its id), else None."""
+        return self._accept_newer(data, Command, "command_id", "command_id")
+
+    def _accept_newer(self, data: object, cls: type, number: str, latest: str):
+        message = self._open(data, cls)
+        if message is None:
             return None
-        if cmd.command_id <= self.command_id:
-            return self._drop(f"replayed: command {cmd.command_id} <= {self.command_id}")
-        self.command_id = cmd.command_id
-        return cmd
+        n, seen = getattr(message, number), getattr(self, latest)
+        if n <= seen:
+            return self._drop(f"replayed: {number} {n} <= {seen}")
+        setattr(self, latest, n)
+        return message

@@ -169,8 +169,7 @@ def test_fuzz_flipped_bytes_of_a_signed_plan_never_get_through(keys, position, v
     assert sum(g.rejected.values()) == 1
 
 
-def test_structured_garbage_is_rejected(keys):
-    g = gate(keys)
+def test_structured_garbage_is_rejected():
     doc = msgpack.unpackb(encode(make_plan()), raw=False)
     for body in (None, [], {"fleet": 1}, copy.deepcopy(doc["body"]) | {"extra": 1}):
         raw = msgpack.packb({"schema": 1, "type": "Plan", "body": body}, use_bin_type=True)
