@@ -1,0 +1,40 @@
+"""The Zenoh key layout (no '@' in our keys; fleet and vehicle ids are names)::
+
+    <fleet>/v/<id>/plan       signed Plan, ground station -> drone (also answered by query)
+    <fleet>/v/<id>/cmd        signed Command, ground station -> drone
+    <fleet>/v/<id>/state      State, drone -> all
+    <fleet>/v/<id>/contract   Contract, drone -> all
+    <fleet>/v/<id>/health     Health, drone -> all
+    <fleet>/v/<id>/alive      liveliness token of the drone's onboard service
+    <fleet>/gcs/<topic>       the ground station's own topics
+"""
+
+from __future__ import annotations
+
+from wire.messages import NAME
+
+VEHICLE_TOPICS = ("plan", "cmd", "state", "contract", "health", "alive")
+
+
+def _checked(kind: str, name: str) -> str:
+    if not isinstance(name, str) or not NAME.match(name):
+        raise ValueError(f"{kind} {name!r} must be letters, digits and '_' (at most 64)")
+    return name
+
+
+def vehicle_key(fleet: str, vehicle: str, topic: str) -> str:
+    """``<fleet>/v/<vehicle>/<topic>``; ``vehicle`` may be ``*`` for every vehicle."""
+    if topic not in VEHICLE_TOPICS:
+        raise ValueError(f"topic must be one of {VEHICLE_TOPICS}, got {topic!r}")
+    v = vehicle if vehicle == "*" else _checked("vehicle id", vehicle)
+    return f"{_checked('fleet id', fleet)}/v/{v}/{topic}"
+
+
+def gcs_key(fleet: str, topic: str) -> str:
+    return f"{_checked('fleet id', fleet)}/gcs/{_checked('topic', topic)}"
+
+
+def vehicle_of(key: str) -> str | None:
+    """The vehicle id in a ``<fleet>/v/<id>/<topic>`` key, else None."""
+    parts = str(key).split("/")
+    return parts[2] if len(parts) == 4 and parts[1] == "v" else None
