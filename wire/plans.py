@@ -65,11 +65,11 @@ class PlanClient:
         self.session, self.gate, self.on_plan = session, gate, on_plan
         self.key = vehicle_key(gate.fleet, gate.vehicle, "plan")
         self.latest: Plan | None = None
-        self._lock = threading.Lock()
+        self.lock = threading.Lock()  # guards the gate (shared with command handling)
         self._subscriber = session.declare_subscriber(self.key, lambda s: self._take(s.payload.to_bytes()))
 
     def _take(self, data: bytes) -> None:
-        with self._lock:
+        with self.lock:
             plan = self.gate.accept_plan(data)
             if plan is not None:
                 self.latest = plan
