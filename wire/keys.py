@@ -31,7 +31,9 @@ def vehicle_key(fleet: str, vehicle: str, topic: str) -> str:
 
 
 def gcs_key(fleet: str, topic: str) -> str:
-    return f"{_checked('fleet id', fleet)}/gcs/{_checked('topic', topic)}"
+    """``<fleet>/gcs/<topic>``; ``topic`` may be ``**`` for all of them."""
+    t = topic if topic == "**" else _checked("topic", topic)
+    return f"{_checked('fleet id', fleet)}/gcs/{t}"
 
 
 def vehicle_of(key: str) -> str | None:

@@ -34,6 +34,8 @@ class SessionConfig(BaseModel):
     tls: TLSConfig | None = None
     user: str | None = None
     password: str | None = None
+    credentials_file: str | None = Field(default=None, description="router: 'user:password' lines")
+    access_control: dict | None = Field(default=None, description="Zenoh access_control block (wire.acl)")
 
     def to_json5(self) -> str:
         doc: dict = {
@@ -45,9 +47,14 @@ class SessionConfig(BaseModel):
         }
         if self.tls is not None:
             doc.setdefault("transport", {})["link"] = {"tls": self.tls.model_dump(exclude_none=True)}
-        if self.user is not None:
+        if self.user is not None or self.credentials_file is not None:
+            usrpwd = {"user": self.user, "password": self.password}
+            if self.credentials_file is not None:
+                usrpwd["dictionary_file"] = self.credentials_file
             doc.setdefault("transport", {})["auth"] = {
-                "usrpwd": {"user": self.user, "password": self.password or ""}}
+                "usrpwd": {k: v for k, v in usrpwd.items() if v is not None}}
+        if self.access_control is not None:
+            doc["access_control"] = self.access_control
         return json.dumps(doc)
 
 
