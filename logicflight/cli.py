@@ -275,6 +275,136 @@ def demo(
     raise typer.Exit(0 if ok else 1)
 
 
+def _wide_console():
+    """A rich console; wide enough for the fleet table when output is not a terminal."""
+    import sys
+
+    from rich.console import Console
+
+    return Console() if sys.stdout.isatty() else Console(width=120)
+
+
+def _session_config(mode: str, listen: list[str], connect: list[str]):
+    from wire.session import SessionConfig
+
+    return SessionConfig(mode=mode, listen=listen, connect=connect)
+
+
+@app.command()
+def groundstation(
+    source: Path = typer.Argument(..., help="A mission YAML (planned now) or a plan JSON (flown as is)."),
+    key: Path = typer.Option(..., "--key", help="The ground station's private key (logicflight keys)."),
+    fleet: str = typer.Option("fleet", "--fleet", help="Fleet id: the first part of every key."),
+    listen: list[str] = typer.Option(["tcp/127.0.0.1:7447"], "--listen", help="Zenoh endpoints to listen on."),
+    start_in: float = typer.Option(10.0, "--start-in", help="Seconds from now to the plan's t0."),
+    duration: Optional[float] = typer.Option(None, "--duration", help="Stop after this many seconds."),
+) -> None:
+    """Run the ground station as the fleet's Zenoh router: publish the plan, answer late
+    joiners, show the live fleet table, and take commands on standard input:
+    'hold d1', 'land all', 'resume d2', 'replan' (asks the drones to hold for a new plan), 'quit'."""
+    import queue
+    import sys
+    import threading
+    import time
+
+    from rich.live import Live
+
+    from groundstation.fleet_service import fleet_table, plans_to_wire
+    from groundstation.mission import MissionError, load_mission
+    from groundstation.plan_file import PlanFileError, plan_to_dict, read_plan, validate_plan
+    from wire.links import GroundLink
+    from wire.session import open_session
+    from wire.signing import load_private_key
+
+    try:
+        signing_key = load_private_key(key)
+        if source.suffix == ".json":
+            doc = read_plan(source)
+        else:
+            from groundstation.planner import FleetPlanner
+
+            plan = FleetPlanner(load_mission(source)).plan()
+            if not plan.satisfied:
+                _fail(f"{source}: the plan does not satisfy the spec (robustness {plan.rho:+.4f}); not flying it")
+            doc = validate_plan(plan_to_dict(plan), str(source))
+        session = open_session(_session_config("router", listen, []))
+    except (MissionError, PlanFileError, ValueError) as e:
+        _fail(str(e))
+    t0 = time.time() + start_in
+    wire_plans = {p.vehicle: p for p in plans_to_wire(doc, fleet, t0, version=time.time_ns() // 1000)}
+    link = GroundLink(session, fleet, signing_key)
+    for p in wire_plans.values():
+        link.publish_plan(p)
+    typer.echo(f"fleet {fleet}: {len(wire_plans)} plan(s) published, t0 in {start_in:g} s, "
+               f"listening on {', '.join(listen)}")
+    lines: queue.Queue = queue.Queue()
+
+    def read_stdin() -> None:
+        for line in sys.stdin:
+            lines.put(line.strip())
+
+    threading.Thread(target=read_stdin, daemon=True).start()
+    end = None if duration is None else time.monotonic() + duration
+    try:
+        with Live(fleet_table(link, wire_plans), refresh_per_second=2, console=_wide_console()) as live:
+            while end is None or time.monotonic() < end:
+                while not lines.empty():
+                    words = lines.get().split()
+                    if words == ["quit"]:
+                        end = time.monotonic()
+                        break
+                    kind = words[0] if words else ""
+                    if kind == "replan":
+                        kind, words = "hold", ["hold", "all"]
+                    if kind not in ("hold", "land", "resume") or len(words) != 2:
+                        live.console.print(f"unknown command {' '.join(words)!r}: hold|land|resume ID|all, replan, quit")
+                        continue
+                    targets = sorted(wire_plans) if words[1] == "all" else [words[1]]
+                    for v in targets:
+                        link.command(v, kind)
+                    live.console.print(f"sent {kind} to {', '.join(targets)}")
+                live.update(fleet_table(link, wire_plans))
+                time.sleep(0.1)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        link.close()
+        session.close()
+
+
+@app.command()
+def monitor(
+    fleet: str = typer.Option("fleet", "--fleet", help="Fleet id."),
+    connect: list[str] = typer.Option(["tcp/127.0.0.1:7447"], "--connect", help="Zenoh endpoints."),
+    duration: Optional[float] = typer.Option(None, "--duration", help="Stop after this many seconds."),
+) -> None:
+    """Attach to a running fleet read-only and show the live fleet table."""
+    import time
+
+    from rich.live import Live
+
+    from groundstation.fleet_service import fleet_table
+    from wire.links import GroundLink
+    from wire.session import open_session
+
+    try:
+        session = open_session(_session_config("client", [], connect))
+    except ValueError as e:
+        _fail(str(e))
+    link = GroundLink(session, fleet, None)
+    end = None if duration is None else time.monotonic() + duration
+    try:
+        with Live(fleet_table(link, {}), refresh_per_second=2, console=_wide_console()) as live:
+            while end is None or time.monotonic() < end:
+                live.update(fleet_table(link, {}))
+                time.sleep(0.25)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        link.close()
+        session.close()
+
+
 @app.command()
 def keys(
     folder: Path = typer.Argument(..., help="Folder for the key files."),

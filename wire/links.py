@@ -31,11 +31,12 @@ TELEMETRY = {"state": State, "contract": Contract, "health": Health}
 
 
 class GroundLink:
-    """Ground-station side of one fleet."""
+    """Ground-station side of one fleet; with ``key=None`` a read-only monitor (no plans,
+    no commands, no ground-station liveliness token)."""
 
-    def __init__(self, session: zenoh.Session, fleet: str, key: Ed25519PrivateKey):
+    def __init__(self, session: zenoh.Session, fleet: str, key: Ed25519PrivateKey | None):
         self.session, self.fleet, self.key = session, fleet, key
-        self.plans = PlanServer(session, fleet, key)
+        self.plans = PlanServer(session, fleet, key) if key is not None else None
         self.latest: dict[tuple[str, str], Message] = {}  # (vehicle, topic) -> message
         self.alive: set[str] = set()
         self.rejected: Counter[str] = Counter()
@@ -50,7 +51,8 @@ class GroundLink:
         ]
         self._alive_sub = session.liveliness().declare_subscriber(
             vehicle_key(fleet, "*", "alive"), self._on_alive, history=True)
-        self._token = session.liveliness().declare_token(gcs_key(fleet, "alive"))
+        self._token = (session.liveliness().declare_token(gcs_key(fleet, "alive"))
+                       if key is not None else None)
 
     def _on_telemetry(self, topic: str, sample: zenoh.Sample) -> None:
         message, reason = decode(sample.payload.to_bytes(), TELEMETRY[topic])
@@ -70,13 +72,19 @@ class GroundLink:
             elif vehicle:
                 self.alive.discard(vehicle)
 
+    def _need_key(self) -> None:
+        if self.key is None:
+            raise PermissionError("a read-only monitor sends no plans or commands")
+
     def publish_plan(self, plan: Plan) -> None:
+        self._need_key()
         self.plans.publish(plan)
         with self._lock:
             self.sent_versions[plan.vehicle] = plan.version
 
     def command(self, vehicle: str, kind: str, ttl_s: float = 5.0) -> Command:
         """Sign and send a command (hold, land, resume, replan) to one vehicle."""
+        self._need_key()
         with self._lock:
             self._command_id += 1
             cmd = Command(fleet=self.fleet, vehicle=vehicle, command_id=self._command_id, kind=kind,
@@ -104,10 +112,12 @@ class GroundLink:
         for s in self._subscribers:
             s.undeclare()
         self._alive_sub.undeclare()
-        self._token.undeclare()
+        if self._token is not None:
+            self._token.undeclare()
         for p in self._command_pubs.values():
             p.undeclare()
-        self.plans.close()
+        if self.plans is not None:
+            self.plans.close()
 
 
 class VehicleLink:

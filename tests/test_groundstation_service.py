@@ -1,0 +1,67 @@
+"""`logicflight groundstation` and `monitor` as processes, with a drone link in the test."""
+
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+from groundstation.examples import builtin_mission
+from groundstation.plan_file import write_plan
+from groundstation.planner import FleetPlanner
+from tests.wire.test_plans_zenoh import free_port, wait_for
+from wire.links import VehicleLink
+from wire.messages import State
+from wire.session import SessionConfig, open_session
+from wire.signing import Gate, generate_keys, load_public_key
+
+
+def test_groundstation_publishes_and_sees_the_drone_confirm(tmp_path):
+    private, public = generate_keys(tmp_path)
+    write_plan(FleetPlanner(builtin_mission("reach-avoid-2"), mode="B").plan(), tmp_path / "plan.json")
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    gs = subprocess.Popen([sys.executable, "-m", "logicflight", "groundstation", str(tmp_path / "plan.json"),
+                           "--key", str(private), "--fleet", "alpha", "--listen", endpoint,
+                           "--start-in", "1", "--duration", "6"],
+                          stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    session = None
+    try:
+        time.sleep(2.0)
+        session = open_session(SessionConfig(mode="client", connect=[endpoint]))
+        commands = []
+        drone = VehicleLink(session, Gate("alpha", "d1", load_public_key(public)), on_command=commands.append)
+        assert wait_for(lambda: drone.plans.latest is not None, timeout=10)  # by query: a late joiner
+        plan = drone.plans.latest
+        drone.publish(State(fleet="alpha", vehicle="d1", t=time.time(), p_est_m=plan.p_m[0], v_est_mps=np.zeros(3),
+                            p_ap_m=plan.p_m[0], v_ap_mps=np.zeros(3), attitude_q=np.array([1.0, 0, 0, 0]),
+                            mode="OFFBOARD", armed=True, plan_version=plan.version))
+        gs.stdin.write("hold d1\n")
+        gs.stdin.flush()
+        assert wait_for(lambda: [c.kind for c in commands] == ["hold"], timeout=10)
+        out, err = gs.communicate(timeout=20)
+        assert gs.returncode == 0, err
+        assert "d1" in out and "ok" in out and "NOT CONFIRMED" in out  # d2 never answered
+        drone.close()
+    finally:
+        if gs.poll() is None:
+            gs.kill()
+        if session is not None:
+            session.close()
+
+
+def test_groundstation_without_a_key_is_a_clear_error(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "logicflight", "groundstation", "x.json", "--key",
+                        str(tmp_path / "none.key")], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "none.key" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_monitor_runs_read_only_and_ends(tmp_path):
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    router = open_session(SessionConfig(mode="router", listen=[endpoint]))
+    try:
+        r = subprocess.run([sys.executable, "-m", "logicflight", "monitor", "--fleet", "alpha", "--connect", endpoint,
+                            "--duration", "1.5"], capture_output=True, text=True, timeout=60)
+        assert r.returncode == 0, r.stderr
+        assert "fleet alpha" in r.stdout
+    finally:
+        router.close()
