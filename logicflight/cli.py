@@ -307,9 +307,7 @@ def groundstation(
     import threading
     import time
 
-    from rich.live import Live
-
-    from groundstation.fleet_service import fleet_table, plans_to_wire
+    from groundstation.fleet_service import plans_to_wire
     from groundstation.mission import MissionError, load_mission
     from groundstation.plan_file import PlanFileError, plan_to_dict, read_plan, validate_plan
     from wire.links import GroundLink
@@ -344,26 +342,42 @@ def groundstation(
             lines.put(line.strip())
 
     threading.Thread(target=read_stdin, daemon=True).start()
+    def tick(live) -> bool:
+        while not lines.empty():
+            words = lines.get().split()
+            if words == ["quit"]:
+                return False
+            kind = words[0] if words else ""
+            if kind == "replan":
+                kind, words = "hold", ["hold", "all"]
+            if kind not in ("hold", "land", "resume") or len(words) != 2:
+                live.console.print(f"unknown command {' '.join(words)!r}: hold|land|resume ID|all, replan, quit")
+                continue
+            targets = sorted(wire_plans) if words[1] == "all" else [words[1]]
+            for v in targets:
+                link.command(v, kind)
+            live.console.print(f"sent {kind} to {', '.join(targets)}")
+        return True
+
+    _run_live(link, session, wire_plans, duration, tick)
+
+
+def _run_live(link, session, plans: dict, duration: Optional[float], tick=None) -> None:
+    """Show the fleet table until ``duration`` passes, ``tick(live)`` returns False or Ctrl-C;
+    then close the link and the session."""
+    import time
+
+    from rich.live import Live
+
+    from groundstation.fleet_service import fleet_table
+
     end = None if duration is None else time.monotonic() + duration
     try:
-        with Live(fleet_table(link, wire_plans), refresh_per_second=2, console=_wide_console()) as live:
+        with Live(fleet_table(link, plans), refresh_per_second=2, console=_wide_console()) as live:
             while end is None or time.monotonic() < end:
-                while not lines.empty():
-                    words = lines.get().split()
-                    if words == ["quit"]:
-                        end = time.monotonic()
-                        break
-                    kind = words[0] if words else ""
-                    if kind == "replan":
-                        kind, words = "hold", ["hold", "all"]
-                    if kind not in ("hold", "land", "resume") or len(words) != 2:
-                        live.console.print(f"unknown command {' '.join(words)!r}: hold|land|resume ID|all, replan, quit")
-                        continue
-                    targets = sorted(wire_plans) if words[1] == "all" else [words[1]]
-                    for v in targets:
-                        link.command(v, kind)
-                    live.console.print(f"sent {kind} to {', '.join(targets)}")
-                live.update(fleet_table(link, wire_plans))
+                if tick is not None and not tick(live):
+                    break
+                live.update(fleet_table(link, plans))
                 time.sleep(0.1)
     except KeyboardInterrupt:
         pass
@@ -379,11 +393,6 @@ def monitor(
     duration: Optional[float] = typer.Option(None, "--duration", help="Stop after this many seconds."),
 ) -> None:
     """Attach to a running fleet read-only and show the live fleet table."""
-    import time
-
-    from rich.live import Live
-
-    from groundstation.fleet_service import fleet_table
     from wire.links import GroundLink
     from wire.session import open_session
 
@@ -391,18 +400,7 @@ def monitor(
         session = open_session(_session_config("client", [], connect))
     except ValueError as e:
         _fail(str(e))
-    link = GroundLink(session, fleet, None)
-    end = None if duration is None else time.monotonic() + duration
-    try:
-        with Live(fleet_table(link, {}), refresh_per_second=2, console=_wide_console()) as live:
-            while end is None or time.monotonic() < end:
-                live.update(fleet_table(link, {}))
-                time.sleep(0.25)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        link.close()
-        session.close()
+    _run_live(GroundLink(session, fleet, None), session, {}, duration)
 
 
 @app.command()
