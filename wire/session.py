@@ -36,6 +36,8 @@ class SessionConfig(BaseModel):
     password: str | None = None
     credentials_file: str | None = Field(default=None, description="router: 'user:password' lines")
     access_control: dict | None = Field(default=None, description="Zenoh access_control block (wire.acl)")
+    lease_ms: int | None = Field(default=None, gt=0,
+                                 description="link lease: a silent peer counts as gone after this (Zenoh: 10 s)")
 
     def to_json5(self) -> str:
         doc: dict = {
@@ -55,6 +57,10 @@ class SessionConfig(BaseModel):
                 "usrpwd": {k: v for k, v in usrpwd.items() if v is not None}}
         if self.access_control is not None:
             doc["access_control"] = self.access_control
+        if self.lease_ms is not None:
+            doc.setdefault("transport", {})["link"] = {
+                **doc.get("transport", {}).get("link", {}),
+                "tx": {"lease": self.lease_ms, "keep_alive": 4}}
         return json.dumps(doc)
 
 
