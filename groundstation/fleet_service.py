@@ -63,3 +63,30 @@ def fleet_table(link: GroundLink, plans: dict[str, Plan], now: float | None = No
             str(health.deadline_misses) if health else "-", health.failsafe if health else "-", plan_col,
         )
     return table
+
+
+def replan_from_states(planner, current, link: GroundLink, plans: dict[str, Plan], now: float,
+                       lead_s: float = 1.0):
+    """Shrinking-horizon replan from what the drones report.
+
+    The next waypoint at least ``lead_s`` ahead is pinned to where each drone will be if it
+    keeps its present deviation from the plan (its State's estimated position minus the
+    planned position now, added to the planned waypoint); drones without a State keep the
+    plan. Returns the new FleetPlan (``current``: the FleetPlan or its trajectories being
+    flown, in the mission's drone order) or raises ValueError when it is too late.
+    """
+    m = planner.mission
+    t0 = next(iter(plans.values())).t0
+    j = int(np.ceil((now - t0 + lead_s) / m.period - 1e-9))
+    if j < 1 or j >= m.n_waypoints:
+        raise ValueError(f"no waypoint left to replan from (t = {now - t0:.1f} s of {m.horizon:g} s)")
+    trajectories = ([d.trajectory for d in current.drones] if hasattr(current, "drones") else list(current))
+    positions, velocities = [], []
+    for d, tr in zip(m.drones, trajectories):
+        p_j, v_j = tr.waypoints[j].copy(), tr.velocities[j].copy()
+        state = link.latest.get((d.id, "state"))
+        if state is not None and d.id in plans:
+            p_j += state.p_est_m - _reference_at(plans[d.id], state.t)
+        positions.append(p_j)
+        velocities.append(v_j)
+    return planner.replan(current, j * m.period, np.array(positions), np.array(velocities))

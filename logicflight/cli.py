@@ -301,19 +301,21 @@ def groundstation(
 ) -> None:
     """Run the ground station as the fleet's Zenoh router: publish the plan, answer late
     joiners, show the live fleet table, and take commands on standard input:
-    'hold d1', 'land all', 'resume d2', 'replan' (asks the drones to hold for a new plan), 'quit'."""
+    'hold d1', 'land all', 'resume d2', 'replan' (re-solve the rest of the mission from the
+    drones' reported states with the shrinking-horizon planner; needs a mission file), 'quit'."""
     import queue
     import sys
     import threading
     import time
 
-    from groundstation.fleet_service import plans_to_wire
+    from groundstation.fleet_service import plans_to_wire, replan_from_states
     from groundstation.mission import MissionError, load_mission
     from groundstation.plan_file import PlanFileError, plan_to_dict, read_plan, validate_plan
     from wire.links import GroundLink
     from wire.session import open_session
     from wire.signing import load_private_key
 
+    planner = current = None
     try:
         signing_key = load_private_key(key)
         if source.suffix == ".json":
@@ -321,15 +323,18 @@ def groundstation(
         else:
             from groundstation.planner import FleetPlanner
 
-            plan = FleetPlanner(load_mission(source)).plan()
-            if not plan.satisfied:
-                _fail(f"{source}: the plan does not satisfy the spec (robustness {plan.rho:+.4f}); not flying it")
-            doc = validate_plan(plan_to_dict(plan), str(source))
+            planner = FleetPlanner(load_mission(source))
+            current = planner.plan()
+            if not current.satisfied:
+                _fail(f"{source}: the plan does not satisfy the spec (robustness {current.rho:+.4f}); "
+                      "not flying it")
+            doc = validate_plan(plan_to_dict(current), str(source))
         session = open_session(_session_config("router", listen, []))
     except (MissionError, PlanFileError, ValueError) as e:
         _fail(str(e))
     t0 = time.time() + start_in
-    wire_plans = {p.vehicle: p for p in plans_to_wire(doc, fleet, t0, version=time.time_ns() // 1000)}
+    version = time.time_ns() // 1000
+    wire_plans = {p.vehicle: p for p in plans_to_wire(doc, fleet, t0, version=version)}
     link = GroundLink(session, fleet, signing_key)
     for p in wire_plans.values():
         link.publish_plan(p)
@@ -342,14 +347,35 @@ def groundstation(
             lines.put(line.strip())
 
     threading.Thread(target=read_stdin, daemon=True).start()
+    def replan(live) -> None:
+        nonlocal current
+        if planner is None:
+            live.console.print("replan needs the mission file (this ground station flies a plan file)")
+            return
+        try:
+            new = replan_from_states(planner, current, link, wire_plans, time.time())
+        except ValueError as e:
+            live.console.print(f"replan: {e}")
+            return
+        if not new.satisfied:
+            live.console.print(f"replan: the new plan does not satisfy (robustness {new.rho:+.4f}); kept the old one")
+            return
+        current = new
+        newest = max(p.version for p in wire_plans.values()) + 1
+        for p in plans_to_wire(validate_plan(plan_to_dict(new)), fleet, t0, version=newest):
+            wire_plans[p.vehicle] = p
+            link.publish_plan(p)
+        live.console.print(f"replanned: version {newest}, robustness {new.rho:+.4f}")
+
     def tick(live) -> bool:
         while not lines.empty():
             words = lines.get().split()
             if words == ["quit"]:
                 return False
             kind = words[0] if words else ""
-            if kind == "replan":
-                kind, words = "hold", ["hold", "all"]
+            if words == ["replan"]:
+                replan(live)
+                continue
             if kind not in ("hold", "land", "resume") or len(words) != 2:
                 live.console.print(f"unknown command {' '.join(words)!r}: hold|land|resume ID|all, replan, quit")
                 continue

@@ -65,3 +65,48 @@ def test_monitor_runs_read_only_and_ends(tmp_path):
         assert "fleet alpha" in r.stdout
     finally:
         router.close()
+
+
+def test_groundstation_replans_from_reported_states(tmp_path):
+    from groundstation.examples import MISSIONS_DIR
+
+    private, public = generate_keys(tmp_path)
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    gs = subprocess.Popen([sys.executable, "-m", "logicflight", "groundstation", str(MISSIONS_DIR / "reach-avoid-2.yaml"),
+                           "--key", str(private), "--fleet", "alpha", "--listen", endpoint,
+                           "--start-in", "0", "--duration", "15"],
+                          stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    session = None
+    try:
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline:  # the ground station plans first, then listens
+            try:
+                session = open_session(SessionConfig(mode="client", connect=[endpoint]))
+                break
+            except ValueError:
+                time.sleep(0.3)
+        versions = []
+        drone = VehicleLink(session, Gate("alpha", "d1", load_public_key(public)),
+                            on_plan=lambda p: versions.append(p.version))
+        assert wait_for(lambda: len(versions) == 1, timeout=10)
+        plan = drone.plans.latest
+        now = time.time()
+        here = np.array([np.interp(now - plan.t0, plan.t_s, plan.p_m[:, i]) for i in range(3)]) + [0.03, 0, 0]
+        drone.publish(State(fleet="alpha", vehicle="d1", t=now, p_est_m=here, v_est_mps=np.zeros(3),
+                            p_ap_m=here, v_ap_mps=np.zeros(3), attitude_q=np.array([1.0, 0, 0, 0]),
+                            mode="OFFBOARD", armed=True, plan_version=plan.version))
+        time.sleep(0.3)
+        gs.stdin.write("replan\n")
+        gs.stdin.flush()
+        assert wait_for(lambda: len(versions) == 2, timeout=15)
+        assert versions[1] == versions[0] + 1
+        gs.stdin.write("quit\n")
+        gs.stdin.flush()
+        out, err = gs.communicate(timeout=30)
+        assert "replanned: version" in out, out + err
+        drone.close()
+    finally:
+        if gs.poll() is None:
+            gs.kill()
+        if session is not None:
+            session.close()
