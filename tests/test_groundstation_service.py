@@ -16,25 +16,46 @@ from wire.session import SessionConfig, open_session
 from wire.signing import Gate, generate_keys, load_public_key
 
 
+def start_groundstation(source, private, endpoint, start_in: float, duration: float) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "logicflight", "groundstation", str(source),
+                             "--key", str(private), "--fleet", "alpha", "--listen", endpoint,
+                             "--start-in", str(start_in), "--duration", str(duration)],
+                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def connect(endpoint: str, timeout: float = 20.0):
+    """A client session, once the ground station listens (it may plan first)."""
+    deadline = time.monotonic() + timeout
+    while True:
+        try:
+            return open_session(SessionConfig(mode="client", connect=[endpoint]))
+        except ValueError:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.3)
+
+
+def report(drone: VehicleLink, plan, p: np.ndarray) -> None:
+    """Publish a State at position p (flying ``plan``)."""
+    drone.publish(State(fleet="alpha", vehicle=drone.vehicle, t=time.time(), p_est_m=p, v_est_mps=np.zeros(3),
+                        p_ap_m=p, v_ap_mps=np.zeros(3), attitude_q=np.array([1.0, 0, 0, 0]),
+                        mode="OFFBOARD", armed=True, plan_version=plan.version))
+
+
 def test_groundstation_publishes_and_sees_the_drone_confirm(tmp_path):
     private, public = generate_keys(tmp_path)
     write_plan(FleetPlanner(builtin_mission("reach-avoid-2"), mode="B").plan(), tmp_path / "plan.json")
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    gs = subprocess.Popen([sys.executable, "-m", "logicflight", "groundstation", str(tmp_path / "plan.json"),
-                           "--key", str(private), "--fleet", "alpha", "--listen", endpoint,
-                           "--start-in", "1", "--duration", "6"],
-                          stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    gs = start_groundstation(tmp_path / "plan.json", private, endpoint, start_in=1, duration=6)
     session = None
     try:
         time.sleep(2.0)
-        session = open_session(SessionConfig(mode="client", connect=[endpoint]))
+        session = connect(endpoint)
         commands = []
         drone = VehicleLink(session, Gate("alpha", "d1", load_public_key(public)), on_command=commands.append)
         assert wait_for(lambda: drone.plans.latest is not None, timeout=10)  # by query: a late joiner
         plan = drone.plans.latest
-        drone.publish(State(fleet="alpha", vehicle="d1", t=time.time(), p_est_m=plan.p_m[0], v_est_mps=np.zeros(3),
-                            p_ap_m=plan.p_m[0], v_ap_mps=np.zeros(3), attitude_q=np.array([1.0, 0, 0, 0]),
-                            mode="OFFBOARD", armed=True, plan_version=plan.version))
+        report(drone, plan, plan.p_m[0])
         gs.stdin.write("hold d1\n")
         gs.stdin.flush()
         assert wait_for(lambda: [c.kind for c in commands] == ["hold"], timeout=10)
@@ -72,19 +93,10 @@ def test_groundstation_replans_from_reported_states(tmp_path):
 
     private, public = generate_keys(tmp_path)
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    gs = subprocess.Popen([sys.executable, "-m", "logicflight", "groundstation", str(MISSIONS_DIR / "reach-avoid-2.yaml"),
-                           "--key", str(private), "--fleet", "alpha", "--listen", endpoint,
-                           "--start-in", "0", "--duration", "15"],
-                          stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    gs = start_groundstation(MISSIONS_DIR / "reach-avoid-2.yaml", private, endpoint, start_in=0, duration=15)
     session = None
     try:
-        deadline = time.monotonic() + 20
-        while time.monotonic() < deadline:  # the ground station plans first, then listens
-            try:
-                session = open_session(SessionConfig(mode="client", connect=[endpoint]))
-                break
-            except ValueError:
-                time.sleep(0.3)
+        session = connect(endpoint)
         versions = []
         drone = VehicleLink(session, Gate("alpha", "d1", load_public_key(public)),
                             on_plan=lambda p: versions.append(p.version))
@@ -92,9 +104,7 @@ def test_groundstation_replans_from_reported_states(tmp_path):
         plan = drone.plans.latest
         now = time.time()
         here = np.array([np.interp(now - plan.t0, plan.t_s, plan.p_m[:, i]) for i in range(3)]) + [0.03, 0, 0]
-        drone.publish(State(fleet="alpha", vehicle="d1", t=now, p_est_m=here, v_est_mps=np.zeros(3),
-                            p_ap_m=here, v_ap_mps=np.zeros(3), attitude_q=np.array([1.0, 0, 0, 0]),
-                            mode="OFFBOARD", armed=True, plan_version=plan.version))
+        report(drone, plan, here)
         time.sleep(0.3)
         gs.stdin.write("replan\n")
         gs.stdin.flush()
