@@ -31,7 +31,7 @@ import casadi as ca
 import numpy as np
 
 from groundstation.mission import POSITION, Mission
-from groundstation.robust_nlp import RobustnessNLP, RobustnessProblem
+from groundstation.robust_nlp import RobustnessNLP, RobustnessProblem, SolverStats
 from groundstation.stl import And, Compare, Distance, InSet, Spec
 from groundstation.stl.exact import explain, robustness_signal
 from groundstation.stl.sets import Ball, Box, Complement, Polytope
@@ -111,7 +111,7 @@ class DronePlan:
 
 
 @dataclass
-class FleetPlan:
+class FleetPlan(SolverStats):
     """A planned mission.
 
     Attributes:
@@ -120,7 +120,7 @@ class FleetPlan:
         rho_dense: exact robustness at DENSE_FACTOR × the sample rate.
         rho_smooth, delta: the smooth objective's value and its Theorem 3.1 bound.
         decided_by: the chain (sub-formula, time s, robustness) that decides rho_dense.
-        mode, status, iterations, solve_s, build_s, starts: solver facts.
+        (and the solver facts of :class:`~groundstation.robust_nlp.SolverStats`)
     """
 
     mission: Mission
@@ -131,12 +131,6 @@ class FleetPlan:
     rho_smooth: float
     delta: float
     decided_by: list[tuple[str, float, float]]
-    mode: str
-    status: str
-    iterations: int
-    solve_s: float
-    build_s: float
-    starts: int
     z: np.ndarray = field(repr=False, default=None)
     w: np.ndarray = field(repr=False, default=None)
 

@@ -71,6 +71,24 @@ class RobustnessProblem:
 
 
 @dataclass
+class SolverStats:
+    """What a planner reports about its solve (shared by every planner's result).
+
+    Attributes:
+        mode: "R" or "B". status: IPOPT's return status (or the planner's own word).
+        iterations: IPOPT iterations over all starts. solve_s: wall time of the solve, all
+        starts. build_s: the one-off model build, reported apart. starts: starts tried.
+    """
+
+    mode: str
+    status: str
+    iterations: int
+    solve_s: float
+    build_s: float
+    starts: int
+
+
+@dataclass
 class NLPSolution:
     """One IPOPT run: the full primal vector w = [z, s, aux], z alone, multipliers, stats."""
 

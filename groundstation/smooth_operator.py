@@ -32,7 +32,7 @@ import casadi as ca
 import numpy as np
 
 from groundstation.stl.exact import robustness_signal
-from groundstation.robust_nlp import MODES, RobustnessNLP, RobustnessProblem
+from groundstation.robust_nlp import MODES, RobustnessNLP, RobustnessProblem, SolverStats
 from groundstation.stl.spec import Spec
 from groundstation.systems import DiscreteSystem
 
@@ -40,7 +40,7 @@ ELITE = 16  # samples kept per cross-entropy round
 
 
 @dataclass
-class SolveResult:
+class SolveResult(SolverStats):
     """What one solve produced.
 
     Attributes:
@@ -51,8 +51,7 @@ class SolveResult:
         delta: Theorem 3.1 bound |ρ - ρ̃| <= delta for the smooth expression used.
         smooth_lo, smooth_hi: one-sided bounds, -lo <= ρ̃ - ρ <= hi.
         satisfied: rho > 0.
-        mode, status (IPOPT's return status), iterations, solve_s (wall time of the solve,
-        all starts), build_s (one-off model build, reported apart), starts (number tried).
+        (and the solver facts of :class:`~groundstation.robust_nlp.SolverStats`)
     """
 
     x: np.ndarray
@@ -62,12 +61,6 @@ class SolveResult:
     delta: float
     smooth_lo: float
     smooth_hi: float
-    mode: str
-    status: str
-    iterations: int
-    solve_s: float
-    build_s: float
-    starts: int
     lam_g: np.ndarray = field(default=None, repr=False)
     lam_x: np.ndarray = field(default=None, repr=False)
     w: np.ndarray = field(default=None, repr=False)
