@@ -31,7 +31,7 @@ import casadi as ca
 import numpy as np
 
 from groundstation.mission import POSITION, Mission
-from groundstation.robust_nlp import RobustnessNLP, RobustnessProblem, SolverStats
+from groundstation.robust_nlp import RobustnessNLP, RobustnessProblem, SolverStats, bounded_score
 from groundstation.stl import And, Compare, Distance, InSet, Spec
 from groundstation.stl.exact import explain, robustness_signal
 from groundstation.stl.sets import Ball, Box, Complement, Polytope
@@ -172,13 +172,9 @@ class FleetPlanner:
         self.margin_sampled = self.L * float(self.v_max.max()) * self.h / 2
         self.dense_spec = Spec.build(m.formula, signals={d.id: POSITION for d in m.drones},
                                      sets=m.sets, period=self.h / DENSE_FACTOR)
-        self.own_specs = self._own_specs()
-        self._pair_specs: dict[tuple[str, str], Spec | None] = {}
-        self.own_dense_specs = {
-            name: (Spec.build(sp.formula, signals={name: POSITION}, sets=m.sets,
-                              period=self.h / DENSE_FACTOR) if sp is not None else None)
-            for name, sp in self.own_specs.items()
-        }
+        self._sub_specs: dict[tuple[tuple[str, ...], float], Spec | None] = {}
+        self.own_specs = {d.id: self.sub_spec((d.id,)) for d in m.drones}
+        self.own_dense_specs = {d.id: self.sub_spec((d.id,), self.h / DENSE_FACTOR) for d in m.drones}
         self._A_p, self._A_v = self._sample_maps()
         self._D_p, self._D_v = self._sample_maps(self.n * DENSE_FACTOR)
         t_build = time.perf_counter()
@@ -186,16 +182,18 @@ class FleetPlanner:
         self.build_s = time.perf_counter() - t_build
 
     # --- structure ----------------------------------------------------------------------
-    def _own_specs(self) -> dict[str, Spec | None]:
-        """Per drone: the spec of the top-level conjuncts that mention only that drone."""
-        parts = top_conjuncts(self.mission.spec.formula)
-        out = {}
-        for d in self.mission.drones:
-            mine = [c for c in parts if signals_of(c) == {d.id}]
-            out[d.id] = (Spec.build(And(tuple(mine)) if len(mine) > 1 else mine[0],
-                                    signals={d.id: POSITION}, sets=self.mission.sets,
-                                    period=self.h) if mine else None)
-        return out
+    def sub_spec(self, drones: tuple[str, ...], period: float | None = None) -> Spec | None:
+        """The spec of the top-level conjuncts that mention exactly these drones (None if
+        there are none), at ``period`` (default: the sample period); built once."""
+        key = (tuple(sorted(drones)), period or self.h)
+        if key not in self._sub_specs:
+            mine = [c for c in top_conjuncts(self.mission.spec.formula) if signals_of(c) == set(key[0])]
+            self._sub_specs[key] = (
+                Spec.build(And(tuple(mine)) if len(mine) > 1 else mine[0],
+                           signals={name: POSITION for name in key[0]}, sets=self.mission.sets,
+                           period=key[1])
+                if mine else None)
+        return self._sub_specs[key]
 
     def _sample_maps(self, per_segment: int | None = None) -> tuple[np.ndarray, np.ndarray]:
         """(A_p, A_v), each (S, K+1): samples = A_p @ waypoints + A_v @ waypoint velocities,
@@ -395,17 +393,13 @@ class FleetPlanner:
         P[0], V[0] = p0, 0.0
         return P, V
 
-    def _score(self, drone_index: int, P: np.ndarray, V: np.ndarray) -> np.ndarray:
-        """Exact robustness of each candidate on the drone's own conjuncts, minus bound violation."""
-        d = self.mission.drones[drone_index]
-        X = np.einsum("sk,ckj->csj", self._A_p, P) + np.einsum("sk,ckj->csj", self._A_v, V)
+    def _score(self, drone_id: str, X: np.ndarray) -> np.ndarray:
+        """Exact robustness of candidate sample paths X (C, S, 3) on the drone's own
+        conjuncts, capped by their workspace violation (see bounded_score)."""
         ws = self.mission.workspace
-        violation = np.maximum(X - (ws.hi - self.margin_sampled), (ws.lo + self.margin_sampled) - X)
-        violation = violation.max(axis=(1, 2))
-        spec = self.own_specs[d.id]
-        rho = (robustness_signal(spec, {d.id: X})[..., 0] if spec is not None
-               else np.zeros(P.shape[0]))
-        return np.where(violation > 0, np.minimum(rho, -violation), rho)
+        spec = self.own_specs[drone_id]
+        rho = robustness_signal(spec, {drone_id: X})[..., 0] if spec is not None else np.zeros(len(X))
+        return bounded_score(rho, X, ws.lo + self.margin_sampled, ws.hi - self.margin_sampled)
 
     def initial_paths(self, params: np.ndarray, rng: np.random.Generator,
                       rank: int = 0) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -422,9 +416,9 @@ class FleetPlanner:
             p0, v0 = params[6 * j : 6 * j + 3], params[6 * j + 3 : 6 * j + 6]
             P, V = self.candidates(j, p0, v0, rng)
             X = np.einsum("sk,ckj->csj", self._A_p, P) + np.einsum("sk,ckj->csj", self._A_v, V)
-            score = self._score(j, P, V)
+            score = self._score(d.id, X)
             for other, Xo in chosen.items():
-                spec = self._pair_spec(d.id, other)
+                spec = self.sub_spec((d.id, other))
                 if spec is not None:
                     shared = robustness_signal(spec, {d.id: X, other: np.broadcast_to(Xo, X.shape)})
                     score = np.minimum(score, shared[..., 0])
@@ -432,17 +426,6 @@ class FleetPlanner:
             chosen[d.id] = X[best]
             paths.append((P[best], V[best]))
         return paths
-
-    def _pair_spec(self, a: str, b: str) -> Spec | None:
-        """The spec of the top-level conjuncts that mention exactly drones a and b."""
-        key = tuple(sorted((a, b)))
-        if key not in self._pair_specs:
-            mine = [c for c in top_conjuncts(self.mission.spec.formula) if signals_of(c) == set(key)]
-            self._pair_specs[key] = (
-                Spec.build(And(tuple(mine)) if len(mine) > 1 else mine[0],
-                           signals={a: POSITION, b: POSITION}, sets=self.mission.sets, period=self.h)
-                if mine else None)
-        return self._pair_specs[key]
 
     # --- solving ------------------------------------------------------------------------
     def params(self, starts: np.ndarray | None = None, velocities: np.ndarray | None = None) -> np.ndarray:

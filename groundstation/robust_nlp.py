@@ -70,6 +70,13 @@ class RobustnessProblem:
     rho_min: float | None = None
 
 
+def bounded_score(rho: np.ndarray, X: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Scores of candidate trajectories X (C, T, n) for picking initial guesses: their exact
+    robustness rho (C,), capped at minus their worst violation of the bounds lo <= X <= hi."""
+    violation = np.maximum(X - hi, lo - X).max(axis=(1, 2))
+    return np.where(violation > 0, np.minimum(rho, -violation), rho)
+
+
 @dataclass
 class SolverStats:
     """What a planner reports about its solve (shared by every planner's result).

@@ -32,7 +32,7 @@ import casadi as ca
 import numpy as np
 
 from groundstation.stl.exact import robustness_signal
-from groundstation.robust_nlp import MODES, RobustnessNLP, RobustnessProblem, SolverStats
+from groundstation.robust_nlp import MODES, RobustnessNLP, RobustnessProblem, SolverStats, bounded_score
 from groundstation.stl.spec import Spec
 from groundstation.systems import DiscreteSystem
 
@@ -230,8 +230,7 @@ class SmoothOperator:
         """
         X = self._rollout_batch(x0, u)
         rho = robustness_signal(self.spec, self.system.signals(X))[..., 0]
-        violation = np.maximum(X - self.system.x_ub, self.system.x_lb - X).max(axis=(1, 2))
-        return X, np.where(violation > 0, np.minimum(rho, -violation), rho)
+        return X, bounded_score(rho, X, self.system.x_lb, self.system.x_ub)
 
     def diverse_samples(self, x0: np.ndarray, rng: np.random.Generator, count: int,
                         rounds: int = 0) -> list[tuple[np.ndarray, float]]:

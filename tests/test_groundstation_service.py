@@ -1,5 +1,6 @@
 """`logicflight groundstation` and `monitor` as processes, with a drone link in the test."""
 
+import contextlib
 import subprocess
 import sys
 import time
@@ -14,6 +15,27 @@ from wire.links import VehicleLink
 from wire.messages import State
 from wire.session import SessionConfig, open_session
 from wire.signing import Gate, generate_keys, load_public_key
+
+
+@contextlib.contextmanager
+def groundstation_and_client(source, private, start_in: float, duration: float):
+    """A `logicflight groundstation` process and a client session to it; both end after."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    gs = start_groundstation(source, private, endpoint, start_in, duration)
+    session = None
+    try:
+        session = connect(endpoint)
+        yield gs, session
+    finally:
+        if gs.poll() is None:
+            gs.kill()
+        if session is not None:
+            session.close()
+
+
+def send(gs: subprocess.Popen, line: str) -> None:
+    gs.stdin.write(line + "\n")
+    gs.stdin.flush()
 
 
 def start_groundstation(source, private, endpoint, start_in: float, duration: float) -> subprocess.Popen:
@@ -45,29 +67,18 @@ def report(drone: VehicleLink, plan, p: np.ndarray) -> None:
 def test_groundstation_publishes_and_sees_the_drone_confirm(tmp_path):
     private, public = generate_keys(tmp_path)
     write_plan(FleetPlanner(builtin_mission("reach-avoid-2"), mode="B").plan(), tmp_path / "plan.json")
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    gs = start_groundstation(tmp_path / "plan.json", private, endpoint, start_in=1, duration=6)
-    session = None
-    try:
-        time.sleep(2.0)
-        session = connect(endpoint)
+    with groundstation_and_client(tmp_path / "plan.json", private, start_in=1, duration=6) as (gs, session):
         commands = []
         drone = VehicleLink(session, Gate("alpha", "d1", load_public_key(public)), on_command=commands.append)
         assert wait_for(lambda: drone.plans.latest is not None, timeout=10)  # by query: a late joiner
         plan = drone.plans.latest
         report(drone, plan, plan.p_m[0])
-        gs.stdin.write("hold d1\n")
-        gs.stdin.flush()
+        send(gs, "hold d1")
         assert wait_for(lambda: [c.kind for c in commands] == ["hold"], timeout=10)
         out, err = gs.communicate(timeout=20)
         assert gs.returncode == 0, err
         assert "d1" in out and "ok" in out and "NOT CONFIRMED" in out  # d2 never answered
         drone.close()
-    finally:
-        if gs.poll() is None:
-            gs.kill()
-        if session is not None:
-            session.close()
 
 
 def test_groundstation_without_a_key_is_a_clear_error(tmp_path):
@@ -92,11 +103,8 @@ def test_groundstation_replans_from_reported_states(tmp_path):
     from groundstation.examples import MISSIONS_DIR
 
     private, public = generate_keys(tmp_path)
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    gs = start_groundstation(MISSIONS_DIR / "reach-avoid-2.yaml", private, endpoint, start_in=0, duration=15)
-    session = None
-    try:
-        session = connect(endpoint)
+    with groundstation_and_client(MISSIONS_DIR / "reach-avoid-2.yaml", private, start_in=0,
+                                  duration=15) as (gs, session):
         versions = []
         drone = VehicleLink(session, Gate("alpha", "d1", load_public_key(public)),
                             on_plan=lambda p: versions.append(p.version))
@@ -106,17 +114,10 @@ def test_groundstation_replans_from_reported_states(tmp_path):
         here = np.array([np.interp(now - plan.t0, plan.t_s, plan.p_m[:, i]) for i in range(3)]) + [0.03, 0, 0]
         report(drone, plan, here)
         time.sleep(0.3)
-        gs.stdin.write("replan\n")
-        gs.stdin.flush()
+        send(gs, "replan")
         assert wait_for(lambda: len(versions) == 2, timeout=15)
         assert versions[1] == versions[0] + 1
-        gs.stdin.write("quit\n")
-        gs.stdin.flush()
+        send(gs, "quit")
         out, err = gs.communicate(timeout=30)
         assert "replanned: version" in out, out + err
         drone.close()
-    finally:
-        if gs.poll() is None:
-            gs.kill()
-        if session is not None:
-            session.close()

@@ -2,6 +2,7 @@
 
 import casadi as ca
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -50,6 +51,26 @@ def test_lifted_build_has_the_same_value(seed):
     flat, _ = smooth_value_of(spec, trace, 50.0)
     lifted, _ = smooth_value_of(spec, trace, 50.0, lifted=True)
     assert lifted == np.float64(flat) or abs(lifted - flat) < 1e-9
+
+
+def test_lifting_happens_and_keeps_the_value():
+    """A 21-sample window with groups of 3 must be lifted (so the test above is not vacuous)."""
+    spec = Spec.build("F[0,20] (s.a >= 0)", signals={"s": ("a", "b")})
+    S = ca.SX.sym("S", 21, 2)
+    value = smooth_robustness(spec, {"s": S})
+    made = []  # (auxiliary symbol, its defining expression)
+
+    def lift(expr):
+        made.append((ca.SX.sym(f"y{len(made)}"), expr))
+        return made[-1][0]
+
+    expr = value.build(20.0, lift=lift, group=3)
+    assert len(made) >= 7
+    flat = ca.Function("f", [S], [value.build(20.0)])
+    trace = np.random.default_rng(0).normal(size=(21, 2))
+    for y, e in reversed(made):
+        expr = ca.substitute(expr, y, e)
+    assert float(ca.Function("g", [S], [expr])(trace)) == pytest.approx(float(flat(trace)), abs=1e-12)
 
 
 def test_log_sum_exp_never_overflows():
