@@ -28,8 +28,10 @@ def _fail(message: str) -> None:
     raise typer.Exit(2)
 
 
-def _load_spec_text(spec: str, sets_file: Optional[Path]) -> tuple[str, dict]:
-    """SPEC is formula text, a text file holding a formula, or a YAML file with spec/sets."""
+def _load_spec_text(spec: str, sets_file: Optional[Path]):
+    """SPEC is formula text, a text file holding a formula, a mission file (its full
+    formula, separation shorthand included), or a YAML file with spec/sets.
+    Returns (formula text or formula, sets)."""
     from groundstation.stl import set_from_dict
 
     sets: dict = {}
@@ -38,10 +40,19 @@ def _load_spec_text(spec: str, sets_file: Optional[Path]) -> tuple[str, dict]:
     if len(spec) < 4096 and path.is_file():
         if path.suffix in (".yaml", ".yml"):
             doc = _read_yaml(path)
-            if "spec" not in doc:
+            if "drones" in doc:  # a mission: the same formula the planner plans for
+                from groundstation.mission import MissionError, mission_from_dict
+
+                try:
+                    mission = mission_from_dict(doc, str(path))
+                except MissionError as e:
+                    _fail(str(e))
+                text, sets = mission.formula, dict(mission.sets)
+            elif "spec" not in doc:
                 _fail(f"{path}: no 'spec' key (the STL formula)")
-            text = str(doc["spec"])
-            sets.update(_sets_from(doc.get("sets", {}), path, set_from_dict))
+            else:
+                text = str(doc["spec"])
+                sets.update(_sets_from(doc.get("sets", {}), path, set_from_dict))
         else:
             text = path.read_text()
     if sets_file is not None:

@@ -4,6 +4,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 from groundstation.stl.trace import write_csv
 
@@ -82,6 +83,12 @@ def test_plan_writes_plan_and_csv_that_check_accepts(tmp_path):
     assert (tmp_path / "p.json").is_file()
     r = run("check", str(tmp_path / "m.yaml"), str(tmp_path / "r.csv"))
     assert r.returncode == 0 and "satisfied" in r.stdout
+    # checking the reference against the mission (separation included) gives the plan's
+    # exact robustness at the sample rate
+    import json
+
+    rho_sampled = json.loads((tmp_path / "p.json").read_text())["robustness"]["rho_sampled"]
+    assert float(r.stdout.split()[1]) == pytest.approx(rho_sampled, abs=1e-5)
 
 
 def test_plan_refuses_to_write_a_violating_plan(tmp_path):
