@@ -56,10 +56,12 @@ MAP0_STARTS = np.array([
 workspace [-2,2]²×[0,2], away from the goal corner, pairwise ≥ 0.6 m apart."""
 
 
+MAP0_KEEP_OUT = (((-1.1, -1.1, 0.0), (1.1, 1.1, 1.6)), ((1.4, 1.4, 0.4), (2.0, 2.0, 1.1)))
+"""Boxes (min, max) no random map0 start may be in: the no-fly box and the goal, each grown by 0.1 m."""
+
+
 def free_space_starts(M: int, seed: int, workspace=((-2, -2, 0), (2, 2, 2)),
-                      keep_out=(REACH_AVOID_SETS_3D := (((-1.1, -1.1, 0.0), (1.1, 1.1, 1.6)),
-                                                        ((1.4, 1.4, 0.4), (2.0, 2.0, 1.1)))),
-                      spacing: float = 0.4, margin: float = 0.1) -> np.ndarray:
+                      keep_out=MAP0_KEEP_OUT, spacing: float = 0.4, margin: float = 0.1) -> np.ndarray:
     """M seeded random starts in the workspace, outside the keep-out boxes, ≥ spacing apart."""
     rng = np.random.default_rng(seed)
     lo, hi = np.array(workspace[0]) + margin, np.array(workspace[1]) - margin
