@@ -456,6 +456,76 @@ def keys(
     typer.echo(f"private key: {private}\npublic key:  {public}")
 
 
+RENDERED = "rendered"
+@app.command()
+def profile(
+    datasets: list[str] = typer.Argument(..., help="Dataset folders (EuRoC mav0/, TUM, KITTI), pooled; "
+                                         "'rendered' for the built-in rendered survey flights."),
+    estimator: str = typer.Option("vo", "--estimator", help="vo or lidar."),
+    knobs: Optional[str] = typer.Option(None, "--knobs", help="Settings, cheapest first: VO max features "
+                                        "(50,100,200,400; N/Lk for k pyramid levels), LiDAR voxel sizes (v2,v1,v0.5)."),
+    repeat: int = typer.Option(3, "--repeat", min=1, help="Replays per setting for the delay distribution."),
+    depth: Optional[str] = typer.Option(None, "--depth", help="VO depth source: ground, rgbd, stereo, mono "
+                                        "(default: what the dataset has)."),
+    period: float = typer.Option(0.05, "--period", help="Control period (s) for admissibility."),
+    out: Path = typer.Option(Path("contracts.json"), "-o", "--out", help="Contract table (JSON)."),
+    plot: Optional[Path] = typer.Option(None, "--plot", help="Error-delay curve and per-frame traces (PNG)."),
+) -> None:
+    """Measure an anytime estimator's error-delay curve and write its contract table."""
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+    from rich.table import Table
+
+    from profiling.datasets import DatasetError, open_dataset
+    from onboard.estimation.base import SettingError
+    from profiling.profile import contract_table, knobs_of, profile as run_profile, trade_off_notes
+    from sitl.sensors.recorder import rendered_datasets
+
+    paths: list[Path] = []
+    for d in datasets:
+        paths += rendered_datasets(Path("out") / "rendered") if d == RENDERED else [Path(d)]
+    sensor = "lidar" if estimator == "lidar" else "camera"
+    try:
+        loaded = [open_dataset(p, sensor=sensor) for p in paths]
+        settings = [k.strip() for k in knobs.split(",")] if knobs else None
+        if estimator == "lidar" and settings:
+            settings = [k if k.startswith("v") else f"v{k}" for k in settings]
+        total = sum(len(d) for d in loaded) * repeat * (len(settings) if settings else (4 if estimator == "vo" else 3))
+        with Progress(TextColumn("profiling"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn()) as bar:
+            task = bar.add_task("frames", total=total)
+            runs = run_profile(loaded, estimator, settings, repeat, depth, progress=lambda n: bar.advance(task, n))
+    except (DatasetError, SettingError, ValueError) as e:
+        _fail(str(e))
+    name = RENDERED if datasets == [RENDERED] else ", ".join(d.name for d in loaded)
+    table = contract_table(runs, estimator, name, period, knobs_of(estimator))
+    table.write(out)
+    view = Table(title=f"{estimator} contracts on {name} ({sum(len(d) for d in loaded)} frames × {repeat})")
+    for col in ("setting", "delay p50", "p90", "p99", "ε (m)", "σ x/y/z (m)", "ATE (m)", "RPE (m)", "CPU/frame",
+                "valid", "admissible"):
+        view.add_column(col, justify="right")
+    for s, run in zip(table.settings, runs):
+        view.add_row(s.setting, f"{s.delay_s_p50 * 1e3:.2f} ms", f"{s.delay_s_p90 * 1e3:.2f} ms",
+                     f"{s.delay_s_p99 * 1e3:.2f} ms", f"{s.error_m:.4f}", "/".join(f"{v:.4f}" for v in s.sigma_m),
+                     f"{s.ate_m:.4f}", f"{s.rpe_m:.4f}", f"{s.cpu_s_per_frame * 1e3:.2f} ms",
+                     f"{s.valid_rate:.0%}", "yes" if s.admissible else "no")
+    console = Console(width=150)
+    console.print(view)
+    for d in loaded:
+        for note in d.notes:
+            console.print(f"note ({d.name}): {note}")
+    for run in runs:
+        if run.reasons:
+            console.print(f"invalid frames at {run.setting}: " + ", ".join(f"{k} ×{v}" for k, v in run.reasons.items()))
+    notes = trade_off_notes(table)
+    console.print("\n".join(notes) if notes else "monotone trade-off: each costlier setting is slower and more accurate")
+    if plot:
+        from profiling.plot import plot_profile
+
+        plot_profile(table, runs, plot)
+        console.print(f"plot: {plot}")
+    console.print(f"contract table: {out}")
+
+
 def main() -> None:
     """Console-script entry point."""
     try:

@@ -1,2 +1,3 @@
-"""Onboard service for the companion computer: anytime estimators, contract-driven robust
-MPC, reference tracking and the MAVSDK vehicle link (to come; see DESIGN.md)."""
+"""Onboard service for the companion computer: anytime estimators (``estimation``), the
+contract-driven robust MPC (``control``), the plan's reference (``reference``); the MAVSDK
+vehicle link and the service itself are still to come (see DESIGN.md)."""

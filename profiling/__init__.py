@@ -1,2 +1,2 @@
-"""Offline profiling of anytime estimators: error-delay curves and contract tables from
-logged data (to come; see DESIGN.md)."""
+"""Offline profiling of anytime estimators: dataset readers, error metrics, error-delay
+curves and the contract tables the controller loads (``logicflight profile``)."""

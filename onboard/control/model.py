@@ -1,0 +1,136 @@
+r"""The translational dynamics the autopilot leaves to the controller, per axis.
+
+With PX4 in offboard *acceleration* mode, each ENU axis behaves as a double integrator
+whose input is the acceleration setpoint u (m/s²), optionally behind a first-order lag
+τ (s) that stands for the attitude loop::
+
+    ṗ = v,  v̇ = u                      (lag_s = 0;  state x = (p, v))
+    ṗ = v,  v̇ = a,  ȧ = (u − a) / τ    (lag_s = τ;  state x = (p, v, a))
+
+Time-triggered sensing and actuation (method.md §4): a frame is taken at k h, its estimate
+is ready δ later, and the new input u_k is applied from k h + δ on; until then u_{k−1} acts.
+The exact discretisation over one period h is::
+
+    x_{k+1} = A x_k + B1(δ) u_{k−1} + B2(δ) u_k + w_k,
+    A = e^{A_c h},  B1(δ) = ∫_0^δ e^{A_c (h−t)} B_c dt,  B2(δ) = ∫_δ^h e^{A_c (h−t)} B_c dt,
+
+computed through one augmented matrix exponential (Van Loan): expm([[A_c, B_c], [0, 0]] s)
+holds Γ(s) = ∫_0^s e^{A_c r} B_c dr in its corner, B2 = Γ(h − δ), B1 = Γ(h) − Γ(h − δ).
+Units: metres, seconds. Frames: any (the axes are independent); the controller uses ENU.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import expm
+from scipy.optimize import minimize_scalar
+
+
+@dataclass(frozen=True)
+class DelayedDiscreteModel:
+    """x_{k+1} = A x_k + B1 u_{k−1} + B2 u_k for one axis; A (n, n), B1 and B2 (n,)."""
+
+    A: np.ndarray
+    B1: np.ndarray
+    B2: np.ndarray
+    period_s: float
+    delay_s: float
+
+    def augmented(self) -> tuple[np.ndarray, np.ndarray]:
+        """(A_aug (n+1, n+1), B_aug (n+1,)) for ξ = (x, u_{k−1}): ξ_{k+1} = A_aug ξ_k + B_aug u_k."""
+        n = self.A.shape[0]
+        A_aug = np.zeros((n + 1, n + 1))
+        A_aug[:n, :n] = self.A
+        A_aug[:n, n] = self.B1
+        B_aug = np.append(self.B2, 1.0)
+        return A_aug, B_aug
+
+
+@dataclass(frozen=True)
+class AxisModel:
+    """One translational axis under an acceleration setpoint (see the module docstring).
+
+    Attributes:
+        lag_s: first-order lag τ of the attitude loop, s (0: a pure double integrator).
+    """
+
+    lag_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.lag_s) and self.lag_s >= 0):
+            raise ValueError(f"lag_s must be a finite number >= 0, got {self.lag_s}")
+
+    @property
+    def n(self) -> int:
+        """State dimension: 2 (p, v) or 3 (p, v, a)."""
+        return 2 if self.lag_s == 0 else 3
+
+    def continuous(self) -> tuple[np.ndarray, np.ndarray]:
+        """(A_c (n, n), B_c (n,))."""
+        if self.lag_s == 0:
+            return np.array([[0.0, 1.0], [0.0, 0.0]]), np.array([0.0, 1.0])
+        tau = self.lag_s
+        return (np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, -1.0 / tau]]),
+                np.array([0.0, 0.0, 1.0 / tau]))
+
+    def _gamma(self, s: float) -> tuple[np.ndarray, np.ndarray]:
+        """(e^{A_c s}, Γ(s) = ∫_0^s e^{A_c r} B_c dr)."""
+        Ac, Bc = self.continuous()
+        n = self.n
+        M = np.zeros((n + 1, n + 1))
+        M[:n, :n] = Ac
+        M[:n, n] = Bc
+        E = expm(M * s)
+        return E[:n, :n], E[:n, n]
+
+    def discretize(self, period_s: float, delay_s: float = 0.0) -> DelayedDiscreteModel:
+        """Exact discretisation at period h with the input applied δ into the period."""
+        if not period_s > 0:
+            raise ValueError(f"period_s must be positive, got {period_s}")
+        if not 0 <= delay_s < period_s:
+            raise ValueError(f"delay_s must lie in [0, period_s={period_s}), got {delay_s}")
+        A, gamma_h = self._gamma(period_s)
+        _, gamma_rest = self._gamma(period_s - delay_s)
+        return DelayedDiscreteModel(A=A, B1=gamma_h - gamma_rest, B2=gamma_rest,
+                                    period_s=period_s, delay_s=delay_s)
+
+
+def identify_lag(t_s: np.ndarray, accel_cmd_mps2: np.ndarray, velocity_mps: np.ndarray,
+                 max_lag_s: float = 0.5) -> float:
+    """Fit the attitude-loop lag τ (s) to a log of one axis.
+
+    Args:
+        t_s: (T,) sample times, s, increasing (e.g. a SITL log's true-state rows).
+        accel_cmd_mps2: (T,) acceleration setpoint held from each sample to the next.
+        velocity_mps: (T,) measured velocity on the same axis.
+        max_lag_s: the largest lag considered.
+
+    Returns the τ in [0, max_lag_s] whose model, driven by the logged setpoints from the
+    logged initial velocity, best reproduces the velocity (least squares). The acceleration
+    state starts at the first setpoint.
+    """
+    t = np.asarray(t_s, dtype=float)
+    u = np.asarray(accel_cmd_mps2, dtype=float)
+    v = np.asarray(velocity_mps, dtype=float)
+    if t.ndim != 1 or t.shape != u.shape or t.shape != v.shape or len(t) < 3:
+        raise ValueError("t_s, accel_cmd_mps2 and velocity_mps must be equally long 1-D arrays (≥ 3)")
+    dt = np.diff(t)
+    if np.any(dt <= 0):
+        raise ValueError("t_s must increase")
+
+    def residual(tau: float) -> float:
+        vel, acc, err = v[0], u[0], 0.0
+        for k, h in enumerate(dt):
+            if tau <= 1e-4:
+                vel += u[k] * h
+            else:
+                decay = np.exp(-h / tau)
+                vel += u[k] * h + (acc - u[k]) * tau * (1 - decay)
+                acc = u[k] + (acc - u[k]) * decay
+            err += (vel - v[k + 1]) ** 2
+        return err
+
+    return float(minimize_scalar(residual, bounds=(0.0, max_lag_s), method="bounded",
+                                 options={"xatol": 1e-4}).x)

@@ -1,0 +1,1 @@
+"""Simulated sensors: the rendered downward camera and rangefinder, and a EuRoC recorder."""

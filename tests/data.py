@@ -1,0 +1,23 @@
+"""Where the real recorded test data lives: ../shared/data beside the project (or $LOGICFLIGHT_DATA)."""
+
+import os
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+DATA = Path(os.environ.get("LOGICFLIGHT_DATA", ROOT.parent / "shared" / "data"))
+TUM = "tum_rgbd_freiburg1_rpy_rgb000-049"
+KITTI = "kitti_odometry_01_000000-000050"
+EUROC = "euroc_V1_01_easy_frames000-029"
+ULOG = "px4_ulog_pyulog_sample_log_small/sample_log_small.ulg"
+
+
+def data(name: str) -> Path:
+    """The path of a real sample, or skip with a message saying where it was looked for."""
+    if not DATA.is_dir():
+        pytest.skip(f"real test data not found: {DATA} is missing (set LOGICFLIGHT_DATA to its folder)")
+    path = DATA / name
+    if not path.exists():
+        pytest.skip(f"real test data not found: {path} is missing")
+    return path

@@ -1,0 +1,152 @@
+"""RAMPC / SAMPC / fixed baseline: the robust guarantee, fallbacks, the α trade-off, bad input."""
+
+import numpy as np
+import pytest
+
+from onboard.control.config import ControllerConfig
+from onboard.control.qp import QPResult
+from onboard.control.rampc import ContractMPC
+from sitl.closed_loop import DiscretePlant, EstimatorModel, simulate
+from sitl.references import hourglass, spiral
+from wire.contracts import published_svo_table
+from wire.messages import Health, decode, encode
+
+
+@pytest.fixture(scope="module")
+def table():
+    return published_svo_table()
+
+
+def test_ten_thousand_steps_never_leave_the_tube(table):
+    """Disturbances in W (30 % at the box's corners), estimation errors within ε, the setting
+    switching as α jumps every 500 steps: every QP stays feasible and the true position
+    never leaves the tube (recursive feasibility and robust constraint satisfaction)."""
+    ref = hourglass(laps=36)
+    ctl = ContractMPC(table, ControllerConfig())
+    rng = np.random.default_rng(7)
+    plant = DiscretePlant(ctl, rng)
+    alphas = rng.choice([0.0, 0.05, 1.0], size=25)
+
+    steps = 10_080
+    p0, _, _, _ = ref.at(np.array([0.0]))
+    plant.reset(p0[0], np.zeros(3))
+    ctl.start(ref, p0[0], np.zeros(3))
+    worst, used, events = -np.inf, set(), []
+    a_max = np.array(ctl.cfg.a_max_mps2)
+    for k in range(steps):
+        ctl.cfg.alpha = float(alphas[k // 500])
+        c = ctl.ings[ctl.sigma].contract
+        e = rng.uniform(-1, 1, (2, 3)) * np.array([[c.error_m], [ctl.cfg.velocity_error_mps]])
+        d = ctl.step(k * 0.05, plant.position + e[0], plant.velocity + e[1])
+        events += d.events
+        assert not d.fallback, (k, d.events)
+        assert np.all(np.abs(d.u_mps2) <= a_max + 1e-6)
+        used.add(d.setting)
+        plant.advance(d.u_mps2, d.delay_s)
+        r, _, _, tube = ref.at(np.array([(k + 1) * 0.05]))
+        worst = max(worst, float(np.abs(plant.position - r[0]).max() - tube[0]))
+    assert events == []
+    assert worst <= 0.0, f"left the tube by {worst:.4f} m"
+    assert len(used) >= 2, used  # the guarantee held across setting switches
+
+
+def test_a_push_outside_W_triggers_the_fallback_and_recovers(table):
+    ref = hourglass()
+    ctl = ContractMPC(table, ControllerConfig())
+    rng = np.random.default_rng(2)
+    push = np.zeros((3, 2))
+    push[0] = [0.12, 0.8]  # 12 cm and 0.8 m/s at once: far outside W
+    res = simulate(ctl, ref, DiscretePlant(ctl, rng), rng, pushes={100: push})
+    after = res.decisions[101]
+    assert any("outside the deviation bound" in e for e in after.events)
+    assert after.fallback in ("", "soft")
+    flagged = [i for i, d in enumerate(res.decisions) if d.fallback]
+    assert all(101 <= i < 140 for i in flagged)  # only right after the push
+    assert flagged and all(not d.fallback and not d.events for d in res.decisions[140:])
+    # The controller reports it: Health's failsafe carries the fallback.
+    d = res.decisions[flagged[0]]
+    h = Health(fleet="f", vehicle="d1", t=1.0, link_ok=True, estimator_ok=True, deadline_misses=0,
+               battery_frac=1.0, failsafe=d.failsafe, plan_version=1)
+    back, error = decode(encode(h), Health)
+    assert error is None and back.failsafe == "mpc:soft"
+
+
+def test_infeasible_everywhere_falls_back_to_soft_then_brakes(table):
+    ref = hourglass()
+    ctl = ContractMPC(table, ControllerConfig())
+    p0, _, _, _ = ref.at(np.array([0.0]))
+    ctl.start(ref, p0[0], np.zeros(3))
+    d = ctl.step(0.0, p0[0] + np.array([1.0, 0, 0]), np.zeros(3))  # 1 m off a 0.25 m tube
+    assert d.fallback == "soft"
+    assert d.failsafe == "mpc:soft"
+    assert any("soft-constrained" in e for e in d.events)
+    assert np.all(np.isfinite(d.u_mps2))
+    # The soft problem failing too (forced here): it brakes, never raises.
+    ctl.soft_qp.solve = lambda *a, **k: QPResult(False, "primal infeasible", np.inf, None, None, np.inf, 0, 0.0)
+    d = ctl.step(0.05, p0[0] + np.array([1.0, 0, 0]), np.array([0.5, 0.0, 0.0]))
+    assert d.fallback == "brake"
+    assert d.u_mps2[0] < 0  # decelerates the 0.5 m/s
+
+
+def test_alpha_trades_accuracy_for_energy(table):
+    ref = spiral()
+    shares = {}
+    for alpha in (0.0, 10.0):
+        ctl = ContractMPC(table, ControllerConfig(alpha=alpha))
+        rng = np.random.default_rng(5)
+        res = simulate(ctl, ref, DiscretePlant(ctl, rng), rng)
+        shares[alpha] = (res.setting_share, res.cpu_s)
+    accurate, cheap = table.settings[-1].setting, table.settings[0].setting
+    assert shares[0.0][0].get(accurate, 0) > 0.9
+    assert shares[10.0][0].get(cheap, 0) > 0.9
+    assert shares[10.0][1] < shares[0.0][1]
+
+
+def test_fixed_baseline_uses_only_its_setting(table):
+    ctl = ContractMPC(table, ControllerConfig(), only="100")
+    rng = np.random.default_rng(1)
+    res = simulate(ctl, spiral(), DiscretePlant(ctl, rng), rng, steps=60)
+    assert set(res.settings) == {"100"} and ctl.name == "fixed:100"
+    assert res.tube_violation_m <= 0
+    with pytest.raises(ValueError, match="'75' is not an admissible setting"):
+        ContractMPC(table, ControllerConfig(), only="75")
+
+
+def test_sampc_tightens_less_than_rampc(table):
+    margins = {}
+    for policy in ("robust", "chance"):
+        ctl = ContractMPC(table, ControllerConfig(policy=policy))
+        rng = np.random.default_rng(4)
+        res = simulate(ctl, spiral(), DiscretePlant(ctl, rng), rng, steps=120)
+        margins[policy] = np.mean([d.tube_margin_m for d in res.decisions[5:]])
+        assert ctl.name == ("sampc" if policy == "chance" else "rampc")
+        assert res.fallbacks == 0
+    assert margins["chance"] > margins["robust"]
+
+
+def test_deadline_misses_and_garbage_estimates_are_handled(table):
+    ctl = ContractMPC(table, ControllerConfig())
+    rng = np.random.default_rng(9)
+    res = simulate(ctl, spiral(), DiscretePlant(ctl, rng), rng,
+                   estimator=EstimatorModel(miss_rate=0.05), steps=200)
+    assert res.events["deadline miss"] == ctl.misses > 0
+    assert all(np.all(np.isfinite(d.u_mps2)) for d in res.decisions)
+    d = ctl.step(10.0, np.array([np.nan, 0, 1]), np.zeros(3))
+    assert "estimate not finite: ignored" in d.events and np.all(np.isfinite(d.u_mps2))
+
+
+def test_inadmissible_settings_are_named(table):
+    ctl = ContractMPC(table, ControllerConfig())
+    notes = ctl.start(hourglass(tube_m=0.10, waist_m=0.10), np.array([-0.75, -1, 1.0]), np.zeros(3))
+    assert len(notes) == 4 and "setting 50: not admissible" in notes[0]
+    d = ctl.step(0.0, np.array([-0.75, -1, 1.0]), np.zeros(3))
+    assert "no admissible setting for this plan" in d.events and d.fallback == "soft"
+
+
+def test_config_errors_name_the_field():
+    with pytest.raises(ValueError, match="workspace_min_m"):
+        ControllerConfig(workspace_min_m=(0, 0, 0), workspace_max_m=(1, -1, 1))
+    with pytest.raises(ValueError, match="poles_rad_s"):
+        ControllerConfig(poles_rad_s=(2.0, 2.0))
+    with pytest.raises(ValueError, match="no setting"):
+        ContractMPC(published_svo_table(), ControllerConfig(period_s=0.02))
