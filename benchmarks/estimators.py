@@ -33,7 +33,7 @@ from profiling.datasets import open_dataset  # noqa: E402
 from profiling.profile import contract_table, knobs_of, profile  # noqa: E402
 from sitl.sensors.recorder import rendered_datasets  # noqa: E402
 
-DATA = Path(os.environ.get("LOGICFLIGHT_DATA", ROOT.parent / "shared" / "data"))
+from tests.data import DATA  # noqa: E402  (one lookup of the real data for tests and benchmarks)
 VO_SETTINGS = ["50", "100", "200", "400"]
 LIDAR_SETTINGS = ["v2", "v1", "v0.5"]
 
