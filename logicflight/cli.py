@@ -526,6 +526,46 @@ def profile(
     console.print(f"contract table: {out}")
 
 
+sitl_app = typer.Typer(help="Software-in-the-loop: emulated PX4 vehicles.", no_args_is_help=True)
+app.add_typer(sitl_app, name="sitl")
+
+
+@sitl_app.command("vehicles")
+def sitl_vehicles(
+    count: int = typer.Option(1, "--count", min=1, max=64, help="How many vehicles (system ids 1..N)."),
+    base_port: int = typer.Option(14540, "--base-port", help="Companion port of vehicle 1 (vehicle i: +i-1)."),
+    duration: Optional[float] = typer.Option(None, "--duration", help="Stop after this many seconds."),
+    no_gps: bool = typer.Option(False, "--no-gps", help="Fly on vision only (VISION_POSITION, no GPS)."),
+    wind: float = typer.Option(0.0, "--wind", help="Steady wind from the west, m/s."),
+    gust: float = typer.Option(0.0, "--gust", help="Gust σ, m/s."),
+    log_dir: Optional[Path] = typer.Option(None, "--log-dir", help="Write each vehicle's true state (CSV) here."),
+    camera: Optional[str] = typer.Option(None, "--camera", help="Zenoh endpoint (e.g. tcp/127.0.0.1:7447): publish "
+                                         "each vehicle's rendered downward camera on <fleet>/v/d<i>/camera."),
+    fleet_name: str = typer.Option("fleet", "--fleet", help="Fleet id for the camera topics."),
+) -> None:
+    """Start COUNT emulated PX4 quadrotors speaking MAVLink 2 over UDP, as PX4 SITL does:
+    vehicle i sends to 127.0.0.1:(BASE_PORT + i - 1), e.g. MAVSDK on udpin://0.0.0.0:14540."""
+    import time
+
+    from sitl.vehicle.fleet import Fleet
+    from sitl.vehicle.px4 import VehicleConfig
+
+    template = VehicleConfig(gps=not no_gps, wind_mps=(wind, 0.0, 0.0), gust_sigma_mps=gust)
+    fleet = Fleet(count, base_port=base_port, template=template, duration_s=duration,
+                  log_dir=None if log_dir is None else str(log_dir),
+                  camera=None if camera is None else (fleet_name, camera))
+    with fleet:
+        for c in fleet.configs:
+            typer.echo(f"vehicle {c.instance}: sysid {c.instance}, sends to {c.companion_host}:{c.companion_port} "
+                       f"from 127.0.0.1:{c.port}, home ENU {c.start_enu_m}")
+        try:
+            while fleet.alive() == count:
+                time.sleep(0.2)
+        except KeyboardInterrupt:
+            typer.echo("stopping")
+    typer.echo("all vehicles stopped")
+
+
 def main() -> None:
     """Console-script entry point."""
     try:

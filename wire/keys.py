@@ -6,6 +6,7 @@
     <fleet>/v/<id>/contract   Contract, drone -> all
     <fleet>/v/<id>/health     Health, drone -> all
     <fleet>/v/<id>/alive      liveliness token of the drone's onboard service
+    <fleet>/v/<id>/camera     CameraFrame, the camera (driver or simulator) -> the onboard service
     <fleet>/gcs/<topic>       the ground station's own topics
 """
 
@@ -13,7 +14,7 @@ from __future__ import annotations
 
 from wire.messages import NAME
 
-VEHICLE_TOPICS = ("plan", "cmd", "state", "contract", "health", "alive")
+VEHICLE_TOPICS = ("plan", "cmd", "state", "contract", "health", "alive", "camera")
 
 
 def _checked(kind: str, name: str) -> str:

@@ -105,6 +105,15 @@ def _fixed(n: int):
     return check
 
 
+def _blob(limit: int):
+    def check(v: Any) -> bytes:
+        if not isinstance(v, (bytes, bytearray)) or not 0 < len(v) <= limit:
+            raise ValueError(f"expected 1 to {limit} bytes")
+        return bytes(v)
+
+    return check
+
+
 def _choice(options: tuple[str, ...]):
     def check(v: Any) -> str:
         if v not in options:
@@ -243,6 +252,40 @@ class Health(Message):
     def check(self) -> None:
         if not 0.0 <= self.battery_frac <= 1.0:
             raise ValueError("field battery_frac: expected a fraction in [0, 1]")
+
+
+@dataclass
+class CameraFrame(Message):
+    """One camera image as a camera driver would publish it, with its intrinsics.
+
+    ``image`` is the encoded picture (``encoding`` png or jpeg, 8-bit grey); ``t`` the
+    exposure time (UNIX s, or the logged time for a replay); ``intrinsics`` (fx, fy, cx, cy)
+    in pixels and ``distortion`` (k1, k2, p1, p2[, k3]) or empty; ``range_m`` holds the
+    rangefinder reading along the optical axis (one number) or nothing.
+    """
+
+    fleet: str
+    vehicle: str
+    t: float
+    seq: int
+    encoding: str
+    width: int
+    height: int
+    intrinsics: np.ndarray
+    distortion: np.ndarray
+    range_m: np.ndarray
+    image: bytes
+    KINDS: ClassVar[dict] = {
+        "fleet": _name, "vehicle": _name, "t": _real, "seq": _count, "encoding": _choice(("png", "jpeg")),
+        "width": _count, "height": _count, "intrinsics": _fixed(4), "distortion": _array(None),
+        "range_m": _array(None), "image": _blob(MAX_MESSAGE_BYTES - 4096),
+    }
+
+    def check(self) -> None:
+        if not (0 < self.width <= 8192 and 0 < self.height <= 8192):
+            raise ValueError("field width: expected an image size of 1 to 8192 pixels")
+        if len(self.distortion) not in (0, 4, 5) or len(self.range_m) > 1:
+            raise ValueError("field distortion: expected 0, 4 or 5 coefficients; range_m at most one")
 
 
 @dataclass

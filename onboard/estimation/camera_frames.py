@@ -1,0 +1,20 @@
+"""Camera frames off the wire: a ``wire.CameraFrame`` → a :class:`SensorFrame` for the estimators."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from onboard.estimation.base import Camera, SensorFrame
+from wire.messages import CameraFrame
+
+
+def sensor_frame(msg: CameraFrame) -> SensorFrame | None:
+    """Decode the image (grey); None when it does not decode to the announced size."""
+    image = cv2.imdecode(np.frombuffer(msg.image, np.uint8), cv2.IMREAD_GRAYSCALE)
+    if image is None or image.shape != (msg.height, msg.width):
+        return None
+    fx, fy, cx, cy = (float(v) for v in msg.intrinsics)
+    camera = Camera(fx, fy, cx, cy, msg.width, msg.height, tuple(float(d) for d in msg.distortion))
+    range_m = float(msg.range_m[0]) if len(msg.range_m) else None
+    return SensorFrame(t_s=msg.t, image=image, range_m=range_m, camera=camera)

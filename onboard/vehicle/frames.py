@@ -1,0 +1,48 @@
+"""ENU/FLU ↔ NED/FRD: the one place where the mission's frames meet PX4's.
+
+World: ENU (x east, y north, z up) ↔ NED (x north, y east, z down). Body: FLU (x forward,
+y left, z up) ↔ FRD (x forward, y right, z down). Used by the vehicle link and by the
+vehicle emulator only. Vectors (..., 3); rotations as 3×3 matrices or quaternions (w, x, y, z).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+ENU_TO_NED = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])  # symmetric: its own inverse
+FLU_TO_FRD = np.diag([1.0, -1.0, -1.0])
+
+
+def enu_to_ned(v: np.ndarray) -> np.ndarray:
+    v = np.asarray(v, dtype=float)
+    return np.stack([v[..., 1], v[..., 0], -v[..., 2]], axis=-1)
+
+
+ned_to_enu = enu_to_ned  # the swap is its own inverse
+
+
+def rotation_enu_flu_to_ned_frd(R_enu_flu: np.ndarray) -> np.ndarray:
+    """R_ned_frd = P · R_enu_flu · B (P: ENU→NED, B: FRD→FLU)."""
+    return ENU_TO_NED @ R_enu_flu @ FLU_TO_FRD
+
+
+rotation_ned_frd_to_enu_flu = rotation_enu_flu_to_ned_frd  # the same map both ways
+
+
+def quaternion_wxyz(R: np.ndarray) -> np.ndarray:
+    x, y, z, w = Rotation.from_matrix(R).as_quat()
+    return np.array([w, x, y, z])
+
+
+def rotation_from_wxyz(q: np.ndarray) -> np.ndarray:
+    w, x, y, z = q
+    return Rotation.from_quat([x, y, z, w]).as_matrix()
+
+
+def yaw_enu_to_ned(yaw_enu_rad: float) -> float:
+    """Heading: ENU yaw (from east, counter-clockwise) → NED yaw (from north, clockwise)."""
+    return float(np.arctan2(np.cos(yaw_enu_rad), np.sin(yaw_enu_rad)))
+
+
+yaw_ned_to_enu = yaw_enu_to_ned  # π/2 − yaw both ways

@@ -1,0 +1,350 @@
+"""The vehicle link: MAVSDK 4.x (its native binding, ``mavsdk.asyncio``) to one autopilot.
+
+One connection per vehicle, URL from the config (``udpin://0.0.0.0:14540``;
+``serial:///dev/ttyACM0:921600`` on hardware). What it adds to MAVSDK:
+
+* readiness gates with timeouts: connected, healthy (local position, home, armable),
+  home known — a :class:`LinkError` names the gate that timed out;
+* one subscription per telemetry stream, fanned out (``latest`` and ``subscribe()``);
+* an expected-parameter check: ``arm()`` refuses when the autopilot's parameters differ
+  from the configured ones (e.g. COM_OBL_RC_ACT);
+* offboard entry the way PX4 accepts it: the initial setpoint streamed for a second
+  before ``offboard.start()``;
+* setpoints in the mission's ENU frame, converted to NED here and only here, relative to
+  the vehicle's home given in that frame;
+* a deadline watchdog: MAVSDK re-sends the last setpoint forever, so a dead control loop
+  would never trip PX4's offboard-loss failsafe. If the owner misses its deadline the link
+  sends a braking setpoint (zero velocity); after ``hold_after_misses`` missed periods it
+  commands Hold, after ``land_after_misses`` Land, explicitly. Every step is an event.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from onboard.vehicle.frames import enu_to_ned, ned_to_enu, yaw_enu_to_ned
+
+
+class LinkError(RuntimeError):
+    """The link cannot do what was asked; the message says which gate or check failed."""
+
+
+class LinkConfig(BaseModel):
+    """Typed link configuration (units in the names)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    url: str = "udpin://0.0.0.0:14540"
+    connect_timeout_s: float = Field(10.0, gt=0)
+    health_timeout_s: float = Field(20.0, gt=0)
+    command_timeout_s: float = Field(10.0, gt=0)
+    home_enu_m: tuple[float, float, float] = (0.0, 0.0, 0.0)  # the vehicle's home in the mission frame
+    expected_params: dict[str, float] = Field(default_factory=lambda: {"COM_OF_LOSS_T": 1.0})
+    takeoff_altitude_m: float = Field(2.0, gt=0)
+    offboard_stream_s: float = Field(1.2, gt=1.0, description="initial setpoint stream before offboard.start()")
+    period_s: float = Field(0.05, gt=0, description="the owner's setpoint period")
+    deadline_s: float = Field(0.1, gt=0, description="a setpoint older than this is a missed deadline")
+    hold_after_misses: int = Field(10, ge=1)
+    land_after_misses: int = Field(40, ge=2)
+
+
+@dataclass
+class SetpointENU:
+    """An offboard setpoint in the mission's ENU frame (None: not given); yaw from east, rad."""
+
+    position_m: np.ndarray | None = None
+    velocity_mps: np.ndarray | None = None
+    acceleration_mps2: np.ndarray | None = None
+    yaw_rad: float = 0.0
+
+
+@dataclass
+class Telemetry:
+    """Latest values, mission ENU frame (positions relative to the mission origin)."""
+
+    position_m: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    velocity_mps: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    attitude_wxyz_ned: np.ndarray = field(default_factory=lambda: np.full(4, np.nan))
+    armed: bool = False
+    flight_mode: str = ""
+    landed_state: str = ""
+    battery_frac: float = float("nan")
+    health_ok: bool = False
+    stamp: float = 0.0  # time.monotonic() of the last position
+
+
+class AutopilotLink:
+    """One vehicle through MAVSDK (see the module docstring). Use ``async with``."""
+
+    def __init__(self, config: LinkConfig | None = None) -> None:
+        self.cfg = config or LinkConfig()
+        self.home = np.array(self.cfg.home_enu_m, float)
+        self.latest = Telemetry()
+        self.events: list[tuple[float, str]] = []
+        self._queues: list[asyncio.Queue] = []
+        self._tasks: list[asyncio.Task] = []
+        self._mavsdk = None
+        self.system = None
+        self._last_setpoint_t: float | None = None
+        self._watch: asyncio.Task | None = None
+        self.misses = 0
+        self.watchdog_stage = ""  # "", "brake", "hold", "land"
+
+    # ------------------------------------------------------------------ connection
+    async def __aenter__(self) -> "AutopilotLink":
+        try:
+            await self.connect()
+        except BaseException:
+            await self.close()
+            raise
+        return self
+
+    async def __aexit__(self, *exc) -> None:
+        await self.close()
+
+    def _event(self, text: str) -> None:
+        self.events.append((time.monotonic(), text))
+
+    async def connect(self) -> None:
+        """Connect and pass the gates: connected, healthy, home known."""
+        from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+        from mavsdk.asyncio.plugins.action import ActionAsync
+        from mavsdk.asyncio.plugins.offboard import OffboardAsync
+        from mavsdk.asyncio.plugins.param import ParamAsync
+        from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+
+        self._mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER))
+        try:
+            await self._mavsdk.add_any_connection(self.cfg.url)
+        except Exception as exc:  # noqa: BLE001 — MAVSDK's connection errors vary by transport
+            raise LinkError(f"cannot open {self.cfg.url}: {exc}") from None
+        self.system = await self._mavsdk.first_autopilot(timeout_s=self.cfg.connect_timeout_s)
+        if self.system is None:
+            raise LinkError(f"gate 'connected': no autopilot on {self.cfg.url} within {self.cfg.connect_timeout_s} s")
+        self.telemetry = TelemetryAsync(self.system)
+        self.action = ActionAsync(self.system)
+        self.offboard = OffboardAsync(self.system)
+        self.param = ParamAsync(self.system)
+        self._event("connected")
+        self._tasks = [asyncio.create_task(self._stream(name, gen())) for name, gen in (
+            ("position", self.telemetry.subscribe_position_velocity_ned),
+            ("attitude", self.telemetry.subscribe_attitude_quaternion),
+            ("armed", self.telemetry.subscribe_armed),
+            ("mode", self.telemetry.subscribe_flight_mode),
+            ("landed", self.telemetry.subscribe_landed_state),
+            ("battery", self.telemetry.subscribe_battery),
+            ("health", self.telemetry.subscribe_health))]
+        await self._gate("healthy (local position, home, armable)", lambda: self.latest.health_ok,
+                         self.cfg.health_timeout_s)
+        home = await asyncio.wait_for(self.telemetry.home(), self.cfg.command_timeout_s)
+        self._event(f"home {home.latitude_deg:.6f}, {home.longitude_deg:.6f}")
+
+    async def _gate(self, name: str, ok, timeout_s: float) -> None:
+        deadline = time.monotonic() + timeout_s
+        while not ok():
+            if time.monotonic() > deadline:
+                raise LinkError(f"gate '{name}' not passed within {timeout_s} s")
+            await asyncio.sleep(0.05)
+        self._event(f"gate '{name}' passed")
+
+    async def _stream(self, name: str, generator) -> None:
+        """One subscription per stream; every value updates ``latest`` and every subscriber."""
+        t = self.latest
+        try:
+            async for value in generator:
+                if name == "position":
+                    p, v = value.position, value.velocity
+                    t.position_m = ned_to_enu(np.array([p.north_m, p.east_m, p.down_m])) + self.home
+                    t.velocity_mps = ned_to_enu(np.array([v.north_m_s, v.east_m_s, v.down_m_s]))
+                    t.stamp = time.monotonic()
+                elif name == "attitude":
+                    t.attitude_wxyz_ned = np.array([value.w, value.x, value.y, value.z])
+                elif name == "armed":
+                    t.armed = bool(value)
+                elif name == "mode":
+                    t.flight_mode = value.name
+                elif name == "landed":
+                    t.landed_state = value.name
+                elif name == "battery":
+                    t.battery_frac = float(value.remaining_percent) / (100.0 if value.remaining_percent > 1 else 1.0)
+                elif name == "health":
+                    t.health_ok = bool(value.is_local_position_ok and value.is_home_position_ok and value.is_armable)
+                for q in self._queues:
+                    if q.full():
+                        q.get_nowait()
+                    q.put_nowait((name, value))
+        except asyncio.CancelledError:
+            raise
+        except Exception as exc:  # noqa: BLE001 — a stream ending is reported, not raised
+            self._event(f"telemetry stream {name} ended: {exc}")
+
+    def subscribe(self, maxsize: int = 100) -> asyncio.Queue:
+        """A queue of (stream name, value) for one more consumer (oldest dropped when full)."""
+        q: asyncio.Queue = asyncio.Queue(maxsize)
+        self._queues.append(q)
+        return q
+
+    async def close(self) -> None:
+        for task in self._tasks + ([self._watch] if self._watch else []):
+            task.cancel()
+        await asyncio.gather(*self._tasks, *([self._watch] if self._watch else []), return_exceptions=True)
+        self._tasks, self._watch = [], None
+        # MAVSDK aborts the process if a plugin or System outlives its Mavsdk instance:
+        # destroy the plugins and drop every reference first.
+        for name in ("telemetry", "action", "offboard", "param"):
+            plugin = getattr(self, name, None)
+            if plugin is not None and hasattr(plugin, "destroy"):
+                plugin.destroy()
+            setattr(self, name, None)
+        self.system = None
+        import gc
+
+        gc.collect()
+        if self._mavsdk is not None:
+            await self._mavsdk.__aexit__(None, None, None)
+            self._mavsdk = None
+
+    # ------------------------------------------------------------------ commands
+    async def check_params(self) -> None:
+        """Raise LinkError listing every expected parameter the autopilot does not have."""
+        wrong = []
+        for name, want in self.cfg.expected_params.items():
+            try:
+                got = await self.param.get_param_float(name)
+            except Exception:  # noqa: BLE001 — int parameters answer only as int
+                try:
+                    got = float(await self.param.get_param_int(name))
+                except Exception as exc:  # noqa: BLE001
+                    wrong.append(f"{name}: unreadable ({exc})")
+                    continue
+            if not math.isclose(got, want, rel_tol=1e-5, abs_tol=1e-6):
+                wrong.append(f"{name} = {got:g}, expected {want:g}")
+        if wrong:
+            raise LinkError("parameters differ from the configuration: " + "; ".join(wrong))
+        self._event("parameters as expected")
+
+    async def _call(self, what: str, coro) -> None:
+        try:
+            await asyncio.wait_for(coro, self.cfg.command_timeout_s)
+        except asyncio.TimeoutError:
+            raise LinkError(f"{what}: no answer within {self.cfg.command_timeout_s} s") from None
+        except Exception as exc:  # noqa: BLE001 — MAVSDK raises one error class per plugin
+            raise LinkError(f"{what} refused: {exc}") from None
+        self._event(what)
+
+    async def arm(self) -> None:
+        await self.check_params()
+        await self._call("arm", self.action.arm())
+
+    async def takeoff(self, altitude_m: float | None = None, wait: bool = True) -> None:
+        alt = altitude_m or self.cfg.takeoff_altitude_m
+        await self._call(f"set takeoff altitude {alt:g} m", self.action.set_takeoff_altitude(alt))
+        await self._call("takeoff", self.action.takeoff())
+        if wait:
+            target = self.home[2] + alt
+            await self._gate(f"at takeoff altitude {alt:g} m", lambda: self.latest.position_m[2] > target - 0.2,
+                             self.cfg.command_timeout_s + alt / 0.5)
+
+    async def land(self) -> None:
+        await self._call("land", self.action.land())
+
+    async def hold(self) -> None:
+        await self._call("hold", self.action.hold())
+
+    async def disarm(self) -> None:
+        await self._call("disarm", self.action.disarm())
+
+    # ------------------------------------------------------------------ offboard
+    def _to_mavsdk(self, sp: SetpointENU):
+        from mavsdk.asyncio.plugins.offboard import AccelerationNed, PositionNedYaw, VelocityNedYaw
+
+        yaw = math.degrees(yaw_enu_to_ned(sp.yaw_rad))
+        parts = []
+        if sp.position_m is not None:
+            n, e, d = enu_to_ned(np.asarray(sp.position_m, float) - self.home)
+            parts.append(("p", PositionNedYaw(float(n), float(e), float(d), yaw)))
+        if sp.velocity_mps is not None:
+            n, e, d = enu_to_ned(sp.velocity_mps)
+            parts.append(("v", VelocityNedYaw(float(n), float(e), float(d), yaw)))
+        if sp.acceleration_mps2 is not None:
+            n, e, d = enu_to_ned(sp.acceleration_mps2)
+            parts.append(("a", AccelerationNed(float(n), float(e), float(d))))
+        return dict(parts)
+
+    async def _send(self, sp: SetpointENU) -> None:
+        p = self._to_mavsdk(sp)
+        if set(p) == {"p"}:
+            await self.offboard.set_position_ned(p["p"])
+        elif set(p) == {"p", "v"}:
+            await self.offboard.set_position_velocity_ned(p["p"], p["v"])
+        elif set(p) == {"p", "v", "a"}:
+            await self.offboard.set_position_velocity_acceleration_ned(p["p"], p["v"], p["a"])
+        elif set(p) == {"v"}:
+            await self.offboard.set_velocity_ned(p["v"])
+        elif set(p) == {"a"}:
+            await self.offboard.set_acceleration_ned(p["a"])
+        else:
+            raise LinkError(f"unsupported setpoint combination {sorted(p)} (p, p+v, p+v+a, v or a)")
+
+    async def start_offboard(self, initial: SetpointENU) -> None:
+        """Stream ``initial`` for ``offboard_stream_s``, then enter OFFBOARD; start the watchdog."""
+        end = time.monotonic() + self.cfg.offboard_stream_s
+        while time.monotonic() < end:
+            await self._send(initial)
+            await asyncio.sleep(self.cfg.period_s)
+        await self._call("offboard start", self.offboard.start())
+        self._last_setpoint_t = time.monotonic()
+        self.misses, self.watchdog_stage = 0, ""
+        if self._watch is None:
+            self._watch = asyncio.create_task(self._watchdog())
+
+    async def setpoint(self, sp: SetpointENU) -> None:
+        """The owner's setpoint for this period (ENU); also feeds the watchdog."""
+        if self.watchdog_stage in ("hold", "land"):
+            raise LinkError(f"the watchdog commanded {self.watchdog_stage}: enter offboard again first")
+        await self._send(sp)
+        self._last_setpoint_t = time.monotonic()
+        if self.watchdog_stage:
+            self._event("owner back: setpoints resumed")
+        self.misses, self.watchdog_stage = 0, ""
+
+    async def stop_offboard(self) -> None:
+        if self._watch is not None:
+            self._watch.cancel()
+            await asyncio.gather(self._watch, return_exceptions=True)
+            self._watch = None
+        await self._call("offboard stop", self.offboard.stop())
+
+    async def _watchdog(self) -> None:
+        """Brake, then Hold, then Land when the owner misses its deadlines."""
+        from mavsdk.asyncio.plugins.offboard import VelocityNedYaw
+
+        while True:
+            await asyncio.sleep(self.cfg.period_s)
+            if self._last_setpoint_t is None or self.watchdog_stage in ("land",):
+                continue
+            late = time.monotonic() - self._last_setpoint_t
+            if late <= self.cfg.deadline_s:
+                continue
+            self.misses = int((late - self.cfg.deadline_s) / self.cfg.period_s) + 1
+            try:
+                if self.watchdog_stage == "":
+                    self.watchdog_stage = "brake"
+                    self._event(f"watchdog: deadline missed by {late * 1e3:.0f} ms: braking")
+                    await self.offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, float("nan")))
+                elif self.watchdog_stage == "brake" and self.misses >= self.cfg.hold_after_misses:
+                    self.watchdog_stage = "hold"
+                    self._event(f"watchdog: {self.misses} periods missed: hold")
+                    await self.action.hold()
+                elif self.watchdog_stage == "hold" and self.misses >= self.cfg.land_after_misses:
+                    self.watchdog_stage = "land"
+                    self._event(f"watchdog: {self.misses} periods missed: land")
+                    await self.action.land()
+            except Exception as exc:  # noqa: BLE001 — keep watching; the next stage may work
+                self._event(f"watchdog: {self.watchdog_stage} failed: {exc}")

@@ -1,0 +1,208 @@
+"""A rigid-body quadrotor with rotor dynamics, and a PX4-like cascaded controller.
+
+Frames: world ENU, body FLU, metres, seconds, radians. State: position p, velocity v,
+attitude R (body → world), body rates ω, rotor speeds Ω (rad/s, first-order lag τ_m).
+Forces: thrust Σ k_f Ω² along body z, gravity, linear drag against the air velocity
+(wind); torques from the X mixer (arm l, yaw from k_m Ω²) and gyroscopic ω × Jω.
+
+Controller (the structure of PX4's multicopter stack): position P → velocity PI → an
+acceleration setpoint (plus feed-forward), limited → a thrust vector and a desired
+attitude with the setpoint yaw → attitude P (quaternion error) → body-rate P → torques →
+mixer → rotor commands, saturated. An attitude setpoint (SET_ATTITUDE_TARGET) enters at
+the attitude loop. Defaults are a 1.5 kg, 0.46 m quadrotor (about 2:1 thrust to weight).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+G = 9.81
+
+
+@dataclass
+class QuadParams:
+    mass_kg: float = 1.5
+    inertia: tuple[float, float, float] = (0.029, 0.029, 0.055)
+    arm_m: float = 0.23
+    k_f: float = 8.5e-6  # N/(rad/s)²
+    k_m: float = 1.4e-7  # N·m/(rad/s)²
+    motor_tau_s: float = 0.03
+    omega_max: float = 1900.0
+    drag_per_s: float = 0.25  # linear drag per unit mass
+
+
+@dataclass
+class Gains:
+    pos: float = 1.0  # 1/s
+    vel_p: float = 2.2
+    vel_i: float = 0.4
+    att: float = 7.0  # 1/s
+    rate: tuple[float, float, float] = (0.15, 0.15, 0.08)  # N·m per rad/s
+    a_max_xy: float = 5.0  # m/s², PX4 MPC_ACC_HOR_MAX
+    a_max_up: float = 4.0
+    a_max_down: float = 3.0
+    tilt_max_rad: float = 0.6
+    v_max_xy: float = 12.0
+    v_max_z: float = 3.0
+
+
+@dataclass
+class Setpoint:
+    """What the vehicle is asked to track (NaN: not given). ENU, yaw in radians from east."""
+
+    position: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    velocity: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    acceleration: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    yaw: float = float("nan")
+    yaw_rate: float = float("nan")
+    attitude: np.ndarray | None = None  # body → world (3, 3): attitude control
+    thrust: float = float("nan")  # 0..1 of the maximum collective thrust (attitude control)
+    idle: bool = False  # rotors at idle (on the ground, disarmed)
+
+
+class Quadrotor:
+    """The rigid body (see the module docstring)."""
+
+    def __init__(self, params: QuadParams | None = None, p0: np.ndarray | None = None) -> None:
+        self.P = params or QuadParams()
+        self.J = np.diag(self.P.inertia)
+        self.J_inv = np.linalg.inv(self.J)
+        self.p = np.zeros(3) if p0 is None else np.array(p0, float)
+        self.v = np.zeros(3)
+        self.R = np.eye(3)
+        self.w = np.zeros(3)
+        self.omega = np.zeros(4)
+        self.wind = np.zeros(3)
+        l, kf, km = self.P.arm_m / np.sqrt(2), self.P.k_f, self.P.k_m
+        # rotors: front-right (CCW), rear-left (CCW), front-left (CW), rear-right (CW); FLU
+        self.mix = np.array([[kf, kf, kf, kf],
+                             [-l * kf, l * kf, l * kf, -l * kf],  # roll: left rotors up → +x torque
+                             [-l * kf, l * kf, -l * kf, l * kf],  # pitch: rear rotors up → +y torque
+                             [km, km, -km, -km]])
+        self.mix_inv = np.linalg.inv(self.mix)
+        self.accel = np.zeros(3)
+        self.on_ground = True
+
+    @property
+    def max_thrust_n(self) -> float:
+        return 4 * self.P.k_f * self.P.omega_max ** 2
+
+    def step(self, dt: float, omega_cmd: np.ndarray) -> None:
+        """Advance dt seconds with rotor-speed commands (4,) rad/s."""
+        P = self.P
+        omega_cmd = np.clip(omega_cmd, 0.0, P.omega_max)
+        self.omega += (omega_cmd - self.omega) * (1.0 - np.exp(-dt / P.motor_tau_s))
+        f = self.mix @ (self.omega ** 2)  # thrust, τx, τy, τz
+        thrust_w = self.R[:, 2] * f[0]
+        a = thrust_w / P.mass_kg - np.array([0.0, 0.0, G]) - P.drag_per_s * (self.v - self.wind)
+        if self.on_ground and a[2] <= 0:
+            a[:] = 0.0
+            self.v[:] = 0.0
+            self.w[:] = 0.0
+        else:
+            self.on_ground = False
+        self.accel = a
+        self.v += a * dt
+        self.p += self.v * dt
+        if self.p[2] <= 0.0 and not self.on_ground:  # touchdown
+            self.p[2] = 0.0
+            if self.v[2] < 0:
+                self.v[:] = 0.0
+            self.on_ground = True
+            self.w[:] = 0.0
+            self.R = _level(self.R)
+        if not self.on_ground:
+            dw = self.J_inv @ (f[1:] - np.cross(self.w, self.J @ self.w))
+            self.w += dw * dt
+            self.R = self.R @ _exp_so3(self.w * dt)
+
+
+def _exp_so3(phi: np.ndarray) -> np.ndarray:
+    angle = np.linalg.norm(phi)
+    K = np.array([[0, -phi[2], phi[1]], [phi[2], 0, -phi[0]], [-phi[1], phi[0], 0]])
+    if angle < 1e-9:
+        return np.eye(3) + K
+    K /= angle
+    return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
+
+
+def _level(R: np.ndarray) -> np.ndarray:
+    """The attitude with the same heading, level."""
+    yaw = np.arctan2(R[1, 0], R[0, 0])
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def yaw_of(R: np.ndarray) -> float:
+    return float(np.arctan2(R[1, 0], R[0, 0]))
+
+
+class CascadedController:
+    """PX4-like position/velocity/attitude/rate cascade producing rotor commands."""
+
+    def __init__(self, quad: Quadrotor, gains: Gains | None = None) -> None:
+        self.q, self.g = quad, gains or Gains()
+        self.v_int = np.zeros(3)
+
+    def reset(self) -> None:
+        self.v_int[:] = 0.0
+
+    def acceleration_for(self, sp: Setpoint, dt: float) -> np.ndarray:
+        q, g = self.q, self.g
+        a = np.zeros(3)
+        v_sp = np.where(np.isfinite(sp.velocity), sp.velocity, 0.0)
+        has_pos = np.isfinite(sp.position)
+        has_vel = np.isfinite(sp.velocity)
+        v_sp = v_sp + np.where(has_pos, g.pos * (np.nan_to_num(sp.position) - q.p), 0.0)
+        v_sp[:2] = _limit_norm(v_sp[:2], g.v_max_xy)
+        v_sp[2] = np.clip(v_sp[2], -g.v_max_z, g.v_max_z)
+        controlled = has_pos | has_vel
+        err = np.where(controlled, v_sp - q.v, 0.0)
+        self.v_int = np.clip(self.v_int + err * dt, -2.0, 2.0)
+        a += np.where(controlled, g.vel_p * err + g.vel_i * self.v_int, 0.0)
+        a += np.where(np.isfinite(sp.acceleration), sp.acceleration, 0.0)
+        a[:2] = _limit_norm(a[:2], g.a_max_xy)
+        a[2] = np.clip(a[2], -g.a_max_down, g.a_max_up)
+        return a
+
+    def rotor_commands(self, sp: Setpoint, dt: float) -> np.ndarray:
+        q, g = self.q, self.g
+        if sp.idle:
+            self.reset()
+            return np.zeros(4)
+        m = q.P.mass_kg
+        if sp.attitude is not None:
+            R_d = sp.attitude
+            thrust = float(np.clip(sp.thrust, 0.0, 1.0)) * q.max_thrust_n
+        else:
+            a = self.acceleration_for(sp, dt)
+            f = m * (a + np.array([0.0, 0.0, G]))
+            z_b = f / max(np.linalg.norm(f), 1e-6)
+            tilt = np.arccos(np.clip(z_b[2], -1, 1))
+            if tilt > g.tilt_max_rad:  # keep altitude authority: limit the tilt
+                h = z_b[:2] / max(np.linalg.norm(z_b[:2]), 1e-9)
+                z_b = np.array([h[0] * np.sin(g.tilt_max_rad), h[1] * np.sin(g.tilt_max_rad), np.cos(g.tilt_max_rad)])
+            yaw = sp.yaw if np.isfinite(sp.yaw) else yaw_of(q.R)
+            x_c = np.array([np.cos(yaw), np.sin(yaw), 0.0])
+            y_b = np.cross(z_b, x_c)
+            y_b /= np.linalg.norm(y_b)
+            R_d = np.column_stack([np.cross(y_b, z_b), y_b, z_b])
+            thrust = float(np.clip(f @ q.R[:, 2], 0.0, q.max_thrust_n))
+        e_R = 0.5 * _vee(R_d.T @ q.R - q.R.T @ R_d)
+        w_sp = -g.att * e_R
+        if np.isfinite(sp.yaw_rate):
+            w_sp[2] = sp.yaw_rate
+        tau = np.array(g.rate) * (w_sp - q.w) + np.cross(q.w, q.J @ q.w)
+        omega_sq = q.mix_inv @ np.concatenate([[thrust], tau])
+        return np.sqrt(np.clip(omega_sq, 0.0, None))
+
+
+def _vee(S: np.ndarray) -> np.ndarray:
+    return np.array([S[2, 1], S[0, 2], S[1, 0]])
+
+
+def _limit_norm(v: np.ndarray, limit: float) -> np.ndarray:
+    n = np.linalg.norm(v)
+    return v if n <= limit else v * (limit / n)

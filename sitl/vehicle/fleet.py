@@ -1,0 +1,81 @@
+"""Many emulated vehicles at once, one process each (as PX4 SITL runs one binary per instance).
+
+Instance i (1-based) has system id i, sends to the companion port ``base_port + i − 1``
+(default 14540, 14541, …) and listens on ``18570 + i − 1``. Every child ends when the
+parent asks, when the parent dies (it watches its parent's pid), or after ``duration_s``. With ``camera = (fleet,
+Zenoh endpoint)`` each vehicle i also publishes its rendered downward camera at 20 Hz on
+``<fleet>/v/d<i>/camera``.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import signal
+import time
+from dataclasses import replace
+
+from sitl.vehicle.px4 import EmulatedPX4, VehicleConfig
+
+
+def _child(config: VehicleConfig, stop, parent_pid: int, duration_s: float | None,
+           camera: tuple[str, str] | None) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops us
+    vehicle = EmulatedPX4(config).start()
+    publisher = session = None
+    if camera is not None:  # (fleet, Zenoh endpoint): the rendered downward camera at 20 Hz
+        from sitl.sensors.stream import CameraPublisher, RenderedSource
+        from wire.session import SessionConfig, open_session
+
+        fleet, endpoint = camera
+        session = open_session(SessionConfig(mode="client", connect=[endpoint]))
+        source = RenderedSource(lambda: (vehicle.quad.p.copy(), vehicle.quad.R.copy()), seed=config.seed)
+        publisher = CameraPublisher(session, fleet, f"d{config.instance}", source).start()
+    end = None if duration_s is None else time.monotonic() + duration_s
+    try:
+        while not stop.is_set() and os.getppid() == parent_pid and (end is None or time.monotonic() < end):
+            time.sleep(0.1)
+    finally:
+        if publisher is not None:
+            publisher.stop()
+            session.close()
+        vehicle.stop()
+
+
+class Fleet:
+    """``count`` vehicles in child processes; ``with Fleet(...)`` stops them all on exit."""
+
+    def __init__(self, count: int, base_port: int = 14540, vehicle_port: int = 18570,
+                 template: VehicleConfig | None = None, spacing_m: float = 2.0,
+                 duration_s: float | None = None, log_dir: str | None = None,
+                 camera: tuple[str, str] | None = None) -> None:
+        if count < 1:
+            raise ValueError("count must be at least 1")
+        template = template or VehicleConfig()
+        self.configs = [replace(template, instance=i, companion_port=base_port + i - 1, port=vehicle_port + i - 1,
+                                start_enu_m=(spacing_m * (i - 1), 0.0, 0.0), seed=template.seed + i,
+                                log_path=None if log_dir is None else f"{log_dir}/vehicle{i}.csv")
+                        for i in range(1, count + 1)]
+        ctx = mp.get_context("spawn")
+        self._stop = ctx.Event()
+        self.processes = [ctx.Process(target=_child, args=(c, self._stop, os.getpid(), duration_s, camera),
+                                      name=f"px4-sitl-{c.instance}", daemon=True) for c in self.configs]
+
+    def __enter__(self) -> "Fleet":
+        for p in self.processes:
+            p.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    def alive(self) -> int:
+        return sum(p.is_alive() for p in self.processes)
+
+    def stop(self, timeout_s: float = 5.0) -> None:
+        self._stop.set()
+        for p in self.processes:
+            p.join(timeout_s)
+            if p.is_alive():
+                p.terminate()
+                p.join(1.0)

@@ -1,0 +1,119 @@
+"""Camera frames over Zenoh (rendered at the vehicle's pose, or replayed), and the simulated LiDAR."""
+
+import socket
+import time
+
+import numpy as np
+import pytest
+
+from onboard.estimation import LidarOdometry, SensorFrame
+from onboard.estimation.camera_frames import sensor_frame
+from profiling.datasets import open_dataset
+from sitl.sensors.lidar import SimulatedLidar
+from sitl.sensors.stream import CameraPublisher, RenderedSource, ReplaySource
+from sitl.vehicle.dynamics import Quadrotor
+from tests.data import TUM, data
+from wire.keys import vehicle_key
+from wire.messages import CameraFrame, decode
+from wire.session import SessionConfig, open_session
+
+
+def _endpoint() -> str:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+
+
+@pytest.fixture()
+def sessions():
+    ep = _endpoint()
+    router = open_session(SessionConfig(mode="router", listen=[ep]))
+    client = open_session(SessionConfig(mode="client", connect=[ep]))
+    yield router, client
+    client.close()
+    router.close()
+
+
+def _collect(session, key):
+    got = []
+    sub = session.declare_subscriber(key, lambda s: got.append((time.monotonic(), bytes(s.payload.to_bytes()))))
+    return got, sub
+
+
+def test_rendered_camera_at_20_hz_over_zenoh(sessions):
+    router, client = sessions
+    quad = Quadrotor(p0=np.array([0.3, -0.2, 1.5]))
+    got, sub = _collect(router, vehicle_key("f", "d1", "camera"))
+    pub = CameraPublisher(client, "f", "d1", RenderedSource(lambda: (quad.p.copy(), quad.R.copy()))).start()
+    time.sleep(2.2)
+    pub.stop()
+    sub.undeclare()
+    frames = [decode(b, CameraFrame)[0] for _, b in got]
+    assert all(f is not None for f in frames)
+    arrivals = np.array([t for t, _ in got])
+    rate = (len(arrivals) - 1) / (arrivals[-1] - arrivals[0])
+    assert 18.0 < rate < 21.0, rate
+    f = sensor_frame(frames[-1])
+    assert f.image.shape == (480, 640) and f.camera.fx == 380.0 and abs(f.range_m - 1.5) < 1e-6
+    assert f.image.std() > 20  # the textured ground, not a blank frame
+    assert [m.seq for m in frames] == list(range(frames[0].seq, frames[0].seq + len(frames)))
+
+
+def test_replay_plays_a_logged_sequence_at_its_own_timestamps(sessions):
+    router, client = sessions
+    d = open_dataset(data(TUM))
+    got, sub = _collect(router, vehicle_key("f", "d2", "camera"))
+    start = time.monotonic()
+    pub = CameraPublisher(client, "f", "d2", ReplaySource(d), encoding="png").start()
+    pub._thread.join(timeout=10)
+    pub.stop()
+    time.sleep(0.3)
+    sub.undeclare()
+    frames = [decode(b, CameraFrame)[0] for _, b in got]
+    assert len(frames) == len(d)
+    assert np.allclose([m.t for m in frames], d.timestamps)  # the logged times travel with the frames
+    span = got[-1][0] - start
+    assert abs(span - (d.timestamps[-1] - d.timestamps[0])) < 0.3  # played in real time
+    first = sensor_frame(frames[0])
+    assert np.array_equal(first.image, d.load(0).image)  # png: lossless
+    assert first.camera.distortion[0] == pytest.approx(0.2624)
+
+
+def test_simulated_lidar_hits_the_ground_and_the_boxes():
+    box = (np.array([4.0, -1.0, 0.0]), np.array([5.0, 1.0, 3.0]))
+    lidar = SimulatedLidar(boxes=[box], ground_roughness_m=0.0, noise_m=0.0)
+    T = np.eye(4)
+    T[2, 3] = 1.5
+    pts = lidar.scan(T)
+    world = pts + T[:3, 3]
+    on_ground = np.abs(world[:, 2]) < 1e-9
+    on_box = (np.abs(world[:, 0] - 4.0) < 1e-9) & (np.abs(world[:, 1]) <= 1.0 + 1e-9) & (world[:, 2] <= 3.0 + 1e-9)
+    assert np.all(on_ground | on_box) and on_box.sum() > 100
+    ahead = (np.abs(np.arctan2(pts[:, 1], pts[:, 0])) < np.radians(5)) & (pts[:, 2] > -1.0)
+    assert np.allclose(pts[ahead, 0], 4.0)  # nothing seen through the box
+
+
+def test_kiss_icp_follows_simulated_scans():
+    """Known limitation: on synthetic scenes kiss-icp under-estimates the first metres; it
+    must still follow within 20 % of the distance travelled."""
+    rng = np.random.default_rng(0)
+    boxes = []
+    for _ in range(40):
+        c = rng.uniform(-25, 25, 2)
+        if np.linalg.norm(c) > 4:
+            s, h = rng.uniform(0.5, 3, 2), rng.uniform(1, 5)
+            boxes.append((np.array([c[0] - s[0], c[1] - s[1], 0]), np.array([c[0] + s[0], c[1] + s[1], h])))
+    lidar = SimulatedLidar(beams=64, azimuth_step_deg=0.5, boxes=boxes)
+    odom = LidarOdometry(["v0.5"])
+    for k in range(20):
+        yaw = 0.02 * k
+        T = np.eye(4)
+        T[:3, :3] = [[np.cos(yaw), -np.sin(yaw), 0], [np.sin(yaw), np.cos(yaw), 0], [0, 0, 1]]
+        T[:3, 3] = [0.1 * k * (k > 2), 0.02 * k, 1.5]
+        if k == 0:
+            T0 = T.copy()
+        est = odom.estimate(SensorFrame(t_s=0.1 * k, points_m=lidar.scan(T, rng)), "v0.5")
+        assert est.valid
+    truth = np.linalg.inv(T0) @ T
+    travelled = np.linalg.norm(truth[:3, 3])
+    assert np.linalg.norm(est.T_world_sensor[:3, 3] - truth[:3, 3]) < 0.2 * travelled

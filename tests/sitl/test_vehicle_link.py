@@ -1,0 +1,233 @@
+"""The emulated PX4 vehicle driven through real MAVSDK over loopback UDP, via the vehicle link."""
+
+import asyncio
+import socket
+import time
+
+import numpy as np
+import pytest
+
+from onboard.vehicle.link import LinkConfig, LinkError, SetpointENU, AutopilotLink
+from sitl.vehicle.px4 import EmulatedPX4, VehicleConfig
+
+
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _vehicle(instance: int = 1, **kw) -> tuple[EmulatedPX4, LinkConfig]:
+    companion = _free_port()
+    v = EmulatedPX4(VehicleConfig(instance=instance, companion_port=companion, port=_free_port(), **kw)).start()
+    return v, LinkConfig(url=f"udpin://127.0.0.1:{companion}", connect_timeout_s=10)
+
+
+async def _until(cond, timeout_s: float, what: str) -> None:
+    end = time.monotonic() + timeout_s
+    while not cond():
+        assert time.monotonic() < end, f"timed out waiting for {what}"
+        await asyncio.sleep(0.05)
+
+
+def test_fly_through_mavsdk():
+    v, cfg = _vehicle()
+
+    async def fly():
+        async with AutopilotLink(cfg) as link:
+            assert [e for _, e in link.events][:2] == ["connected", "gate 'healthy (local position, home, armable)' passed"]
+            await link.arm()
+            await link.takeoff(2.0)
+            await _until(lambda: abs(v.quad.p[2] - 2.0) < 0.15 and v.mode_name == "AUTO.LOITER", 8, "hover at 2 m")
+            await link.start_offboard(SetpointENU(position_m=v.quad.p.copy()))
+            assert v.mode_name == "OFFBOARD"
+            for _ in range(80):  # position
+                await link.setpoint(SetpointENU(position_m=np.array([1.0, 0.5, 2.0])))
+                await asyncio.sleep(0.05)
+            assert np.linalg.norm(v.quad.p - [1.0, 0.5, 2.0]) < 0.1
+            assert np.linalg.norm(link.latest.position_m - v.quad.p) < 0.05  # ENU telemetry through NED
+            for _ in range(40):  # velocity
+                await link.setpoint(SetpointENU(velocity_mps=np.array([0.0, -0.5, 0.0])))
+                await asyncio.sleep(0.05)
+            assert np.linalg.norm(v.quad.v - [0.0, -0.5, 0.0]) < 0.1
+            accels = []
+            for _ in range(20):  # acceleration (feed-forward only, as PX4's acceleration setpoint)
+                await link.setpoint(SetpointENU(acceleration_mps2=np.array([0.6, 0.0, 0.0])))
+                await asyncio.sleep(0.05)
+                accels.append(v.quad.accel.copy())
+            assert abs(np.mean(accels[5:], axis=0)[0] - 0.6) < 0.25
+            from mavsdk.asyncio.plugins.offboard import Attitude
+            hover = v.quad.P.mass_kg * 9.81 / v.quad.max_thrust_n
+            for _ in range(10):  # attitude (SET_ATTITUDE_TARGET): roll 10° right, hover thrust
+                await link.offboard.set_attitude(Attitude(10.0, 0.0, 90.0, hover))  # heading east, as before
+                await asyncio.sleep(0.05)
+            tilt = np.degrees(np.arccos(v.quad.R[2, 2]))
+            assert abs(tilt - 10.0) < 3.0 and v.quad.R[1, 2] < 0  # facing east, rolled right: thrust leans south
+            await link.stop_offboard()
+            await link.land()
+            await _until(lambda: not v.armed, 15, "land and disarm")
+            await _until(lambda: not link.latest.armed and link.latest.landed_state == "ON_GROUND", 3, "telemetry")
+
+    try:
+        asyncio.run(fly())
+    finally:
+        v.stop()
+    assert [e for _, e in v.events if e.startswith(("mode", "armed", "disarmed"))][-2:] == [
+        "mode AUTO.LAND: commanded", "disarmed: landed"]
+
+
+def test_offboard_is_refused_without_a_setpoint_stream():
+    v, cfg = _vehicle()
+
+    async def go():
+        from mavsdk.plugins.offboard import OffboardError
+        async with AutopilotLink(cfg) as link:
+            await link.arm()
+            await link.takeoff(1.5)
+            await link.offboard.set_position_ned(link._to_mavsdk(SetpointENU(position_m=v.quad.p.copy()))["p"])
+            with pytest.raises(OffboardError, match="COMMAND_DENIED"):
+                await link.offboard.start()  # one setpoint, not a second of them
+            assert v.mode_name != "OFFBOARD"
+            await link.start_offboard(SetpointENU(position_m=v.quad.p.copy()))  # streams first
+            assert v.mode_name == "OFFBOARD"
+            await link.stop_offboard()
+
+    try:
+        asyncio.run(go())
+    finally:
+        v.stop()
+    assert any("Offboard denied" in e for _, e in v.events)
+
+
+def test_offboard_loss_triggers_the_configured_action_and_params_are_checked():
+    v, cfg = _vehicle(params={"COM_OBL_RC_ACT": 4, "COM_OF_LOSS_T": 0.5})
+
+    async def go():
+        wrong = cfg.model_copy(update={"expected_params": {"COM_OBL_RC_ACT": 3}})
+        async with AutopilotLink(wrong) as link:
+            with pytest.raises(LinkError, match="COM_OBL_RC_ACT = 4, expected 3"):
+                await link.arm()
+            assert not v.armed  # refused before arming
+        right = cfg.model_copy(update={"expected_params": {"COM_OBL_RC_ACT": 4, "COM_OF_LOSS_T": 0.5}})
+        async with AutopilotLink(right) as link:
+            await link.arm()
+            await link.takeoff(1.5)
+            await link.start_offboard(SetpointENU(position_m=v.quad.p.copy()))
+        # the link is gone (and MAVSDK's re-sending with it): the vehicle must act on its own
+        await _until(lambda: v.mode_name == "AUTO.LAND", 3, "COM_OBL_RC_ACT = 4 (land)")
+        await _until(lambda: not v.armed, 15, "landed and disarmed")
+
+    try:
+        asyncio.run(go())
+    finally:
+        v.stop()
+    assert any("Failsafe: offboard setpoints lost: land" in e for _, e in v.events)
+
+
+def test_watchdog_brakes_then_holds_then_lands():
+    v, cfg = _vehicle()
+    cfg = cfg.model_copy(update={"hold_after_misses": 8, "land_after_misses": 30})
+
+    async def go():
+        async with AutopilotLink(cfg) as link:
+            await link.arm()
+            await link.takeoff(1.5)
+            await link.start_offboard(SetpointENU(position_m=v.quad.p.copy()))
+            for _ in range(20):  # fly east at 0.6 m/s, then the owner dies
+                await link.setpoint(SetpointENU(velocity_mps=np.array([0.6, 0.0, 0.0])))
+                await asyncio.sleep(0.05)
+            await _until(lambda: link.watchdog_stage == "brake", 1, "brake")
+            speed_at_brake = abs(v.quad.v[0])
+            await _until(lambda: link.watchdog_stage == "hold" and v.mode_name == "AUTO.LOITER", 2, "hold")
+            assert speed_at_brake > 0.45 and abs(v.quad.v[0]) < 0.75 * speed_at_brake  # braking
+            await _until(lambda: v.mode_name == "AUTO.LAND", 3, "land")
+            await _until(lambda: not v.armed, 15, "landed and disarmed")
+            with pytest.raises(LinkError, match="watchdog commanded land"):
+                await link.setpoint(SetpointENU(velocity_mps=np.zeros(3)))
+            return [e for _, e in link.events if e.startswith("watchdog")]
+
+    try:
+        stages = asyncio.run(go())
+    finally:
+        v.stop()
+    assert [s.split(": ")[-1] for s in stages] == ["braking", "hold", "land"]
+
+
+def test_four_vehicles_with_four_links():
+    pairs = [_vehicle(instance=i) for i in range(1, 5)]
+
+    async def fly(cfg):
+        async with AutopilotLink(cfg) as link:
+            await link.arm()
+            await link.takeoff(1.0 + 0.5 * (link.system is not None))
+            return link.latest.position_m[2]
+
+    async def all_of_them():
+        return await asyncio.gather(*(fly(cfg) for _, cfg in pairs))
+
+    try:
+        heights = asyncio.run(all_of_them())
+    finally:
+        for v, _ in pairs:
+            v.stop()
+    assert all(h > 1.3 for h in heights)
+    assert sorted(v.sysid for v, _ in pairs) == [1, 2, 3, 4]
+
+
+def test_malformed_and_unexpected_mavlink_crash_neither_side():
+    from pymavlink.dialects.v20 import common as mav
+
+    v, cfg = _vehicle()
+    rng = np.random.default_rng(0)
+
+    async def go():
+        async with AutopilotLink(cfg) as link:
+            port = int(cfg.url.rsplit(":", 1)[1])
+            junk = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            encoder = mav.MAVLink(None, srcSystem=200, srcComponent=1)
+            for i in range(300):
+                blob = bytes(rng.integers(0, 256, int(rng.integers(1, 300)), dtype=np.uint8))
+                if i % 3 == 0:
+                    blob = b"\xfd" + blob  # looks like a MAVLink 2 frame start
+                junk.sendto(blob, ("127.0.0.1", v.cfg.port))  # at the vehicle
+                junk.sendto(blob, ("127.0.0.1", port))  # at MAVSDK
+            odd = [encoder.set_position_target_local_ned_encode(0, 1, 1, mav.MAV_FRAME_BODY_FRD, 0, 1, 2, 3, 0, 0, 0, 0, 0, 0, 0, 0),
+                   encoder.set_attitude_target_encode(0, 1, 1, 0, [2.0, 0, 0, 0], 0, 0, 0, 0.5),
+                   encoder.mission_item_int_encode(1, 1, 0, 0, 16, 0, 0, 0, 0, 0, 0, 0, 0, 0),
+                   encoder.command_long_encode(1, 1, 31000, 0, 0, 0, 0, 0, 0, 0, 0)]
+            for m in odd:
+                junk.sendto(m.pack(encoder), ("127.0.0.1", v.cfg.port))
+            junk.close()
+            await asyncio.sleep(1.0)
+            stamp = link.latest.stamp
+            await asyncio.sleep(0.5)
+            assert link.latest.stamp > stamp  # telemetry still flowing
+            await link.arm()  # and commands still work
+            await link.disarm()
+
+    try:
+        asyncio.run(go())
+    finally:
+        v.stop()
+    assert v.counters["malformed"] + v.counters["BAD_DATA"] > 0
+    assert v.counters["setpoint frame not supported"] == 1
+    assert v.counters["attitude setpoint not a unit quaternion"] == 1
+
+
+def test_vision_only_vehicle_is_healthy_without_gps_and_unhealthy_without_either():
+    v, cfg = _vehicle(gps=False, vision=True)
+
+    async def go(config):
+        async with AutopilotLink(config) as link:
+            return link.latest.health_ok
+
+    try:
+        assert asyncio.run(go(cfg))  # VISION_POSITION makes is_local_position_ok true
+    finally:
+        v.stop()
+    v, cfg = _vehicle(gps=False, vision=False)
+    try:
+        with pytest.raises(LinkError, match="gate 'healthy"):
+            asyncio.run(go(cfg.model_copy(update={"health_timeout_s": 2.0})))
+    finally:
+        v.stop()
