@@ -267,23 +267,27 @@ def plan(
 
 @app.command()
 def demo(
-    mode: str = typer.Option("R", "--mode", help="R: maximise robustness; B: stop once verified."),
-    out: Path = typer.Option(Path("out/demo"), "--out", help="Folder for the plan and reference."),
+    out: Path = typer.Option(Path("out/demo"), "--out", help="Folder for the plan, logs, flight.csv and report."),
+    plan_only: bool = typer.Option(False, "--plan-only", help="Only plan the mission (no flight)."),
+    mode: str = typer.Option("R", "--mode", help="Planner mode: R maximise robustness; B stop once verified."),
+    controller: str = typer.Option("rampc", "--controller", help="rampc, sampc or fixed:SETTING."),
 ) -> None:
-    """Plan the built-in 2-drone reach-avoid mission end to end and write plan.json there.
-
-    This grows into the full SITL fleet demo as the onboard and SITL parts land.
-    """
-    from groundstation.examples import builtin_mission
+    """The whole stack on one machine: plan the built-in 2-drone reach-avoid mission, fly it
+    with the ground station, two emulated PX4 vehicles over MAVLink, two onboard services
+    (rendered downward camera → anytime VO → contract-driven MPC → MAVSDK) over Zenoh, and
+    score the flight (exact robustness of the true trajectories)."""
+    from groundstation.examples import MISSIONS_DIR, builtin_mission
 
     if mode not in ("R", "B"):
         _fail(f"--mode must be R or B, got {mode!r}")
-    m = builtin_mission("reach-avoid-2")
-    typer.echo(f"mission {m.name}: {len(m.drones)} drones, spec: {m.formula}")
-    out.mkdir(parents=True, exist_ok=True)
-    ok = _plan_and_report(m, mode=mode, out=out / "plan.json", csv=out / "reference.csv",
-                          allow_violating=False, live=False, plot=out / "plan.png")
-    raise typer.Exit(0 if ok else 1)
+    if plan_only:
+        m = builtin_mission("reach-avoid-2")
+        typer.echo(f"mission {m.name}: {len(m.drones)} drones, spec: {m.formula}")
+        out.mkdir(parents=True, exist_ok=True)
+        ok = _plan_and_report(m, mode=mode, out=out / "plan.json", csv=out / "reference.csv",
+                              allow_violating=False, live=False, plot=out / "plan.png")
+        raise typer.Exit(0 if ok else 1)
+    _fly(MISSIONS_DIR / "reach-avoid-2.yaml", out, controller, "vo", "published", 18.0, 150.0)
 
 
 def _wide_console():
@@ -526,12 +530,15 @@ def profile(
     console.print(f"contract table: {out}")
 
 
-sitl_app = typer.Typer(help="Software-in-the-loop: emulated PX4 vehicles.", no_args_is_help=True)
-app.add_typer(sitl_app, name="sitl")
-
-
-@sitl_app.command("vehicles")
-def sitl_vehicles(
+@app.command()
+def sitl(
+    target: str = typer.Argument(..., help="'vehicles' (start emulated PX4s) or a mission YAML (fly it end to end)."),
+    out: Path = typer.Option(Path("out/sitl"), "--out", help="Mission: where the logs, flight.csv and report go."),
+    controller: str = typer.Option("rampc", "--controller", help="Mission: rampc, sampc or fixed:SETTING."),
+    estimator: str = typer.Option("vo", "--estimator", help="Mission: vo (rendered camera) or autopilot."),
+    contracts: str = typer.Option("published", "--contracts", help="Mission: 'published' or a contract table."),
+    start_in: float = typer.Option(18.0, "--start-in", help="Mission: seconds from launch to the plan's t0."),
+    timeout: float = typer.Option(150.0, "--timeout", help="Mission: stop everything after this many seconds."),
     count: int = typer.Option(1, "--count", min=1, max=64, help="How many vehicles (system ids 1..N)."),
     base_port: int = typer.Option(14540, "--base-port", help="Companion port of vehicle 1 (vehicle i: +i-1)."),
     duration: Optional[float] = typer.Option(None, "--duration", help="Stop after this many seconds."),
@@ -543,8 +550,14 @@ def sitl_vehicles(
                                          "each vehicle's rendered downward camera on <fleet>/v/d<i>/camera."),
     fleet_name: str = typer.Option("fleet", "--fleet", help="Fleet id for the camera topics."),
 ) -> None:
-    """Start COUNT emulated PX4 quadrotors speaking MAVLink 2 over UDP, as PX4 SITL does:
-    vehicle i sends to 127.0.0.1:(BASE_PORT + i - 1), e.g. MAVSDK on udpin://0.0.0.0:14540."""
+    """'logicflight sitl vehicles --count N': start N emulated PX4 quadrotors speaking MAVLink 2
+    over UDP as PX4 SITL does (vehicle i sends to 127.0.0.1:BASE_PORT+i-1, e.g. MAVSDK on
+    udpin://0.0.0.0:14540). 'logicflight sitl MISSION.yaml': plan the mission and fly it with
+    the ground station, one emulated vehicle and one onboard service per drone, all on
+    loopback; write flight.csv and a report to --out."""
+    if target != "vehicles":
+        _fly(Path(target), out, controller, estimator, contracts, start_in, timeout)
+        return
     import time
 
     from sitl.vehicle.fleet import Fleet
@@ -564,6 +577,63 @@ def sitl_vehicles(
         except KeyboardInterrupt:
             typer.echo("stopping")
     typer.echo("all vehicles stopped")
+
+
+def _fly(mission: Path, out: Path, controller: str, estimator: str, contracts: str, start_in: float,
+         timeout: float) -> None:
+    from groundstation.mission import MissionError
+    from sitl.harness import fly_mission
+
+    try:
+        r = fly_mission(mission, out, controller=controller, estimator=estimator, contracts=contracts,
+                        start_in_s=start_in, timeout_s=timeout, progress=typer.echo)
+    except (MissionError, RuntimeError, ValueError) as e:
+        _fail(str(e))
+    typer.echo(f"flown robustness {r.rho_flown:+.4f} ({'satisfied' if r.satisfied else 'VIOLATED'}), "
+               f"planned {r.rho_planned:+.4f}; max tracking error "
+               + ", ".join(f"{k} {v:.3f} m" for k, v in r.max_tracking_error_m.items())
+               + f"; {r.wall_s:.0f} s")
+    typer.echo(f"report: {r.out_dir / 'report.md'}")
+    raise typer.Exit(0 if r.satisfied else 1)
+
+
+@app.command()
+def onboard(
+    config: Path = typer.Option(..., "--config", help="The onboard service's YAML configuration."),
+    check_only: bool = typer.Option(False, "--check", help="Validate config, key, contract table and the "
+                                    "autopilot link, then exit without flying."),
+    dump: bool = typer.Option(False, "--dump", help="Print the configuration with every default, then exit."),
+) -> None:
+    """The onboard service of one drone: plan over Zenoh, anytime VO, contract MPC, MAVSDK."""
+    import asyncio
+
+    from onboard.service import OnboardService, ServiceError, contract_table, load_config
+
+    try:
+        cfg = load_config(config)
+        if dump:
+            typer.echo(cfg.dump())
+            return
+        from wire.signing import load_public_key
+
+        load_public_key(cfg.public_key)
+        contract_table(cfg)
+        if check_only:
+            from onboard.vehicle.link import AutopilotLink, LinkConfig
+
+            async def probe():
+                async with AutopilotLink(LinkConfig(url=cfg.mavlink_url, connect_timeout_s=5, health_timeout_s=10)):
+                    pass
+
+            asyncio.run(probe())
+            typer.echo(f"{config}: configuration, key, contract table and autopilot link are fine")
+            return
+        code = asyncio.run(OnboardService(cfg).run())
+    except (ServiceError, ValueError, OSError) as e:
+        _fail(str(e))
+    except Exception as e:  # noqa: BLE001 — LinkError and the like: say it, exit 2
+        _fail(f"{type(e).__name__}: {e}")
+    raise typer.Exit(code)
 
 
 def main() -> None:

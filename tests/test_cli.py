@@ -1,6 +1,7 @@
 """The logicflight command line, run as a user would (subprocess)."""
 
 import subprocess
+from pathlib import Path
 import sys
 
 import numpy as np
@@ -9,9 +10,12 @@ import pytest
 from groundstation.stl.trace import write_csv
 
 
-def run(*args):
+ROOT_EXAMPLE = Path(__file__).resolve().parents[1] / "deploy" / "onboard.example.yaml"
+
+
+def run(*args, timeout: float = 120):
     return subprocess.run([sys.executable, "-m", "logicflight", *args], capture_output=True, text=True,
-                          timeout=120)
+                          timeout=timeout)
 
 
 def _trace(tmp_path):
@@ -51,7 +55,7 @@ def test_check_bad_inputs_exit_2_with_message(tmp_path):
 
 
 def test_demo_plans_the_built_in_mission(tmp_path):
-    r = run("demo", "--out", str(tmp_path))
+    r = run("demo", "--plan-only", "--out", str(tmp_path))
     assert r.returncode == 0, r.stdout + r.stderr
     assert "(satisfied)" in r.stdout and (tmp_path / "plan.json").is_file()
 

@@ -29,6 +29,8 @@ from pathlib import Path
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from wire.validation import describe
+
 SCHEMA = "logicflight.contracts"
 VERSION = 1
 
@@ -116,9 +118,7 @@ def read_contracts(path: str | Path) -> ContractTable:
     try:
         return ContractTable.model_validate(data)
     except ValidationError as exc:
-        first = exc.errors()[0]
-        where = ".".join(str(p) for p in first["loc"]) or "(top level)"
-        raise ContractError(f"{path}: {where}: {first['msg']}") from None
+        raise ContractError(f"{path}: {describe(exc)}") from None
 
 
 def published_svo_table(control_period_s: float = 0.05) -> ContractTable:

@@ -30,6 +30,9 @@ from onboard.control.model import DelayedDiscreteModel
 
 INF = 1e30
 _SOLVED = (osqp.SolverStatus.OSQP_SOLVED,)
+# The soft problem is always feasible (slacks): an unconverged iterate is still a usable control.
+_SOFT_USABLE = (osqp.SolverStatus.OSQP_SOLVED_INACCURATE, osqp.SolverStatus.OSQP_MAX_ITER_REACHED,
+                osqp.SolverStatus.OSQP_TIME_LIMIT_REACHED)
 
 
 @dataclass
@@ -112,10 +115,14 @@ class TubeQP:
         if soft:
             self._q_slack[self.nx + N:] = cfg.slack_weight
         self.prob = osqp.OSQP()
+        # The soft problem is the fallback: millimetres are precise enough, and it must answer
+        # well within the period (it holds the interpreter while it solves).
+        limits = {"time_limit": 0.3 * cfg.period_s} if soft else {}
+        eps = max(cfg.osqp_eps, 1e-3) if soft else cfg.osqp_eps
         self.prob.setup(P, np.zeros(AXES * self.nvar), self._A, -np.ones(AXES * self.rows_axis),
                         np.ones(AXES * self.rows_axis), warm_starting=True, polishing=False,
-                        eps_abs=cfg.osqp_eps, eps_rel=cfg.osqp_eps,
-                        max_iter=cfg.osqp_max_iter * (10 if soft else 1),  # soft: rare, must answer
+                        eps_abs=eps, eps_rel=eps,
+                        max_iter=cfg.osqp_max_iter * (10 if soft else 1), **limits,
                         check_termination=10, adaptive_rho_interval=25, verbose=False)
         self._last_x: np.ndarray | None = None
 
@@ -171,7 +178,9 @@ class TubeQP:
         solver.solve()
         elapsed = time.perf_counter() - start
         info = solver.info
-        if info.status_val not in _SOLVED:
+        usable = info.status_val in _SOLVED or (
+            self.soft and info.status_val in _SOFT_USABLE and np.all(np.isfinite(solver.solution.x)))
+        if not usable:
             self._last_x = None
             return QPResult(False, info.status, np.inf, None, None, np.inf, info.iter, elapsed)
         self._last_x = np.array(solver.solution.x)

@@ -19,7 +19,8 @@ What it implements (see notes/ecosystem.md §1.1 and notes/libraries.md):
   a stream silent for COM_OF_LOSS_T triggers COM_OBL_RC_ACT; a companion silent for
   COM_DL_LOSS_T triggers NAV_DLL_ACT; landing disarms after COM_DISARM_LAND.
 * Dynamics: :mod:`sitl.vehicle.dynamics` (rigid body, rotors, cascaded controller) at
-  400 Hz, wind, telemetry noise and latency; the true state is logged as CSV.
+  400 Hz, wind, telemetry noise and latency; the true state is logged as CSV (UNIX time,
+  ENU position and velocity, attitude quaternion, mode, armed) at 50 Hz.
 
 Malformed or unexpected MAVLink is counted and ignored. Internally ENU/FLU; the wire is
 NED/FRD (conversions from :mod:`onboard.vehicle.frames`).
@@ -180,7 +181,7 @@ class EmulatedPX4:
         if self.cfg.log_path:
             Path(self.cfg.log_path).parent.mkdir(parents=True, exist_ok=True)
             self._log = open(self.cfg.log_path, "w")
-            self._log.write("t,x,y,z,vx,vy,vz,qw,qx,qy,qz,mode,armed\n")
+            self._log.write("t_unix,x,y,z,vx,vy,vz,qw,qx,qy,qz,mode,armed\n")
         self._rx = threading.Thread(target=self._rx_loop, name=f"px4-rx-{self.sysid}", daemon=True)
         self._rx.start()
         next_tick = time.monotonic()
@@ -197,7 +198,7 @@ class EmulatedPX4:
             if self._log and t - last_log >= 0.02:
                 last_log = t
                 q = quaternion_wxyz(self.quad.R)
-                self._log.write(",".join(f"{v:.5f}" for v in (t, *self.quad.p, *self.quad.v, *q))
+                self._log.write(",".join(f"{v:.5f}" for v in (time.time(), *self.quad.p, *self.quad.v, *q))
                                 + f",{self.mode_name},{int(self.armed)}\n")
             next_tick += TICK_S
             delay = next_tick - time.monotonic()
@@ -493,7 +494,8 @@ class EmulatedPX4:
             ned = np.array([np.nan if m & b else v for b, v in zip(bits, values)], dtype=float)
             return ned_to_enu(ned)
 
-        sp = Setpoint(position=field3((1, 2, 4), (msg.x, msg.y, msg.z)),
+        local_origin = self.home_enu * np.array([1.0, 1.0, 0.0])  # LOCAL_NED is relative to home (x, y)
+        sp = Setpoint(position=field3((1, 2, 4), (msg.x, msg.y, msg.z)) + local_origin,
                       velocity=field3((8, 16, 32), (msg.vx, msg.vy, msg.vz)),
                       acceleration=field3((64, 128, 256), (msg.afx, msg.afy, msg.afz)),
                       yaw=float("nan") if m & 1024 or not math.isfinite(msg.yaw) else yaw_ned_to_enu(msg.yaw),

@@ -231,3 +231,25 @@ def test_vision_only_vehicle_is_healthy_without_gps_and_unhealthy_without_either
             asyncio.run(go(cfg.model_copy(update={"health_timeout_s": 2.0})))
     finally:
         v.stop()
+
+
+def test_local_setpoints_are_relative_to_the_vehicles_home():
+    v, cfg = _vehicle(start_enu_m=(-1.5, 2.0, 0.0))
+    cfg = cfg.model_copy(update={"home_enu_m": (-1.5, 2.0, 0.0)})
+
+    async def go():
+        async with AutopilotLink(cfg) as link:
+            assert np.allclose(link.latest.position_m, [-1.5, 2.0, 0.0], atol=0.01)  # mission frame
+            await link.arm()
+            await link.takeoff(1.0)
+            await link.start_offboard(SetpointENU(position_m=np.array([-1.0, 2.0, 1.0])))  # mission frame
+            for _ in range(40):
+                await link.setpoint(SetpointENU(position_m=np.array([-1.0, 2.0, 1.0])))
+                await asyncio.sleep(0.05)
+            assert np.linalg.norm(v.quad.p - [-1.0, 2.0, 1.0]) < 0.15
+            await link.stop_offboard()
+
+    try:
+        asyncio.run(go())
+    finally:
+        v.stop()

@@ -1,0 +1,23 @@
+# The onboard service of drone d1 (logicflight onboard --config onboard.yaml; --dump shows every default).
+vehicle: d1                       # the mission's drone id
+fleet: fleet
+public_key: /etc/logicflight/groundstation.pub   # the ground station's key (logicflight keys)
+connect: ["tcp/192.168.1.10:7447"]               # the ground station's Zenoh router
+mavlink_url: serial:///dev/ttyAMA0:921600        # PX4 TELEM2; SITL: udpin://0.0.0.0:14540
+home_enu_m: [-1.5, -1.5, 0.0]     # where this drone stands, in the mission's ENU frame
+estimator: vo                     # vo (downward camera frames on <fleet>/v/<id>/camera) or autopilot
+contracts: /etc/logicflight/contracts.json       # from logicflight profile; or "published"
+controller: rampc                 # rampc | sampc | fixed:200
+control:
+  period_s: 0.05
+  horizon: 20
+  lag_s: 0.1                      # attitude-loop lag of this airframe (onboard.control.model.identify_lag)
+  a_max_mps2: [3.0, 3.0, 3.0]
+  alpha: 0.01                     # weight of the estimator's power in the setting choice
+failsafe:
+  plan_loss: land
+  link_loss: continue
+  estimator_loss: hold
+  estimator_timeout_s: 0.5
+  plan_wait_s: 30
+log_path: /var/log/logicflight/onboard.jsonl

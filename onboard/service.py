@@ -1,0 +1,308 @@
+"""The onboard service: plan in over Zenoh, estimate, decide, fly — one per companion computer.
+
+``logicflight onboard --config onboard.yaml``. Flow:
+
+1. connect to the fleet (Zenoh client of the ground station's router) and to the
+   autopilot (MAVSDK, readiness gates); ask for the plan and verify it (the drone's Gate:
+   signed by the configured key, addressed to this vehicle, newer, unexpired);
+2. arm, take off to the plan's first altitude, fly to its first point, wait for t0;
+3. from t0 on, time-triggered at the control period h: the latest camera estimate (an
+   anytime VO in its own thread, run at the setting the controller chose last period,
+   carried forward to the tick with the autopilot's velocity) → the contract-driven MPC →
+   an acceleration setpoint through the autopilot link (ENU → NED there);
+4. publish State (10 Hz), Contract and Health (2 Hz); at the plan's end hold, then land.
+
+Failsafes (``FailsafePolicy``): plan loss (none arrives in time) → land or hold; ground
+station loss → continue within the tube (the plan is on board) or hold; estimator loss
+(no valid estimate for ``estimator_timeout_s``) → hold or land; controller fallback
+(soft/brake) is reported in Health and flying continues. The autopilot link's watchdog
+brakes, holds and lands on its own if this loop dies.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import threading
+import time
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from onboard.control.config import ControllerConfig
+from onboard.control.rampc import ContractMPC
+from onboard.estimation.camera_frames import sensor_frame
+from onboard.estimation.vo import VisualOdometry
+from onboard.reference import Reference
+from onboard.vehicle.frames import rotation_from_wxyz, rotation_ned_frd_to_enu_flu
+from onboard.vehicle.link import AutopilotLink, LinkConfig, SetpointENU
+from wire.contracts import published_svo_table, read_contracts
+from wire.keys import vehicle_key
+from wire.messages import CameraFrame, Contract, Health, Plan, State, decode
+from wire.session import SessionConfig, open_session
+from wire.signing import Gate, load_public_key
+from wire.validation import describe
+
+R_BODY_CAM = np.array([[0.0, -1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])  # the downward mount (FLU)
+
+
+class ServiceError(RuntimeError):
+    """The service cannot start or fly; the message says why."""
+
+
+class FailsafePolicy(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    plan_loss: Literal["hold", "land"] = "land"
+    link_loss: Literal["continue", "hold"] = "continue"
+    estimator_loss: Literal["hold", "land"] = "hold"
+    estimator_timeout_s: float = Field(0.5, gt=0)
+    plan_wait_s: float = Field(30.0, gt=0)
+
+
+class OnboardConfig(BaseModel):
+    """The onboard service's configuration (YAML; ``dump()`` writes every default)."""
+
+    model_config = ConfigDict(extra="forbid")
+    vehicle: str
+    fleet: str = "fleet"
+    public_key: Path
+    connect: list[str] = ["tcp/127.0.0.1:7447"]
+    mavlink_url: str = "udpin://0.0.0.0:14540"
+    home_enu_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    estimator: Literal["vo", "autopilot"] = "vo"
+    vo_settings: list[str] = ["50", "100", "200", "400"]
+    contracts: str = "published"  # "published" (the SVO table) or a contract-table path
+    controller: str = "rampc"  # rampc | sampc | fixed:SETTING
+    control: ControllerConfig = Field(default_factory=ControllerConfig)
+    failsafe: FailsafePolicy = Field(default_factory=FailsafePolicy)
+    log_path: Path | None = None  # JSON lines: every period's estimate, decision, setpoint
+
+    def dump(self) -> str:
+        return yaml.safe_dump(json.loads(self.model_dump_json()), sort_keys=False)
+
+
+def load_config(path: str | Path) -> OnboardConfig:
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except FileNotFoundError:
+        raise ServiceError(f"{path}: no such config file") from None
+    except yaml.YAMLError as exc:
+        raise ServiceError(f"{path}: not YAML ({exc})") from None
+    try:
+        return OnboardConfig.model_validate(data or {})
+    except ValidationError as exc:
+        raise ServiceError(f"{path}: {describe(exc)}") from None
+
+
+def contract_table(cfg: OnboardConfig):
+    table = published_svo_table(cfg.control.period_s) if cfg.contracts == "published" else read_contracts(cfg.contracts)
+    return table
+
+
+class EstimatorWorker:
+    """Runs the anytime VO on the newest camera frame in its own thread, so a slow frame
+    never stalls the control loop; ``latest`` is (estimate, frame) of the last one done."""
+
+    def __init__(self, vo: VisualOdometry, setting: str) -> None:
+        self.vo, self.setting = vo, setting
+        self.latest = None
+        self.frames = 0
+        self._frame = None
+        self._cv = threading.Condition()
+        self._stop = False
+        self._thread = threading.Thread(target=self._run, name="estimator", daemon=True)
+        self._thread.start()
+
+    def submit(self, frame) -> None:
+        with self._cv:
+            self._frame = frame  # an older unprocessed frame is dropped: the newest counts
+            self._cv.notify()
+
+    def _run(self) -> None:
+        while True:
+            with self._cv:
+                while self._frame is None and not self._stop:
+                    self._cv.wait(0.5)
+                if self._stop:
+                    return
+                frame, self._frame = self._frame, None
+            try:
+                est = self.vo.estimate(frame, self.setting)
+            except Exception as exc:  # noqa: BLE001 — a garbage frame must not kill estimation
+                est = None
+                self.error = str(exc)
+            self.latest = (est, frame)
+            self.frames += 1
+
+    def stop(self) -> None:
+        with self._cv:
+            self._stop = True
+            self._cv.notify()
+        self._thread.join(timeout=2)
+
+
+class OnboardService:
+    def __init__(self, cfg: OnboardConfig) -> None:
+        self.cfg = cfg
+        self.plan: Plan | None = None
+        self._plan_event = threading.Event()
+        self.events: list[str] = []
+        self._log = open(cfg.log_path, "w") if cfg.log_path else None
+
+    def _event(self, text: str) -> None:
+        self.events.append(text)
+        print(f"[{self.cfg.vehicle}] {text}", flush=True)
+
+    def _on_plan(self, plan: Plan) -> None:
+        self.plan = plan
+        self._plan_event.set()
+
+    async def run(self) -> int:
+        from wire.links import VehicleLink
+
+        cfg = self.cfg
+        gate = Gate(cfg.fleet, cfg.vehicle, load_public_key(cfg.public_key))
+        session = open_session(SessionConfig(mode="client", connect=cfg.connect))
+        fleet_link = VehicleLink(session, gate, on_plan=self._on_plan)
+        worker = None
+        try:
+            async with AutopilotLink(LinkConfig(url=cfg.mavlink_url, home_enu_m=cfg.home_enu_m,
+                                                period_s=cfg.control.period_s,
+                                                expected_params={})) as ap:
+                self._event("autopilot ready")
+                if not await asyncio.to_thread(self._plan_event.wait, cfg.failsafe.plan_wait_s):
+                    self._event(f"no plan within {cfg.failsafe.plan_wait_s} s: {cfg.failsafe.plan_loss}")
+                    return 1
+                plan = self.plan
+                self._event(f"plan {plan.plan_id} v{plan.version} accepted, t0 in {plan.t0 - time.time():.1f} s")
+                ref = Reference.from_plan(plan)
+                start = plan.p_m[0]
+                await ap.arm()
+                await ap.takeoff(float(start[2] - cfg.home_enu_m[2]))
+                await ap.start_offboard(SetpointENU(position_m=start))
+                while time.time() < plan.t0 - cfg.control.period_s:
+                    await ap.setpoint(SetpointENU(position_m=start))
+                    await asyncio.sleep(cfg.control.period_s)
+                table = contract_table(cfg)
+                only = cfg.controller.split(":", 1)[1] if cfg.controller.startswith("fixed:") else None
+                control_cfg = cfg.control.model_copy(update={"policy": "chance" if cfg.controller == "sampc" else "robust"})
+                ctl = self.ctl = ContractMPC(table, control_cfg, only=only)
+                tel = ap.latest
+                notes = ctl.start(ref, tel.position_m, tel.velocity_mps)
+                for n in notes:
+                    self._event(n)
+                if cfg.estimator == "vo":
+                    worker = await self._start_vo(session, ctl, ap)
+                code = await self._fly(ap, ctl, ref, plan, fleet_link, gate, worker)
+                await ap.stop_offboard()
+                await ap.land()
+                end = time.monotonic() + 20
+                while ap.latest.armed and time.monotonic() < end:
+                    await asyncio.sleep(0.2)
+                self._event("landed" if not ap.latest.armed else "land did not finish in 20 s")
+                return code
+        finally:
+            if worker is not None:
+                worker.stop()
+            if self._cam_sub is not None:
+                self._cam_sub.undeclare()
+            fleet_link.close()
+            session.close()
+            if self._log:
+                self._log.close()
+
+    _cam_sub = None
+
+    async def _start_vo(self, session, ctl: ContractMPC, ap: AutopilotLink) -> EstimatorWorker:
+        """VO in the mission frame: initialised at the first frame from the autopilot's pose."""
+        state = {"vo": None}
+        worker_box: dict = {}
+
+        def on_frame(sample) -> None:
+            msg, _ = decode(sample.payload.to_bytes(), CameraFrame)
+            frame = sensor_frame(msg) if msg is not None else None
+            if frame is None:
+                return
+            if state["vo"] is None:
+                vo = VisualOdometry(frame.camera, "ground", [g.name for g in ctl.ings])
+                R = rotation_ned_frd_to_enu_flu(rotation_from_wxyz(ap.latest.attitude_wxyz_ned))
+                T = np.eye(4)
+                T[:3, :3], T[:3, 3] = R @ R_BODY_CAM, ap.latest.position_m
+                vo.reset(T)
+                state["vo"] = vo
+                worker_box["w"] = EstimatorWorker(vo, ctl.ings[ctl.sigma].name)
+            worker_box["w"].submit(frame)
+
+        self._cam_sub = session.declare_subscriber(vehicle_key(self.cfg.fleet, self.cfg.vehicle, "camera"), on_frame)
+        end = time.monotonic() + 5
+        while "w" not in worker_box and time.monotonic() < end:
+            await asyncio.sleep(0.02)
+        if "w" not in worker_box:
+            raise ServiceError("no camera frames on " + vehicle_key(self.cfg.fleet, self.cfg.vehicle, "camera"))
+        return worker_box["w"]
+
+    async def _fly(self, ap, ctl: ContractMPC, ref: Reference, plan: Plan, fleet_link, gate, worker) -> int:
+        cfg, h = self.cfg, self.cfg.control.period_s
+        k, misses, last_valid = 0, 0, time.monotonic()
+        fallback_count = 0
+        end_t = plan.t0 + ref.duration_s
+        while True:
+            tick = plan.t0 + k * h
+            await asyncio.sleep(max(0.0, tick - time.time()))
+            now = time.time()
+            if now > end_t:
+                break
+            if now - tick > h:
+                misses += 1  # this loop itself was late
+            tel = ap.latest
+            p_est = None
+            if cfg.estimator == "autopilot":
+                p_est = tel.position_m
+                last_valid = time.monotonic()
+            elif worker is not None and worker.latest is not None:
+                est, frame = worker.latest
+                if est is not None and est.valid and now - frame.t_s < 3 * h:
+                    p_est = est.position_m + tel.velocity_mps * (tick - frame.t_s)  # carried to the tick
+                    last_valid = time.monotonic()
+            if time.monotonic() - last_valid > cfg.failsafe.estimator_timeout_s:
+                self._event(f"estimator lost for {cfg.failsafe.estimator_timeout_s} s: {cfg.failsafe.estimator_loss}")
+                return 2
+            d = ctl.step(tick - plan.t0, p_est, tel.velocity_mps)
+            if worker is not None:
+                worker.setting = d.setting
+            fallback_count += bool(d.fallback)
+            await ap.setpoint(SetpointENU(acceleration_mps2=d.u_mps2))
+            if self._log:
+                self._log.write(json.dumps({"t": tick, "p_est": None if p_est is None else p_est.tolist(),
+                                            "p_ap": tel.position_m.tolist(), "u": d.u_mps2.tolist(),
+                                            "setting": d.setting, "fallback": d.fallback, "solve_s": d.solve_s,
+                                            "events": d.events}) + "\n")
+            if k % 2 == 0:
+                self._publish(fleet_link, gate, tel, p_est, d, plan, misses)
+            k += 1
+        self._event(f"plan flown: {k} periods, {misses} late, {fallback_count} fallback decisions, "
+                    f"{ctl.misses} estimates missed")
+        return 0
+
+    def _publish(self, link, gate, tel, p_est, d, plan, misses) -> None:
+        cfg, now = self.cfg, time.time()
+        p = tel.position_m if p_est is None else p_est
+        try:
+            link.publish(State(fleet=cfg.fleet, vehicle=cfg.vehicle, t=now, p_est_m=np.asarray(p, float),
+                               v_est_mps=tel.velocity_mps, p_ap_m=tel.position_m, v_ap_mps=tel.velocity_mps,
+                               attitude_q=np.nan_to_num(tel.attitude_wxyz_ned), mode=tel.flight_mode or "?",
+                               armed=tel.armed, plan_version=plan.version))
+            error_m = next(g.contract.error_m for g in self.ctl.ings if g.name == d.setting)
+            link.publish(Contract(fleet=cfg.fleet, vehicle=cfg.vehicle, t=now, setting=d.setting,
+                                  delay_s=d.delay_s, error_m=error_m, solve_s=d.solve_s,
+                                  tube_margin_m=float(np.nan_to_num(d.tube_margin_m, neginf=-1.0))))
+            link.publish(Health(fleet=cfg.fleet, vehicle=cfg.vehicle, t=now, link_ok=link.ground_station_alive,
+                                estimator_ok=p_est is not None, deadline_misses=misses,
+                                battery_frac=float(np.clip(np.nan_to_num(tel.battery_frac, nan=1.0), 0, 1)),
+                                failsafe=d.failsafe, plan_version=plan.version, rejected=dict(gate.rejected)))
+        except Exception as exc:  # noqa: BLE001 — telemetry must never stop the control loop
+            self._event(f"telemetry not sent: {exc}")

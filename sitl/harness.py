@@ -1,0 +1,243 @@
+"""The SITL harness: plan a mission, fly it with the whole stack on loopback, score the flight.
+
+``fly_mission(mission.yaml, out_dir)`` runs, as separate processes talking over real
+Zenoh and real MAVLink/UDP:
+
+* the ground station (``logicflight groundstation plan.json``: the Zenoh router, signed plans);
+* one emulated PX4 per drone (``sitl.vehicle.fleet``) on the ground under its start
+  point, publishing its rendered downward camera at 20 Hz over Zenoh;
+* one onboard service per drone (``logicflight onboard``: MAVSDK, VO, contract MPC).
+
+It waits for the onboard services to land (or a timeout), stops everything — also on
+Ctrl-C or an error: no process is left behind — and writes into ``out_dir``: ``plan.json``,
+``flight.csv`` (column ``t`` in s since the plan's t0, ``<id>.x,<id>.y,<id>.z`` from the
+vehicles' true state, ENU; readable by ``logicflight check``), the processes' logs, the
+onboard services' per-period logs (JSON lines) and ``report.md`` with ``flight.png``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from groundstation.mission import load_mission
+from groundstation.plan_file import write_plan
+from groundstation.planner import FleetPlanner
+from groundstation.stl.trace import write_csv
+from sitl.vehicle.fleet import Fleet
+from sitl.vehicle.px4 import VehicleConfig
+from wire.signing import generate_keys
+
+
+# The emulated vehicle's acceleration follows the setpoint with a lag of 0.10 s
+# (onboard.control.model.identify_lag on its step responses), so the controller models it;
+# softer input weight and more velocity weight than the defaults damp the loop.
+SITL_CONTROL = {"lag_s": 0.1, "r_input": 1.0, "q_velocity": 3.0}
+
+
+@dataclass
+class FlightReport:
+    out_dir: Path
+    rho_planned: float
+    rho_flown: float
+    drones: list[str]
+    max_tracking_error_m: dict[str, float]
+    fallbacks: dict[str, int]
+    setting_share: dict[str, dict[str, float]]
+    exit_codes: dict[str, int | None]
+    wall_s: float
+
+    @property
+    def satisfied(self) -> bool:
+        return self.rho_flown > 0
+
+
+def _free_tcp() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _free_udp_block(n: int) -> int:
+    """A base port with n free consecutive UDP ports above it."""
+    for _ in range(50):
+        base = int(np.random.default_rng().integers(20000, 40000))
+        socks = []
+        try:
+            for i in range(n):
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(s)
+                s.bind(("127.0.0.1", base + i))
+            return base
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+    raise RuntimeError("no block of free UDP ports")
+
+
+def _kill(proc: subprocess.Popen) -> int | None:
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(5)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(5)
+    return proc.returncode
+
+
+def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: str = "rampc",
+                contracts: str = "published", estimator: str = "vo", start_in_s: float = 18.0,
+                timeout_s: float = 150.0, fleet: str = "fleet", progress=print) -> FlightReport:
+    started = time.monotonic()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    mission = load_mission(mission_path)
+    result = FleetPlanner(mission).plan()
+    if not result.satisfied:
+        raise RuntimeError(f"{mission_path}: the plan does not satisfy (robustness {result.rho:+.4f}); not flying it")
+    write_plan(result, out / "plan.json")
+    progress(f"planned {mission.name}: {len(mission.drones)} drones, robustness {result.rho:+.4f}")
+    keys = out / "keys"
+    if not (keys / "groundstation.key").exists():
+        generate_keys(keys, "groundstation")
+    endpoint = f"tcp/127.0.0.1:{_free_tcp()}"
+    ids = [d.id for d in mission.drones]
+    base = _free_udp_block(2 * len(ids))
+    py = [sys.executable, "-m", "logicflight"]
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", PYTHONUNBUFFERED="1")
+    procs: dict[str, subprocess.Popen] = {}
+    logs = []
+    starts = [tuple(float(x) for x in d.start) for d in mission.drones]
+    template = VehicleConfig()
+    fleet_runner = Fleet(len(ids), base_port=base, vehicle_port=base + len(ids), template=template,
+                         log_dir=str(out / "vehicles"), camera=(fleet, endpoint),
+                         starts=[(s[0], s[1], 0.0) for s in starts], names=ids)
+    try:
+        gs_log = open(out / "groundstation.log", "w")
+        logs.append(gs_log)
+        procs["groundstation"] = subprocess.Popen(
+            py + ["groundstation", str(out / "plan.json"), "--key", str(keys / "groundstation.key"), "--fleet", fleet,
+                  "--listen", endpoint, "--start-in", str(start_in_s), "--duration", str(timeout_s)],
+            stdout=gs_log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env)
+        time.sleep(1.0)
+        fleet_runner.__enter__()
+        for i, (vid, s) in enumerate(zip(ids, starts)):
+            cfg = out / f"onboard_{vid}.yaml"
+            cfg.write_text(json.dumps({
+                "vehicle": vid, "fleet": fleet, "public_key": str(keys / "groundstation.pub"), "connect": [endpoint],
+                "mavlink_url": f"udpin://127.0.0.1:{base + i}", "home_enu_m": [s[0], s[1], 0.0],
+                "estimator": estimator, "contracts": contracts, "controller": controller,
+                "control": SITL_CONTROL,
+                "log_path": str(out / f"onboard_{vid}.jsonl")}))
+            log = open(out / f"onboard_{vid}.log", "w")
+            logs.append(log)
+            procs[vid] = subprocess.Popen(py + ["onboard", "--config", str(cfg)], stdout=log,
+                                          stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env)
+        progress(f"started the ground station, {len(ids)} vehicles and {len(ids)} onboard services")
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline and any(procs[v].poll() is None for v in ids):
+            time.sleep(0.5)
+    finally:
+        codes = {name: _kill(p) for name, p in procs.items()}
+        fleet_runner.stop()
+        for f in logs:
+            f.close()
+    progress("all processes stopped; scoring the flight")
+    return _score(mission, result, out, ids, codes, time.monotonic() - started)
+
+
+def _score(mission, result, out: Path, ids: list[str], codes: dict, wall_s: float) -> FlightReport:
+    t0 = None
+    per_drone_logs = {}
+    for vid in ids:
+        rows = [json.loads(line) for line in (out / f"onboard_{vid}.jsonl").read_text().splitlines()] \
+            if (out / f"onboard_{vid}.jsonl").exists() else []
+        per_drone_logs[vid] = rows
+        if rows and t0 is None:
+            t0 = rows[0]["t"]
+    if t0 is None:
+        raise RuntimeError(f"no onboard service flew (see {out}/onboard_*.log)")
+    rate = round(1.0 / mission.sample_period)
+    t = np.arange(0, int(round(mission.horizon * rate)) + 1) / rate
+    signals, components = {}, {}
+    for i, vid in enumerate(ids):
+        data = np.loadtxt(out / "vehicles" / f"vehicle{i + 1}.csv", delimiter=",", skiprows=1, usecols=range(0, 4))
+        unix = data[:, 0]
+        signals[vid] = np.column_stack([np.interp(t0 + t, unix, data[:, k]) for k in (1, 2, 3)])
+        components[vid] = ("x", "y", "z")
+    write_csv(out / "flight.csv", t, signals, components)
+    rho = float(mission.spec.robustness(signals))
+    errors, fallbacks, shares = {}, {}, {}
+    for vid in ids:
+        rows = per_drone_logs[vid]
+        fallbacks[vid] = sum(1 for r in rows if r["fallback"])
+        counts: dict[str, int] = {}
+        for r in rows:
+            counts[r["setting"]] = counts.get(r["setting"], 0) + 1
+        shares[vid] = {k: v / max(len(rows), 1) for k, v in counts.items()}
+    doc = json.loads((out / "plan.json").read_text())
+    for d in doc["drones"]:
+        p_ref = np.array(d["reference"]["p_m"])
+        t_ref = np.array(d["reference"]["t_s"])
+        flown = signals[d["id"]]
+        planned = np.column_stack([np.interp(t, t_ref, p_ref[:, k]) for k in range(3)])
+        errors[d["id"]] = float(np.abs(flown - planned).max())
+    report = FlightReport(out, float(result.rho), rho, ids, errors, fallbacks, shares, codes, wall_s)
+    _write_report(report, doc, signals, t)
+    return report
+
+
+def _write_report(r: FlightReport, doc: dict, signals: dict, t: np.ndarray) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax, er) = plt.subplots(1, 2, figsize=(12, 5))
+    for d in doc["drones"]:
+        p = np.array(d["reference"]["p_m"])
+        line, = ax.plot(p[:, 0], p[:, 1], "--", lw=1, label=f"{d['id']} planned")
+        f = signals[d["id"]]
+        ax.plot(f[:, 0], f[:, 1], color=line.get_color(), lw=2, label=f"{d['id']} flown")
+        t_ref = np.array(d["reference"]["t_s"])
+        planned = np.column_stack([np.interp(t, t_ref, p[:, k]) for k in range(3)])
+        er.plot(t, np.abs(f - planned).max(axis=1), color=line.get_color(), label=f"{d['id']} |flown − planned|∞")
+        er.axhline(float(np.min(d["tube_m"])), color=line.get_color(), ls=":", lw=1)
+    ax.set_aspect("equal")
+    ax.set_xlabel("east (m)")
+    ax.set_ylabel("north (m)")
+    ax.legend(fontsize=8)
+    ax.grid(True, alpha=0.3)
+    er.set_xlabel("t since t0 (s)")
+    er.set_ylabel("tracking error (m); dotted: tube")
+    er.legend(fontsize=8)
+    er.grid(True, alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(r.out_dir / "flight.png", dpi=100)
+    plt.close(fig)
+    lines = [f"# SITL flight: {doc['mission']}", "",
+             f"- planned robustness (continuous-time bound): {r.rho_planned:+.4f}",
+             f"- **flown robustness** (exact, true state at {1 / doc['sample_period_s']:g} Hz): {r.rho_flown:+.4f} "
+             f"({'satisfied' if r.satisfied else 'VIOLATED'})",
+             f"- wall time {r.wall_s:.0f} s; exit codes {r.exit_codes}", "",
+             "| drone | max tracking error m | tube m | controller fallbacks | setting share |", "|---|---|---|---|---|"]
+    for d in doc["drones"]:
+        vid = d["id"]
+        share = ", ".join(f"{k}: {v:.0%}" for k, v in sorted(r.setting_share[vid].items()))
+        lines.append(f"| {vid} | {r.max_tracking_error_m[vid]:.3f} | {np.min(d['tube_m']):.3f} | "
+                     f"{r.fallbacks[vid]} | {share} |")
+    lines += ["", "![flight](flight.png)", "", "Files: plan.json, flight.csv (`logicflight check` reads it), "
+              "vehicles/*.csv (true state), onboard_*.jsonl (every period), *.log."]
+    (r.out_dir / "report.md").write_text("\n".join(lines) + "\n")

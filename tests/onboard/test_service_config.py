@@ -1,0 +1,41 @@
+"""The onboard service's configuration and its --check / --dump paths (no flight)."""
+
+import yaml
+
+from onboard.service import OnboardConfig
+from tests.test_cli import ROOT_EXAMPLE, run
+
+
+def test_example_config_is_valid_and_dumps_every_default(tmp_path):
+    cfg = yaml.safe_load(ROOT_EXAMPLE.read_text())
+    OnboardConfig.model_validate(cfg)
+    (tmp_path / "keys").mkdir()
+    r = run("keys", str(tmp_path / "keys"))
+    assert r.returncode == 0
+    cfg.update(public_key=str(tmp_path / "keys" / "groundstation.pub"), contracts="published",
+               log_path=str(tmp_path / "x.jsonl"))
+    path = tmp_path / "onboard.yaml"
+    path.write_text(yaml.safe_dump(cfg))
+    r = run("onboard", "--config", str(path), "--dump")
+    assert r.returncode == 0 and "estimator_timeout_s: 0.5" in r.stdout and "osqp_eps" in r.stdout
+
+
+def test_bad_configs_name_the_field(tmp_path):
+    path = tmp_path / "onboard.yaml"
+    path.write_text("vehicle: d1\npublic_key: /nope.pub\ncontroller: rampc\nfailsafe: {plan_loss: panic}\n")
+    r = run("onboard", "--config", str(path))
+    assert r.returncode == 2 and "failsafe.plan_loss" in r.stderr
+    path.write_text("vehicle: d1\npublic_key: /nope.pub\n")
+    r = run("onboard", "--config", str(path), "--check")
+    assert r.returncode == 2 and "nope.pub" in r.stderr
+    r = run("onboard", "--config", str(tmp_path / "missing.yaml"))
+    assert r.returncode == 2 and "no such config file" in r.stderr
+
+
+def test_check_reports_a_dead_autopilot_link(tmp_path):
+    run("keys", str(tmp_path))
+    path = tmp_path / "onboard.yaml"
+    path.write_text(yaml.safe_dump({"vehicle": "d1", "public_key": str(tmp_path / "groundstation.pub"),
+                                    "mavlink_url": "udpin://127.0.0.1:14999"}))
+    r = run("onboard", "--config", str(path), "--check", timeout=60)
+    assert r.returncode == 2 and "gate 'connected'" in r.stderr

@@ -1,0 +1,31 @@
+"""End to end: `logicflight demo` flies 2 drones through real MAVSDK, real Zenoh and real VO on
+rendered frames, and the flown trajectory satisfies the mission."""
+
+import subprocess
+import time
+
+from tests.test_cli import run
+
+
+def test_demo_flies_the_mission_end_to_end(tmp_path):
+    started = time.monotonic()
+    r = run("demo", "--out", str(tmp_path), timeout=240)
+    wall = time.monotonic() - started
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    assert "(satisfied)" in r.stdout and "flown robustness +" in r.stdout
+    for name in ("plan.json", "flight.csv", "report.md", "flight.png", "onboard_d1.jsonl", "onboard_d2.jsonl",
+                 "vehicles/vehicle1.csv", "groundstation.log"):
+        assert (tmp_path / name).is_file(), name
+    # the flown trajectory, checked on its own by `logicflight check` against the mission
+    from groundstation.examples import MISSIONS_DIR
+
+    c = run("check", str(MISSIONS_DIR / "reach-avoid-2.yaml"), str(tmp_path / "flight.csv"))
+    assert c.returncode == 0 and "(satisfied)" in c.stdout, c.stdout + c.stderr
+    # both onboard services flew the plan with the contract MPC and VO, and landed
+    for d in ("d1", "d2"):
+        log = (tmp_path / f"onboard_{d}.log").read_text()
+        assert "plan flown" in log and "landed" in log, log[-2000:]
+    # nothing is left running
+    left = subprocess.run(["pgrep", "-f", str(tmp_path)], capture_output=True, text=True).stdout.split()
+    assert left == [], left
+    assert wall < 120, wall  # the demo's budget: 2 minutes
