@@ -11,7 +11,7 @@ controller: rampc                 # rampc | sampc | fixed:200
 control:
   period_s: 0.05
   horizon: 20
-  lag_s: 0.1                      # attitude-loop lag of this airframe (onboard.control.model.identify_lag)
+  lag_s: 0.06                     # attitude-loop lag of this airframe (onboard.control.model.identify_lag)
   a_max_mps2: [3.0, 3.0, 3.0]
   alpha: 0.01                     # weight of the estimator's power in the setting choice
 failsafe:

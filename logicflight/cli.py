@@ -312,6 +312,7 @@ def groundstation(
     fleet: str = typer.Option("fleet", "--fleet", help="Fleet id: the first part of every key."),
     listen: list[str] = typer.Option(["tcp/127.0.0.1:7447"], "--listen", help="Zenoh endpoints to listen on."),
     start_in: float = typer.Option(10.0, "--start-in", help="Seconds from now to the plan's t0."),
+    t0_unix: Optional[float] = typer.Option(None, "--t0", help="The plan's t0 as UNIX time (instead of --start-in)."),
     duration: Optional[float] = typer.Option(None, "--duration", help="Stop after this many seconds."),
 ) -> None:
     """Run the ground station as the fleet's Zenoh router: publish the plan, answer late
@@ -347,13 +348,13 @@ def groundstation(
         session = open_session(_session_config("router", listen, []))
     except (MissionError, PlanFileError, ValueError) as e:
         _fail(str(e))
-    t0 = time.time() + start_in
+    t0 = time.time() + start_in if t0_unix is None else t0_unix
     version = time.time_ns() // 1000
     wire_plans = {p.vehicle: p for p in plans_to_wire(doc, fleet, t0, version=version)}
     link = GroundLink(session, fleet, signing_key)
     for p in wire_plans.values():
         link.publish_plan(p)
-    typer.echo(f"fleet {fleet}: {len(wire_plans)} plan(s) published, t0 in {start_in:g} s, "
+    typer.echo(f"fleet {fleet}: {len(wire_plans)} plan(s) published, t0 in {t0 - time.time():.1f} s, "
                f"listening on {', '.join(listen)}")
     lines: queue.Queue = queue.Queue()
 
@@ -537,6 +538,8 @@ def sitl(
     controller: str = typer.Option("rampc", "--controller", help="Mission: rampc, sampc or fixed:SETTING."),
     estimator: str = typer.Option("vo", "--estimator", help="Mission: vo (rendered camera) or autopilot."),
     contracts: str = typer.Option("published", "--contracts", help="Mission: 'published' or a contract table."),
+    faults: Optional[str] = typer.Option(None, "--faults", help="Mission: DRONE:KIND@START+DURATION[:VALUE],... "
+                                         "(link, camera-blackout, garbage-frames, mavlink-loss, gust, stall)."),
     start_in: float = typer.Option(18.0, "--start-in", help="Mission: seconds from launch to the plan's t0."),
     timeout: float = typer.Option(150.0, "--timeout", help="Mission: stop everything after this many seconds."),
     count: int = typer.Option(1, "--count", min=1, max=64, help="How many vehicles (system ids 1..N)."),
@@ -546,8 +549,9 @@ def sitl(
     wind: float = typer.Option(0.0, "--wind", help="Steady wind from the west, m/s."),
     gust: float = typer.Option(0.0, "--gust", help="Gust σ, m/s."),
     log_dir: Optional[Path] = typer.Option(None, "--log-dir", help="Write each vehicle's true state (CSV) here."),
-    camera: Optional[str] = typer.Option(None, "--camera", help="Zenoh endpoint (e.g. tcp/127.0.0.1:7447): publish "
-                                         "each vehicle's rendered downward camera on <fleet>/v/d<i>/camera."),
+    camera: Optional[int] = typer.Option(None, "--camera-port", help="Publish each vehicle's rendered downward "
+                                         "camera on <fleet>/v/d<i>/camera from a Zenoh peer listening on "
+                                         "tcp/127.0.0.1:(PORT+i-1)."),
     fleet_name: str = typer.Option("fleet", "--fleet", help="Fleet id for the camera topics."),
 ) -> None:
     """'logicflight sitl vehicles --count N': start N emulated PX4 quadrotors speaking MAVLink 2
@@ -556,7 +560,7 @@ def sitl(
     the ground station, one emulated vehicle and one onboard service per drone, all on
     loopback; write flight.csv and a report to --out."""
     if target != "vehicles":
-        _fly(Path(target), out, controller, estimator, contracts, start_in, timeout)
+        _fly(Path(target), out, controller, estimator, contracts, start_in, timeout, faults)
         return
     import time
 
@@ -566,7 +570,8 @@ def sitl(
     template = VehicleConfig(gps=not no_gps, wind_mps=(wind, 0.0, 0.0), gust_sigma_mps=gust)
     fleet = Fleet(count, base_port=base_port, template=template, duration_s=duration,
                   log_dir=None if log_dir is None else str(log_dir),
-                  camera=None if camera is None else (fleet_name, camera))
+                  camera=None if camera is None else
+                  (fleet_name, [f"tcp/127.0.0.1:{camera + i}" for i in range(count)]))
     with fleet:
         for c in fleet.configs:
             typer.echo(f"vehicle {c.instance}: sysid {c.instance}, sends to {c.companion_host}:{c.companion_port} "
@@ -580,13 +585,13 @@ def sitl(
 
 
 def _fly(mission: Path, out: Path, controller: str, estimator: str, contracts: str, start_in: float,
-         timeout: float) -> None:
+         timeout: float, faults: Optional[str] = None) -> None:
     from groundstation.mission import MissionError
     from sitl.harness import fly_mission
 
     try:
         r = fly_mission(mission, out, controller=controller, estimator=estimator, contracts=contracts,
-                        start_in_s=start_in, timeout_s=timeout, progress=typer.echo)
+                        start_in_s=start_in, timeout_s=timeout, faults=faults, progress=typer.echo)
     except (MissionError, RuntimeError, ValueError) as e:
         _fail(str(e))
     typer.echo(f"flown robustness {r.rho_flown:+.4f} ({'satisfied' if r.satisfied else 'VIOLATED'}), "

@@ -59,6 +59,7 @@ class FailsafePolicy(BaseModel):
     link_loss: Literal["continue", "hold"] = "continue"
     estimator_loss: Literal["hold", "land"] = "hold"
     estimator_timeout_s: float = Field(0.5, gt=0)
+    estimator_gate_m: float = Field(0.5, gt=0, description="reject an estimate this far from the autopilot's")
     plan_wait_s: float = Field(30.0, gt=0)
 
 
@@ -69,7 +70,8 @@ class OnboardConfig(BaseModel):
     vehicle: str
     fleet: str = "fleet"
     public_key: Path
-    connect: list[str] = ["tcp/127.0.0.1:7447"]
+    connect: list[str] = ["tcp/127.0.0.1:7447"]  # the ground station's router
+    camera_connect: list[str] = []  # the drone's local bus with the camera (empty: the fleet session)
     mavlink_url: str = "udpin://0.0.0.0:14540"
     home_enu_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     estimator: Literal["vo", "autopilot"] = "vo"
@@ -79,6 +81,7 @@ class OnboardConfig(BaseModel):
     control: ControllerConfig = Field(default_factory=ControllerConfig)
     failsafe: FailsafePolicy = Field(default_factory=FailsafePolicy)
     log_path: Path | None = None  # JSON lines: every period's estimate, decision, setpoint
+    stall_faults: list[tuple[float, float]] = []  # SITL fault injection: (start s from t0, duration s)
 
     def dump(self) -> str:
         return yaml.safe_dump(json.loads(self.model_dump_json()), sort_keys=False)
@@ -196,9 +199,14 @@ class OnboardService:
                 for n in notes:
                     self._event(n)
                 if cfg.estimator == "vo":
-                    worker = await self._start_vo(session, ctl, ap)
+                    self._cam_session = open_session(SessionConfig(mode="client", connect=cfg.camera_connect)) \
+                        if cfg.camera_connect else None
+                    worker = await self._start_vo(self._cam_session or session, ctl, ap)
                 code = await self._fly(ap, ctl, ref, plan, fleet_link, gate, worker)
-                await ap.stop_offboard()
+                try:
+                    await ap.stop_offboard()
+                except Exception as exc:  # noqa: BLE001 — not in offboard any more (a failsafe acted)
+                    self._event(f"offboard stop: {exc}")
                 await ap.land()
                 end = time.monotonic() + 20
                 while ap.latest.armed and time.monotonic() < end:
@@ -210,6 +218,8 @@ class OnboardService:
                 worker.stop()
             if self._cam_sub is not None:
                 self._cam_sub.undeclare()
+            if getattr(self, "_cam_session", None) is not None:
+                self._cam_session.close()
             fleet_link.close()
             session.close()
             if self._log:
@@ -247,10 +257,18 @@ class OnboardService:
 
     async def _fly(self, ap, ctl: ContractMPC, ref: Reference, plan: Plan, fleet_link, gate, worker) -> int:
         cfg, h = self.cfg, self.cfg.control.period_s
-        k, misses, last_valid = 0, 0, time.monotonic()
+        k, misses, last_valid, rejected = 0, 0, time.monotonic(), 0
         fallback_count = 0
         end_t = plan.t0 + ref.duration_s
+        stalls = list(cfg.stall_faults)
         while True:
+            if stalls and time.time() - plan.t0 >= stalls[0][0]:  # SITL: the control loop stalls
+                start, duration = stalls.pop(0)
+                self._event(f"fault: control loop stalls for {duration:g} s")
+                await asyncio.sleep(duration)
+                if ap.watchdog_stage in ("hold", "land"):
+                    self._event(f"the autopilot link's watchdog commanded {ap.watchdog_stage}")
+                    return 3
             tick = plan.t0 + k * h
             await asyncio.sleep(max(0.0, tick - time.time()))
             now = time.time()
@@ -267,9 +285,16 @@ class OnboardService:
                 est, frame = worker.latest
                 if est is not None and est.valid and now - frame.t_s < 3 * h:
                     p_est = est.position_m + tel.velocity_mps * (tick - frame.t_s)  # carried to the tick
-                    last_valid = time.monotonic()
+                    if np.abs(p_est - tel.position_m).max() > cfg.failsafe.estimator_gate_m:
+                        rejected += 1  # garbage: far from what the autopilot believes
+                        p_est = None
+                    else:
+                        last_valid = time.monotonic()
             if time.monotonic() - last_valid > cfg.failsafe.estimator_timeout_s:
                 self._event(f"estimator lost for {cfg.failsafe.estimator_timeout_s} s: {cfg.failsafe.estimator_loss}")
+                if cfg.failsafe.estimator_loss == "hold":
+                    await ap.hold()
+                    await asyncio.sleep(2.0)  # hold where it is, then land (the caller lands)
                 return 2
             d = ctl.step(tick - plan.t0, p_est, tel.velocity_mps)
             if worker is not None:
@@ -277,7 +302,8 @@ class OnboardService:
             fallback_count += bool(d.fallback)
             await ap.setpoint(SetpointENU(acceleration_mps2=d.u_mps2))
             if self._log:
-                self._log.write(json.dumps({"t": tick, "p_est": None if p_est is None else p_est.tolist(),
+                self._log.write(json.dumps({"t": tick, "late_s": now - tick,
+                                            "p_est": None if p_est is None else p_est.tolist(),
                                             "p_ap": tel.position_m.tolist(), "u": d.u_mps2.tolist(),
                                             "setting": d.setting, "fallback": d.fallback, "solve_s": d.solve_s,
                                             "events": d.events}) + "\n")
@@ -285,7 +311,7 @@ class OnboardService:
                 self._publish(fleet_link, gate, tel, p_est, d, plan, misses)
             k += 1
         self._event(f"plan flown: {k} periods, {misses} late, {fallback_count} fallback decisions, "
-                    f"{ctl.misses} estimates missed")
+                    f"{ctl.misses} estimates missed, {rejected} rejected by the gate")
         return 0
 
     def _publish(self, link, gate, tel, p_est, d, plan, misses) -> None:

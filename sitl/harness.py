@@ -33,15 +33,17 @@ from groundstation.mission import load_mission
 from groundstation.plan_file import write_plan
 from groundstation.planner import FleetPlanner
 from groundstation.stl.trace import write_csv
+from sitl.faults import parse_faults
+from sitl.link_proxy import LinkProxy
 from sitl.vehicle.fleet import Fleet
 from sitl.vehicle.px4 import VehicleConfig
 from wire.signing import generate_keys
 
 
-# The emulated vehicle's acceleration follows the setpoint with a lag of 0.10 s
-# (onboard.control.model.identify_lag on its step responses), so the controller models it;
-# softer input weight and more velocity weight than the defaults damp the loop.
-SITL_CONTROL = {"lag_s": 0.1, "r_input": 1.0, "q_velocity": 3.0}
+# The emulated vehicle's acceleration follows the setpoint with a lag of 0.06 s
+# (onboard.control.model.identify_lag on its step responses, both axes), so the controller
+# models it; the weights are tuned on the vehicle's closed loop (tests/benchmarks use defaults).
+SITL_CONTROL = {"lag_s": 0.06, "r_input": 0.3, "q_velocity": 2.0}
 
 
 @dataclass
@@ -99,7 +101,8 @@ def _kill(proc: subprocess.Popen) -> int | None:
 
 def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: str = "rampc",
                 contracts: str = "published", estimator: str = "vo", start_in_s: float = 18.0,
-                timeout_s: float = 150.0, fleet: str = "fleet", progress=print) -> FlightReport:
+                timeout_s: float = 150.0, fleet: str = "fleet", faults: str | None = None,
+                progress=print) -> FlightReport:
     started = time.monotonic()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -112,8 +115,24 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
     keys = out / "keys"
     if not (keys / "groundstation.key").exists():
         generate_keys(keys, "groundstation")
-    endpoint = f"tcp/127.0.0.1:{_free_tcp()}"
+    router_port = _free_tcp()
+    endpoint = f"tcp/127.0.0.1:{router_port}"
     ids = [d.id for d in mission.drones]
+    injected = parse_faults(faults, ids)
+    t0 = time.time() + start_in_s
+
+    def window(f):
+        return (f.kind, t0 + f.start_s, t0 + f.start_s + f.duration_s, f.value)
+
+    vehicle_faults = {vid: [window(f) + () for f in injected if f.drone == vid and f.kind in
+                            ("camera-blackout", "garbage-frames", "gust", "mavlink-loss")] for vid in ids}
+    for vid in ids:  # defaults of the values
+        vehicle_faults[vid] = [(k, a, b, v if v is not None else {"gust": 3.0, "mavlink-loss": 0.3}.get(k, 1.0))
+                               for k, a, b, v in vehicle_faults[vid]]
+    proxies = {vid: LinkProxy(("127.0.0.1", router_port),
+                              [(window(f)[1], window(f)[2]) for f in injected if f.drone == vid and f.kind == "link"])
+               for vid in ids}
+    cameras = [f"tcp/127.0.0.1:{_free_tcp()}" for _ in ids]
     base = _free_udp_block(2 * len(ids))
     py = [sys.executable, "-m", "logicflight"]
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1", PYTHONUNBUFFERED="1")
@@ -122,21 +141,23 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
     starts = [tuple(float(x) for x in d.start) for d in mission.drones]
     template = VehicleConfig()
     fleet_runner = Fleet(len(ids), base_port=base, vehicle_port=base + len(ids), template=template,
-                         log_dir=str(out / "vehicles"), camera=(fleet, endpoint),
-                         starts=[(s[0], s[1], 0.0) for s in starts], names=ids)
+                         log_dir=str(out / "vehicles"), camera=(fleet, cameras),
+                         starts=[(s[0], s[1], 0.0) for s in starts], names=ids, faults=vehicle_faults)
     try:
         gs_log = open(out / "groundstation.log", "w")
         logs.append(gs_log)
         procs["groundstation"] = subprocess.Popen(
             py + ["groundstation", str(out / "plan.json"), "--key", str(keys / "groundstation.key"), "--fleet", fleet,
-                  "--listen", endpoint, "--start-in", str(start_in_s), "--duration", str(timeout_s)],
+                  "--listen", endpoint, "--t0", repr(t0), "--duration", str(timeout_s)],
             stdout=gs_log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env)
         time.sleep(1.0)
         fleet_runner.__enter__()
         for i, (vid, s) in enumerate(zip(ids, starts)):
             cfg = out / f"onboard_{vid}.yaml"
             cfg.write_text(json.dumps({
-                "vehicle": vid, "fleet": fleet, "public_key": str(keys / "groundstation.pub"), "connect": [endpoint],
+                "vehicle": vid, "fleet": fleet, "public_key": str(keys / "groundstation.pub"),
+                "connect": [proxies[vid].endpoint], "camera_connect": [cameras[i]],
+                "stall_faults": [[f.start_s, f.duration_s] for f in injected if f.drone == vid and f.kind == "stall"],
                 "mavlink_url": f"udpin://127.0.0.1:{base + i}", "home_enu_m": [s[0], s[1], 0.0],
                 "estimator": estimator, "contracts": contracts, "controller": controller,
                 "control": SITL_CONTROL,
@@ -152,6 +173,8 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
     finally:
         codes = {name: _kill(p) for name, p in procs.items()}
         fleet_runner.stop()
+        for proxy in proxies.values():
+            proxy.close()
         for f in logs:
             f.close()
     progress("all processes stopped; scoring the flight")
@@ -238,6 +261,14 @@ def _write_report(r: FlightReport, doc: dict, signals: dict, t: np.ndarray) -> N
         share = ", ".join(f"{k}: {v:.0%}" for k, v in sorted(r.setting_share[vid].items()))
         lines.append(f"| {vid} | {r.max_tracking_error_m[vid]:.3f} | {np.min(d['tube_m']):.3f} | "
                      f"{r.fallbacks[vid]} | {share} |")
-    lines += ["", "![flight](flight.png)", "", "Files: plan.json, flight.csv (`logicflight check` reads it), "
-              "vehicles/*.csv (true state), onboard_*.jsonl (every period), *.log."]
+    lines += ["", "![flight](flight.png)", "", "## Events", ""]
+    for d in doc["drones"]:
+        log = r.out_dir / f"onboard_{d['id']}.log"
+        events = [ln for ln in log.read_text().splitlines() if ln.startswith(f"[{d['id']}]")] if log.exists() else []
+        lines += [f"- {e}" for e in events if "not admissible" not in e]
+        lines += [f"- [{d['id']}] no setting admissible for this plan's tube (see the log)"] if any(
+            "not admissible" in e for e in events) else []
+    lines += ["", "Files: plan.json, flight.csv (`logicflight check` reads it), vehicles/*.csv (true state),",
+              "onboard_*.jsonl (every period: estimate, autopilot position, setpoint, setting, fallback, solve",
+              "time, lateness), *.log."]
     (r.out_dir / "report.md").write_text("\n".join(lines) + "\n")

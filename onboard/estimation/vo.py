@@ -60,6 +60,7 @@ class VOConfig:
 
     min_features: int = 12  # fewer tracked features than this: invalid
     min_inliers: int = 10  # fewer PnP / essential-matrix inliers: invalid
+    min_inlier_ratio: float = 0.3  # fewer inliers than this share of the tracks: invalid (garbage frames)
     keyframe_ratio: float = 0.6  # new keyframe when tracks fall below this share of max_features
     ransac_px: float = 2.0
     fb_check_px: float = 1.0  # forward-backward tracking error allowed
@@ -259,7 +260,8 @@ class VisualOdometry:
                 pts3d, und, np.eye(3), None, rvec.copy(), tvec.copy(), useExtrinsicGuess=True,
                 iterationsCount=100, reprojectionError=self.config.ransac_px / self.camera.fx,
                 confidence=0.999, flags=cv2.SOLVEPNP_ITERATIVE)
-        if not found or inliers is None or len(inliers) < self.config.min_inliers:
+        if not found or inliers is None or len(inliers) < max(self.config.min_inliers,
+                                                              self.config.min_inlier_ratio * len(pts2d)):
             self.need_keyframe = True
             self.pts2d, self.pts3d = pts2d, pts3d
             return False, "tracking lost (PnP found too few inliers)"

@@ -80,11 +80,12 @@ class CameraPublisher:
     """Publishes a source's frames; ``start()`` / ``stop()``; counts what it sent."""
 
     def __init__(self, session: zenoh.Session, fleet: str, vehicle: str, source, rate_hz: float = 20.0,
-                 encoding: str = "jpeg") -> None:
+                 encoding: str = "jpeg", fault: Callable[[str], float | None] | None = None) -> None:
         self.key = vehicle_key(fleet, vehicle, "camera")
         self.pub = session.declare_publisher(self.key, congestion_control=zenoh.CongestionControl.DROP, express=True)
         self.fleet, self.vehicle, self.source, self.rate_hz, self.encoding = fleet, vehicle, source, rate_hz, encoding
         self.sent = 0
+        self.fault = fault or (lambda kind: None)  # injected camera faults (sitl.faults)
         self.render_s: list[float] = []
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -119,7 +120,9 @@ class CameraPublisher:
             t0 = time.perf_counter()
             out = self.source.frame(time.time())
             self.render_s.append(time.perf_counter() - t0)
-            if out is not None:
+            if out is not None and self.fault("camera-blackout") is None:
+                if self.fault("garbage-frames") is not None:
+                    out = (np.random.default_rng().integers(0, 256, out[0].shape, dtype=np.uint8),) + out[1:]
                 self._publish(time.time(), *out)
             next_t += 1.0 / self.rate_hz
             time.sleep(max(0.0, next_t - time.monotonic()))

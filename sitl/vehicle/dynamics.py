@@ -38,8 +38,11 @@ class Gains:
     pos: float = 1.0  # 1/s
     vel_p: float = 2.2
     vel_i: float = 0.4
-    att: float = 7.0  # 1/s
-    rate: tuple[float, float, float] = (0.15, 0.15, 0.08)  # N·m per rad/s
+    att: float = 7.0  # 1/s, roll and pitch
+    att_yaw: float = 2.5  # 1/s
+    # rate loops well above the attitude loop (≈ 20 rad/s roll/pitch, ≈ 6 rad/s yaw with the
+    # default inertia), as in PX4's cascade; slower rate loops make the cascade ring
+    rate: tuple[float, float, float] = (0.6, 0.6, 0.35)  # N·m per rad/s
     a_max_xy: float = 5.0  # m/s², PX4 MPC_ACC_HOR_MAX
     a_max_up: float = 4.0
     a_max_down: float = 3.0
@@ -191,7 +194,7 @@ class CascadedController:
             R_d = np.column_stack([np.cross(y_b, z_b), y_b, z_b])
             thrust = float(np.clip(f @ q.R[:, 2], 0.0, q.max_thrust_n))
         e_R = 0.5 * _vee(R_d.T @ q.R - q.R.T @ R_d)
-        w_sp = -g.att * e_R
+        w_sp = -np.array([g.att, g.att, g.att_yaw]) * e_R
         if np.isfinite(sp.yaw_rate):
             w_sp[2] = sp.yaw_rate
         tau = np.array(g.rate) * (w_sp - q.w) + np.cross(q.w, q.J @ q.w)

@@ -3,8 +3,9 @@
 Instance i (1-based) has system id i, sends to the companion port ``base_port + i − 1``
 (default 14540, 14541, …) and listens on ``18570 + i − 1``. Every child ends when the
 parent asks, when the parent dies (it watches its parent's pid), or after ``duration_s``. With ``camera = (fleet,
-Zenoh endpoint)`` each vehicle i also publishes its rendered downward camera at 20 Hz on
-``<fleet>/v/<name>/camera`` (names default to d1, d2, …).
+[endpoint per vehicle])`` each vehicle also publishes its rendered downward camera at 20 Hz
+on ``<fleet>/v/<name>/camera`` from a Zenoh peer listening on its own endpoint (the
+drone's local bus; names default to d1, d2, …).
 """
 
 from __future__ import annotations
@@ -23,14 +24,14 @@ def _child(config: VehicleConfig, stop, parent_pid: int, duration_s: float | Non
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops us
     vehicle = EmulatedPX4(config).start()
     publisher = session = None
-    if camera is not None:  # (fleet, Zenoh endpoint): the rendered downward camera at 20 Hz
+    if camera is not None:  # (fleet, endpoint): the rendered downward camera at 20 Hz
         from sitl.sensors.stream import CameraPublisher, RenderedSource
         from wire.session import SessionConfig, open_session
 
-        fleet, endpoint = camera
-        session = open_session(SessionConfig(mode="client", connect=[endpoint]))
+        fleet, endpoint = camera  # a local bus, as on the drone: the camera listens, the service connects
+        session = open_session(SessionConfig(mode="peer", listen=[endpoint]))
         source = RenderedSource(lambda: (vehicle.quad.p.copy(), vehicle.quad.R.copy()), seed=config.seed)
-        publisher = CameraPublisher(session, fleet, name, source).start()
+        publisher = CameraPublisher(session, fleet, name, source, fault=vehicle.fault).start()
     end = None if duration_s is None else time.monotonic() + duration_s
     try:
         while not stop.is_set() and os.getppid() == parent_pid and (end is None or time.monotonic() < end):
@@ -48,22 +49,25 @@ class Fleet:
     def __init__(self, count: int, base_port: int = 14540, vehicle_port: int = 18570,
                  template: VehicleConfig | None = None, spacing_m: float = 2.0,
                  duration_s: float | None = None, log_dir: str | None = None,
-                 camera: tuple[str, str] | None = None, starts: list[tuple[float, float, float]] | None = None,
-                 names: list[str] | None = None) -> None:
+                 camera: tuple[str, list[str]] | None = None, starts: list[tuple[float, float, float]] | None = None,
+                 names: list[str] | None = None, faults: dict[str, tuple] | None = None) -> None:
         if count < 1:
             raise ValueError("count must be at least 1")
         template = template or VehicleConfig()
         starts = starts or [(spacing_m * i, 0.0, 0.0) for i in range(count)]
         self.names = names or [f"d{i}" for i in range(1, count + 1)]
+        faults = faults or {}
         self.configs = [replace(template, instance=i, companion_port=base_port + i - 1, port=vehicle_port + i - 1,
                                 start_enu_m=tuple(starts[i - 1]), seed=template.seed + i,
+                                faults=tuple(faults.get(self.names[i - 1], ())),
                                 log_path=None if log_dir is None else f"{log_dir}/vehicle{i}.csv")
                         for i in range(1, count + 1)]
         ctx = mp.get_context("spawn")
         self._stop = ctx.Event()
-        self.processes = [ctx.Process(target=_child, args=(c, self._stop, os.getpid(), duration_s, camera, name),
+        self.processes = [ctx.Process(target=_child, args=(c, self._stop, os.getpid(), duration_s,
+                                                                  None if camera is None else (camera[0], camera[1][i]), name),
                                       name=f"px4-sitl-{c.instance}", daemon=True)
-                          for c, name in zip(self.configs, self.names)]
+                          for i, (c, name) in enumerate(zip(self.configs, self.names))]
 
     def __enter__(self) -> "Fleet":
         for p in self.processes:

@@ -103,6 +103,7 @@ class VehicleConfig:
     params: dict = field(default_factory=dict)  # overrides of DEFAULT_PARAMS values
     log_path: str | None = None  # true state CSV
     seed: int = 0
+    faults: tuple = ()  # ((kind, start UNIX s, end UNIX s, value), ...): gust, mavlink-loss, camera faults
 
     def __post_init__(self) -> None:
         if self.companion_port is None:
@@ -217,6 +218,14 @@ class EmulatedPX4:
         self.events.append((self.now(), text))
         self._send(self.link.mav.statustext_encode(severity, text[:50].encode()))
 
+    def fault(self, kind: str) -> float | None:
+        """The value of an active injected fault of this kind (see sitl.faults), else None."""
+        now = time.time()
+        for k, start, end, value in self.cfg.faults:
+            if k == kind and start <= now < end:
+                return value
+        return None
+
     def _physics(self, dt: float) -> None:
         q = self.quad
         if self.cfg.gust_sigma_mps > 0:
@@ -226,6 +235,9 @@ class EmulatedPX4:
             q.wind = np.array(self.cfg.wind_mps) + self._gust
         else:
             q.wind = np.array(self.cfg.wind_mps)
+        gust = self.fault("gust")
+        if gust is not None:
+            q.wind = q.wind + np.array([gust, 0.0, 0.0])
         sp = self.sp if self.armed else Setpoint(idle=True)
         q.step(dt, self.ctl.rotor_commands(sp, dt))
         self.battery = max(0.0, self.battery - (self.cfg.battery_drain_per_s * dt if self.armed else 0.0))
@@ -335,6 +347,10 @@ class EmulatedPX4:
                 time.sleep(0.005)
                 continue
             stamp = time.monotonic()
+            loss = self.fault("mavlink-loss")
+            if loss is not None and self.rng.random() < loss:
+                self.counters["dropped (injected loss)"] += 1
+                continue
             parser.buf, parser.buf_index = bytearray(), 0
             parser.expected_length = 8
             parser.have_prefix_error = False
@@ -528,6 +544,9 @@ class EmulatedPX4:
             self._write(message)
 
     def _write(self, message) -> None:
+        loss = self.fault("mavlink-loss")
+        if loss is not None and self.rng.random() < loss:
+            return
         try:
             self.link.mav.send(message)
         except OSError:

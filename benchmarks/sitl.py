@@ -1,0 +1,83 @@
+"""Benchmark: whole SITL flights of the map0 reach-avoid, 2 and 4 drones, seeded start sets.
+
+    python benchmarks/sitl.py [--runs 20] [--drones 2,4] [--json PATH]
+
+Each run plans the mission (``groundstation.examples.reach_avoid_mission(M, seed)``) and
+flies it with ``sitl.harness.fly_mission``: ground station, M emulated PX4 vehicles with
+rendered cameras, M onboard services (VO + RAMPC + MAVSDK), all processes on this machine.
+Columns: share of runs whose flown trajectory satisfies the spec (exact robustness of the
+true state > 0), median flown and planned ρ, control-period jitter p99 (how late each
+period's decision started, all drones), deadline-miss rate (periods that started more
+than one period late), controller fallback share, wall time per flight.
+JSON rows: {"drones", "runs", "satisfied_rate", "rho_flown_median", "rho_planned_median",
+"jitter_ms_p99", "deadline_miss_rate"}.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+sys.path[:] = [p for p in sys.path if os.path.abspath(p or ".") != os.path.dirname(os.path.abspath(__file__))]
+
+import numpy as np  # noqa: E402
+import yaml  # noqa: E402
+
+from groundstation.examples import reach_avoid_mission  # noqa: E402
+from sitl.harness import fly_mission  # noqa: E402
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--runs", type=int, default=20)
+    ap.add_argument("--drones", default="2,4")
+    ap.add_argument("--json")
+    args = ap.parse_args()
+    rows = []
+    base = Path(tempfile.mkdtemp(prefix="lf-sitl-bench-"))
+    for M in (int(x) for x in args.drones.split(",")):
+        flown, planned, late, fallbacks, walls, periods = [], [], [], [], [], 0
+        for seed in range(args.runs):
+            mission = base / f"m{M}-s{seed}.yaml"
+            mission.write_text(yaml.safe_dump(reach_avoid_mission(M, seed=seed)))
+            try:
+                r = fly_mission(mission, base / f"m{M}-s{seed}", progress=lambda *_: None)
+            except RuntimeError as e:  # a plan that does not satisfy, or nothing flew
+                print(f"  M={M} seed={seed}: {e}")
+                flown.append(float("-inf"))
+                continue
+            flown.append(r.rho_flown)
+            planned.append(r.rho_planned)
+            walls.append(r.wall_s)
+            for d in r.drones:
+                log = [json.loads(x) for x in (r.out_dir / f"onboard_{d}.jsonl").read_text().splitlines()]
+                late += [x["late_s"] for x in log]
+                fallbacks += [bool(x["fallback"]) for x in log]
+                periods += len(log)
+            print(f"  M={M} seed={seed}: flown {r.rho_flown:+.4f} planned {r.rho_planned:+.4f} ({r.wall_s:.0f} s)")
+        late_ms = np.array(late) * 1e3
+        row = {"drones": M, "runs": args.runs, "satisfied_rate": float(np.mean(np.array(flown) > 0)),
+               "rho_flown_median": float(np.median(flown)), "rho_planned_median": float(np.median(planned)) if planned else float("nan"),
+               "jitter_ms_p99": float(np.percentile(late_ms, 99)) if len(late_ms) else float("nan"),
+               "deadline_miss_rate": float(np.mean(late_ms > 50.0)) if len(late_ms) else float("nan"),
+               "fallback_share": float(np.mean(fallbacks)) if fallbacks else float("nan"),
+               "wall_s_median": float(np.median(walls)) if walls else float("nan")}
+        rows.append(row)
+    print(f"\n{'drones':>6s} {'runs':>4s} {'satisfied':>9s} {'ρ flown':>8s} {'ρ planned':>9s} {'jitter p99':>10s} "
+          f"{'misses':>7s} {'fallback':>8s} {'wall':>6s}")
+    for r in rows:
+        print(f"{r['drones']:6d} {r['runs']:4d} {r['satisfied_rate']:9.0%} {r['rho_flown_median']:+8.4f} "
+              f"{r['rho_planned_median']:+9.4f} {r['jitter_ms_p99']:8.2f}ms {r['deadline_miss_rate']:7.2%} "
+              f"{r['fallback_share']:8.0%} {r['wall_s_median']:5.0f}s")
+    print(f"(flights under {base})")
+    if args.json:
+        Path(args.json).write_text(json.dumps(rows, indent=1))
+        print(f"wrote {args.json}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,52 @@
+"""Fault injection for SITL flights: what breaks, for which drone, when (seconds from t0).
+
+Spec: comma-separated ``DRONE:KIND@START+DURATION[:VALUE]``, e.g.
+``d1:camera-blackout@2+3,d2:gust@1+2:3.0``. Kinds and who injects them:
+
+* ``link`` — the drone's Zenoh link to the ground station is cut (the harness's TCP proxy
+  drops and refuses its connections);
+* ``camera-blackout`` — the camera publishes nothing (vehicle process);
+* ``garbage-frames`` — the camera publishes noise images (vehicle process);
+* ``mavlink-loss`` — the vehicle drops that share (VALUE, default 0.3) of its MAVLink
+  datagrams both ways (vehicle process);
+* ``gust`` — a gust of VALUE m/s (default 3) from the west (vehicle process);
+* ``stall`` — the onboard control loop stalls (onboard service; the autopilot link's
+  watchdog must act).
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+KINDS = ("link", "camera-blackout", "garbage-frames", "mavlink-loss", "gust", "stall")
+_ITEM = re.compile(r"^(?P<drone>[A-Za-z_][A-Za-z0-9_]*):(?P<kind>[a-z-]+)@(?P<start>[0-9.]+)\+(?P<dur>[0-9.]+)"
+                   r"(?::(?P<value>[0-9.]+))?$")
+
+
+@dataclass(frozen=True)
+class Fault:
+    drone: str
+    kind: str
+    start_s: float
+    duration_s: float
+    value: float | None = None
+
+    def active(self, t_since_t0: float) -> bool:
+        return self.start_s <= t_since_t0 < self.start_s + self.duration_s
+
+
+def parse_faults(spec: str | None, drones: list[str]) -> list[Fault]:
+    """Parse a fault spec; errors name the item and what was expected."""
+    faults: list[Fault] = []
+    for item in filter(None, (s.strip() for s in (spec or "").split(","))):
+        m = _ITEM.match(item)
+        if not m:
+            raise ValueError(f"fault {item!r}: expected DRONE:KIND@START+DURATION[:VALUE], e.g. d1:gust@2+1:3")
+        if m["kind"] not in KINDS:
+            raise ValueError(f"fault {item!r}: kind must be one of {', '.join(KINDS)}")
+        if m["drone"] not in drones:
+            raise ValueError(f"fault {item!r}: no drone {m['drone']!r} in the mission ({', '.join(drones)})")
+        faults.append(Fault(m["drone"], m["kind"], float(m["start"]), float(m["dur"]),
+                            None if m["value"] is None else float(m["value"])))
+    return faults

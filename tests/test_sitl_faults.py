@@ -1,0 +1,33 @@
+"""Faults in SITL flights: each configured action happens, and the other drone keeps flying."""
+
+import pytest
+
+from groundstation.examples import MISSIONS_DIR
+from tests.test_cli import run
+
+MISSION = str(MISSIONS_DIR / "reach-avoid-2.yaml")
+
+
+def _fly(tmp_path, faults):
+    r = run("sitl", MISSION, "--out", str(tmp_path), "--faults", faults, "--timeout", "120", timeout=240)
+    logs = {d: (tmp_path / f"onboard_{d}.log").read_text() for d in ("d1", "d2")}
+    assert "plan flown" in logs["d2"] and "landed" in logs["d2"], logs["d2"][-1500:]  # the other one flies on
+    return r, logs
+
+
+@pytest.mark.parametrize("fault, expect", [
+    ("d1:camera-blackout@1+4", "estimator lost for 0.5 s: hold"),
+    ("d1:garbage-frames@1+4", "estimator lost for 0.5 s: hold"),
+    ("d1:stall@2+2", "the autopilot link's watchdog commanded"),
+])
+def test_fault_triggers_its_action(tmp_path, fault, expect):
+    r, logs = _fly(tmp_path, fault)
+    assert expect in logs["d1"], logs["d1"][-2000:]
+    assert "landed" in logs["d1"]  # the action ends on the ground, not in a crash
+
+
+@pytest.mark.parametrize("fault", ["d1:link@0+4", "d1:mavlink-loss@0+6:0.2", "d1:gust@2+1:2.0"])
+def test_drone_flies_through_fault(tmp_path, fault):
+    r, logs = _fly(tmp_path, fault)
+    assert "plan flown" in logs["d1"] and "landed" in logs["d1"], logs["d1"][-2000:]
+    assert "flown robustness" in r.stdout
