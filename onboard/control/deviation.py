@@ -8,8 +8,6 @@ were really used, so switching settings never invalidates the bound.
 
 from __future__ import annotations
 
-from collections import deque
-
 import numpy as np
 
 AXES = 3
@@ -45,26 +43,38 @@ class DeviationBound:
 
     def reset(self, half_widths: np.ndarray, sigmas: np.ndarray) -> None:
         """d lies in the box ±half_widths (3, m) (robust) / has std ``sigmas`` (3, m) (chance)."""
-        self.blocks: deque[np.ndarray] = deque([np.stack([np.diag(b) for b in np.asarray(half_widths, float)])])
+        self.width = 2 * self.m  # every history block is padded to this many generators
+        self.hist = self._block(np.stack([np.diag(b) for b in np.asarray(half_widths, float)]))
         self.old_T = np.zeros((AXES, self.m))  # half-widths of the old part's box in T coordinates
         self.cov = np.stack([np.diag(s ** 2) for s in np.asarray(sigmas, dtype=float)])
         self._generators: np.ndarray | None = None
+
+    def _block(self, generators: np.ndarray) -> np.ndarray:
+        g = np.asarray(generators, dtype=float)
+        if g.shape[2] < self.width:
+            g = np.concatenate([g, np.zeros((AXES, self.m, self.width - g.shape[2]))], axis=2)
+        return g
+
+    @property
+    def blocks(self) -> int:
+        return self.hist.shape[2] // self.width
 
     def generators(self) -> np.ndarray:
         """(3, m, g) all generators of the zonotope (the old part included); cached until changed."""
         if self._generators is None:
             old = np.einsum("ij,aj->aij", self.T_inv, self.old_T)
-            self._generators = np.concatenate([old, *self.blocks], axis=2)
+            self._generators = np.concatenate([old, self.hist], axis=2)
         return self._generators
 
     def propagate(self, M: np.ndarray, new_generators: np.ndarray, new_cov: np.ndarray) -> None:
-        """d ← M d ⊕ new: M (m, m); new_generators (3, m, g); new_cov (3, m, m)."""
+        """d ← M d ⊕ new: M (m, m); new_generators (3, m, ≤ 2m); new_cov (3, m, m)."""
         self.old_T = self.old_T @ np.abs(self.T @ M @ self.T_inv).T
-        self.blocks = deque(np.einsum("ij,ajg->aig", M, b) for b in self.blocks)
-        self.blocks.append(np.array(new_generators, dtype=float))
-        while len(self.blocks) > self.history_blocks:
-            oldest = self.blocks.popleft()
+        hist = np.concatenate([np.einsum("ij,ajg->aig", M, self.hist), self._block(new_generators)], axis=2)
+        excess = hist.shape[2] // self.width - self.history_blocks
+        if excess > 0:  # the oldest blocks join the box in T coordinates
+            oldest, hist = hist[:, :, :excess * self.width], hist[:, :, excess * self.width:]
             self.old_T += np.abs(np.einsum("ij,ajg->aig", self.T, oldest)).sum(axis=2)
+        self.hist = hist
         self.cov = np.einsum("ij,ajk,lk->ail", M, self.cov, M) + new_cov
         self._generators = None
 

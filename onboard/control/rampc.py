@@ -246,7 +246,7 @@ class ContractMPC:
             self.u_prev, self.v_prev, self.z = u, v0, z_next
             self.sigma = best
             return Decision(t_s, u, g.contract.delay_s, self.ings[best].name, "", events, totals,
-                            margins[self.ings[best].name], time.perf_counter() - started,
+                            margins[self.ings[best].name](), time.perf_counter() - started,
                             nominal_p_m=xi_nom[:, 0].copy())
         return self._fallback(t_s, x_hat, g, events, totals, started)
 
@@ -297,11 +297,9 @@ class ContractMPC:
         xi_ref_N = np.hstack([x_ref[:, -1, :], u_ref[:, -1:]])
         res = qp.solve(self.z, self.v_prev, now.model, x_ref, u_ref, pos_lo, pos_hi, inp_lo,
                        inp_hi, xi_ref_N)
-        if res.ok:
-            p1 = res.X[:, 0, 0]
-            margin = float(np.min(tube[0] - t_pos[:, 0] + self.cfg.solver_margin_m - np.abs(p1 - p_ref[:, 0])))
-        else:
-            margin = -np.inf
+        # the margin, computed only for the setting that is chosen: (tube − tightening − |p1 − r1|)
+        margin = (lambda: float(np.min(tube[0] - t_pos[:, 0] + self.cfg.solver_margin_m
+                                       - np.abs(res.X[:, 0, 0] - p_ref[:, 0])))) if res.ok else (lambda: -np.inf)
         return res, margin
 
     def _open_loop_step(self, t_s: float, g: SettingIngredients, events: list[str], started: float) -> Decision:
