@@ -33,7 +33,9 @@ from profiling.datasets import open_dataset  # noqa: E402
 from profiling.profile import contract_table, knobs_of, profile  # noqa: E402
 from sitl.sensors.recorder import rendered_datasets  # noqa: E402
 
-from tests.data import DATA  # noqa: E402  (one lookup of the real data for tests and benchmarks)
+from profiling.datasets.base import default_data_dir  # noqa: E402
+
+DATA = default_data_dir()
 VO_SETTINGS = ["50", "100", "200", "400"]
 LIDAR_SETTINGS = ["v2", "v1", "v0.5"]
 

@@ -22,7 +22,6 @@ import argparse
 import asyncio
 import json
 import os
-import socket
 import sys
 import tempfile
 import time
@@ -33,18 +32,13 @@ sys.path[:] = [p for p in sys.path if os.path.abspath(p or ".") != os.path.dirna
 import numpy as np  # noqa: E402
 
 from onboard.vehicle.link import LinkConfig, SetpointENU, AutopilotLink  # noqa: E402
+from sitl.ports import free_port
 from sitl.vehicle.px4 import EmulatedPX4, VehicleConfig  # noqa: E402
 
 
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 async def _latency(seconds: float, rate_hz: float) -> dict:
-    companion = _free_port()
-    v = EmulatedPX4(VehicleConfig(companion_port=companion, port=_free_port())).start()
+    companion = free_port()
+    v = EmulatedPX4(VehicleConfig(companion_port=companion, port=free_port())).start()
     try:
         async with AutopilotLink(LinkConfig(url=f"udpin://127.0.0.1:{companion}", period_s=1.0 / rate_hz,
                                           deadline_s=max(0.1, 4.0 / rate_hz))) as link:
@@ -95,7 +89,7 @@ def _fleet_realtime(n: int, seconds: float) -> tuple[bool, float, int]:
     import multiprocessing as mp
 
     ctx = mp.get_context("spawn")
-    ports = [_free_port() for _ in range(n)]
+    ports = [free_port() for _ in range(n)]
     out = Path(tempfile.mkdtemp(prefix="lf-rt-"))
     procs = [ctx.Process(target=_timed_vehicle, args=(i + 1, ports[i], seconds, str(out / f"v{i}.json")))
              for i in range(n)]
@@ -109,7 +103,7 @@ def _fleet_realtime(n: int, seconds: float) -> tuple[bool, float, int]:
 
 
 def _timed_vehicle(instance: int, port: int, seconds: float, path: str) -> None:
-    v = EmulatedPX4(VehicleConfig(instance=instance, companion_port=port, port=_free_port())).start()
+    v = EmulatedPX4(VehicleConfig(instance=instance, companion_port=port, port=free_port())).start()
     time.sleep(seconds)
     v.stop()
     late = np.array(v.tick_lateness_s)[200:] * 1e3  # after the first second

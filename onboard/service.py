@@ -37,7 +37,7 @@ from onboard.control.rampc import ContractMPC
 from onboard.estimation.camera_frames import sensor_frame
 from onboard.estimation.vo import VisualOdometry
 from onboard.reference import Reference
-from onboard.vehicle.frames import rotation_from_wxyz, rotation_ned_frd_to_enu_flu
+from onboard.vehicle.frames import camera_pose, rotation_from_wxyz, rotation_ned_frd_to_enu_flu
 from onboard.vehicle.link import AutopilotLink, LinkConfig, SetpointENU
 from wire.contracts import published_svo_table, read_contracts
 from wire.keys import vehicle_key
@@ -46,7 +46,6 @@ from wire.session import SessionConfig, open_session
 from wire.signing import Gate, load_public_key
 from wire.validation import describe
 
-R_BODY_CAM = np.array([[0.0, -1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])  # the downward mount (FLU)
 
 
 class ServiceError(RuntimeError):
@@ -240,9 +239,7 @@ class OnboardService:
             if state["vo"] is None:
                 vo = VisualOdometry(frame.camera, "ground", [g.name for g in ctl.ings])
                 R = rotation_ned_frd_to_enu_flu(rotation_from_wxyz(ap.latest.attitude_wxyz_ned))
-                T = np.eye(4)
-                T[:3, :3], T[:3, 3] = R @ R_BODY_CAM, ap.latest.position_m
-                vo.reset(T)
+                vo.reset(camera_pose(ap.latest.position_m, R))
                 state["vo"] = vo
                 worker_box["w"] = EstimatorWorker(vo, ctl.ings[ctl.sigma].name)
             worker_box["w"].submit(frame)

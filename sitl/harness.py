@@ -35,6 +35,7 @@ from groundstation.planner import FleetPlanner
 from groundstation.stl.trace import write_csv
 from sitl.faults import parse_faults
 from sitl.link_proxy import LinkProxy
+from sitl.ports import free_port, free_tcp_endpoint
 from sitl.vehicle.fleet import Fleet
 from sitl.vehicle.px4 import VehicleConfig
 from wire.signing import generate_keys
@@ -61,12 +62,6 @@ class FlightReport:
     @property
     def satisfied(self) -> bool:
         return self.rho_flown > 0
-
-
-def _free_tcp() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _free_udp_block(n: int) -> int:
@@ -115,7 +110,7 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
     keys = out / "keys"
     if not (keys / "groundstation.key").exists():
         generate_keys(keys, "groundstation")
-    router_port = _free_tcp()
+    router_port = free_port(socket.SOCK_STREAM)
     endpoint = f"tcp/127.0.0.1:{router_port}"
     ids = [d.id for d in mission.drones]
     injected = parse_faults(faults, ids)
@@ -132,7 +127,7 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
     proxies = {vid: LinkProxy(("127.0.0.1", router_port),
                               [(window(f)[1], window(f)[2]) for f in injected if f.drone == vid and f.kind == "link"])
                for vid in ids}
-    cameras = [f"tcp/127.0.0.1:{_free_tcp()}" for _ in ids]
+    cameras = [free_tcp_endpoint() for _ in ids]
     base = _free_udp_block(2 * len(ids))
     py = [sys.executable, "-m", "logicflight"]
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1", PYTHONUNBUFFERED="1")

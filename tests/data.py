@@ -1,32 +1,14 @@
 """Where the real recorded test data lives: $LOGICFLIGHT_DATA, else ../shared/data beside the
 project, else beside the checkout this one was cloned from (a fresh clone for CI)."""
 
-import os
-import subprocess
 from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+from profiling.datasets.base import default_data_dir
 
 
-def _find_data() -> Path:
-    if "LOGICFLIGHT_DATA" in os.environ:
-        return Path(os.environ["LOGICFLIGHT_DATA"])
-    here = ROOT.parent / "shared" / "data"
-    if here.is_dir():
-        return here
-    try:
-        origin = subprocess.run(["git", "-C", str(ROOT), "remote", "get-url", "origin"], capture_output=True,
-                                text=True, timeout=5).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        origin = ""
-    if origin and Path(origin).is_dir():
-        return Path(origin).resolve().parent / "shared" / "data"
-    return here
-
-
-DATA = _find_data()
+DATA = default_data_dir()
 TUM = "tum_rgbd_freiburg1_rpy_rgb000-049"
 KITTI = "kitti_odometry_01_000000-000050"
 EUROC = "euroc_V1_01_easy_frames000-029"

@@ -46,3 +46,16 @@ def yaw_enu_to_ned(yaw_enu_rad: float) -> float:
 
 
 yaw_ned_to_enu = yaw_enu_to_ned  # π/2 − yaw both ways
+
+
+# The downward camera's mount: columns are the camera axes (OpenCV: x right, y down, z forward)
+# in the body frame (FLU): camera x = body −y, camera y = body −x, camera z = body −z.
+R_BODY_CAM = np.array([[0.0, -1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+
+
+def camera_pose(p_world: np.ndarray, R_world_body: np.ndarray) -> np.ndarray:
+    """T_world_cam (4, 4) of the downward camera for a body at p (3,) with attitude R (3, 3), ENU/FLU."""
+    T = np.eye(4)
+    T[:3, :3] = R_world_body @ R_BODY_CAM
+    T[:3, 3] = p_world
+    return T

@@ -17,6 +17,28 @@ from scipy.spatial.transform import Rotation, Slerp
 from onboard.estimation.base import Camera, SensorFrame
 
 
+def default_data_dir() -> Path:
+    """The project's real sample data: $LOGICFLIGHT_DATA, else ../shared/data beside the
+    checkout, else beside the checkout this one was cloned from (a fresh clone for CI)."""
+    import os
+    import subprocess
+
+    root = Path(__file__).resolve().parents[2]
+    if "LOGICFLIGHT_DATA" in os.environ:
+        return Path(os.environ["LOGICFLIGHT_DATA"])
+    here = root.parent / "shared" / "data"
+    if here.is_dir():
+        return here
+    try:
+        origin = subprocess.run(["git", "-C", str(root), "remote", "get-url", "origin"], capture_output=True,
+                                text=True, timeout=5).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        origin = ""
+    if origin and Path(origin).is_dir():
+        return Path(origin).resolve().parent / "shared" / "data"
+    return here
+
+
 class DatasetError(ValueError):
     """A dataset that cannot be read; the message names the file and what was wrong."""
 

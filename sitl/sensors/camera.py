@@ -18,8 +18,8 @@ import cv2
 import numpy as np
 
 from onboard.estimation.base import Camera
+from onboard.vehicle.frames import camera_pose  # noqa: F401  (re-exported: the mount lives with the frames)
 
-R_BODY_CAM = np.array([[0.0, -1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])  # columns: camera axes in body
 DEFAULT_CAMERA = Camera(fx=380.0, fy=380.0, cx=319.5, cy=239.5, width=640, height=480)
 
 
@@ -106,14 +106,6 @@ class DownwardCamera:
         X = points_w @ T_cw[:3, :3].T + T_cw[:3, 3]
         uv = X @ self.camera.K.T
         return uv[:, :2] / uv[:, 2:3]
-
-
-def camera_pose(p_world: np.ndarray, R_world_body: np.ndarray) -> np.ndarray:
-    """T_world_cam of the downward camera for a body at p (3,) with attitude R (3, 3)."""
-    T = np.eye(4)
-    T[:3, :3] = R_world_body @ R_BODY_CAM
-    T[:3, 3] = p_world
-    return T
 
 
 def attitude_from_acceleration(a_world: np.ndarray, yaw_rad: float, g: float = 9.81) -> np.ndarray:

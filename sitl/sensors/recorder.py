@@ -19,7 +19,8 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from groundstation.trajectory import Trajectory
-from sitl.sensors.camera import R_BODY_CAM, DownwardCamera, attitude_from_acceleration, camera_pose
+from onboard.vehicle.frames import R_BODY_CAM
+from sitl.sensors.camera import DownwardCamera, attitude_from_acceleration, camera_pose
 
 SENSOR_YAML = """%YAML:1.0
 sensor_type: camera

@@ -1,6 +1,5 @@
 """Camera frames over Zenoh (rendered at the vehicle's pose, or replayed), and the simulated LiDAR."""
 
-import socket
 import time
 
 import numpy as np
@@ -10,6 +9,7 @@ from onboard.estimation import LidarOdometry, SensorFrame
 from onboard.estimation.camera_frames import sensor_frame
 from profiling.datasets import open_dataset
 from sitl.sensors.lidar import SimulatedLidar
+from sitl.ports import free_tcp_endpoint
 from sitl.sensors.stream import CameraPublisher, RenderedSource, ReplaySource
 from sitl.vehicle.dynamics import Quadrotor
 from tests.data import TUM, data
@@ -18,15 +18,9 @@ from wire.messages import CameraFrame, decode
 from wire.session import SessionConfig, open_session
 
 
-def _endpoint() -> str:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
-
-
 @pytest.fixture()
 def sessions():
-    ep = _endpoint()
+    ep = free_tcp_endpoint()
     router = open_session(SessionConfig(mode="router", listen=[ep]))
     client = open_session(SessionConfig(mode="client", connect=[ep]))
     yield router, client

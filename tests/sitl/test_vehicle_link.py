@@ -8,18 +8,13 @@ import numpy as np
 import pytest
 
 from onboard.vehicle.link import LinkConfig, LinkError, SetpointENU, AutopilotLink
+from sitl.ports import free_port
 from sitl.vehicle.px4 import EmulatedPX4, VehicleConfig
 
 
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def _vehicle(instance: int = 1, **kw) -> tuple[EmulatedPX4, LinkConfig]:
-    companion = _free_port()
-    v = EmulatedPX4(VehicleConfig(instance=instance, companion_port=companion, port=_free_port(), **kw)).start()
+    companion = free_port()
+    v = EmulatedPX4(VehicleConfig(instance=instance, companion_port=companion, port=free_port(), **kw)).start()
     return v, LinkConfig(url=f"udpin://127.0.0.1:{companion}", connect_timeout_s=10)
 
 
