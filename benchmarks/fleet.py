@@ -1,6 +1,7 @@
 """Benchmark: the Fly-by-Logic fleet planner (reach-avoid, multi-mission, scaling).
 
     python benchmarks/fleet.py [--quick] [--json PATH] [--time-limit S] [--max-drones M]
+                               [--sets N] [--solvers slp,ipopt] [--ipopt-max-drones M]
 
 * reach-avoid (map0, method.md §3) for M = 1, 2, 4, 8, 16, both trajectory variants, modes R
   and B, 10 seeded start sets where M >= 2 (groundstation.examples.reach_avoid_mission:
@@ -9,11 +10,15 @@
 * scaling: M = 32 and 64 in map0 scaled by c = (M/16)^(1/3) in every length (and in v_max,
   a_max, so the 6 s horizon stays as hard): 16 drones per map0 volume, same set proportions.
 
+Both solvers of groundstation.planner run side by side on the same start sets: ``slp``
+(sequential LP on the exact robustness, the default) and ``ipopt`` (the smooth NLP; only
+up to --ipopt-max-drones, default 4, because its build grows with the number of atoms).
 Success = the continuous-time lower bound of the exact robustness is > 0 (see
-groundstation.planner). Each IPOPT run is capped at --time-limit seconds (default 60); a
-capped run counts as it ended. --quick: reach-avoid M = 1, 2, 4 with 2 start sets (under
-90 s on 2 cores).
-JSON rows: {"bench", "variant", "mode", "M", "solve_s_median", "success_rate", "rho_median", ...}.
+groundstation.planner). Each start is capped at --time-limit seconds (default 60); a
+capped run counts as it ended. --sets N: start sets per case (default 10). --quick:
+reach-avoid M = 1, 2, 4 with 2 start sets (under 90 s on 2 cores).
+JSON rows: {"bench", "variant", "mode", "M", "solver", "solve_s_median", "success_rate",
+"rho_median", ...}.
 """
 
 from __future__ import annotations
@@ -30,29 +35,30 @@ from groundstation.mission import mission_from_dict
 from groundstation.planner import FleetPlanner
 
 
-def run_case(bench: str, variant: str, mode: str, M: int, docs: list[dict], time_limit: float) -> dict:
+def run_case(bench: str, variant: str, mode: str, M: int, docs: list[dict], time_limit: float,
+             solver: str) -> dict:
     solve, build, rho, sep = [], [], [], []
     for doc in docs:
         mission = mission_from_dict(doc)
-        planner = FleetPlanner(mission, mode=mode, time_limit_s=time_limit)
+        planner = FleetPlanner(mission, mode=mode, solver=solver, time_limit_s=time_limit)
         plan = planner.plan()
         build.append(planner.build_s)
         solve.append(plan.solve_s)
         rho.append(plan.rho)
         sep.append(min(d.min_separation for d in plan.drones))
     return {
-        "bench": bench, "variant": variant, "mode": mode, "M": M, "runs": len(docs),
+        "bench": bench, "variant": variant, "mode": mode, "M": M, "solver": solver, "runs": len(docs),
         "solve_s_median": float(np.median(solve)), "solve_s_p90": float(np.percentile(solve, 90)),
         "build_s_median": float(np.median(build)), "success_rate": float(np.mean(np.array(rho) > 0)),
         "rho_median": float(np.median(rho)), "min_separation_m": float(np.min(sep)),
     }
 
 
-def cases(quick: bool, max_drones: int):
+def cases(quick: bool, max_drones: int, n_sets: int):
     if quick:
         sizes, n_sets, multi, scaling = [1, 2, 4], 2, [], []
     else:
-        sizes, n_sets, multi, scaling = [1, 2, 4, 8, 16], 10, [2, 4, 8], [32, 64]
+        sizes, multi, scaling = [1, 2, 4, 8, 16], [2, 4, 8], [32, 64]
     for M in (m for m in sizes if m <= max_drones):
         for variant in ("free-velocity", "stop-and-go"):
             docs = [reach_avoid_mission(M, seed=s, trajectory=variant) for s in range(1 if M == 1 else n_sets)]
@@ -67,7 +73,7 @@ def cases(quick: bool, max_drones: int):
 
 
 def print_row(r: dict) -> None:
-    print(f"{r['bench']:>13} {r['variant']:>13} {r['mode']:>4} {r['M']:>3} {r['runs']:>4} "
+    print(f"{r['bench']:>13} {r['variant']:>13} {r['mode']:>4} {r['M']:>3} {r['solver']:>6} {r['runs']:>4} "
           f"{r['solve_s_median']:>9.2f}s {r['solve_s_p90']:>9.2f}s {r['build_s_median']:>8.2f}s "
           f"{r['success_rate']:>7.0%} {r['rho_median']:>+8.3f} {r['min_separation_m']:>8.3f}", flush=True)
 
@@ -78,14 +84,21 @@ def main() -> None:
     ap.add_argument("--json", help="write the rows as JSON here")
     ap.add_argument("--time-limit", type=float, default=60.0, help="seconds per IPOPT run")
     ap.add_argument("--max-drones", type=int, default=64, help="skip cases with more drones")
+    ap.add_argument("--sets", type=int, default=10, help="start sets per case with M >= 2")
+    ap.add_argument("--solvers", default="slp,ipopt", help="comma-separated: slp, ipopt")
+    ap.add_argument("--ipopt-max-drones", type=int, default=4, help="run ipopt only up to this fleet size")
     args = ap.parse_args()
-    print(f"Fleet planner — {os.cpu_count()} CPUs, IPOPT capped at {args.time_limit:g} s per run")
-    print(f"{'bench':>13} {'variant':>13} {'mode':>4} {'M':>3} {'runs':>4} {'solve med':>10} "
+    solvers = [x.strip() for x in args.solvers.split(",") if x.strip()]
+    print(f"Fleet planner — {os.cpu_count()} CPUs, each start capped at {args.time_limit:g} s")
+    print(f"{'bench':>13} {'variant':>13} {'mode':>4} {'M':>3} {'solver':>6} {'runs':>4} {'solve med':>10} "
           f"{'solve p90':>10} {'build':>9} {'success':>7} {'ρ med':>8} {'min sep':>8}")
     t0, rows = time.perf_counter(), []
-    for bench, variant, mode, M, docs in cases(args.quick, args.max_drones):
-        rows.append(run_case(bench, variant, mode, M, docs, args.time_limit))
-        print_row(rows[-1])
+    for bench, variant, mode, M, docs in cases(args.quick, args.max_drones, args.sets):
+        for solver in solvers:
+            if solver == "ipopt" and M > args.ipopt_max_drones:
+                continue
+            rows.append(run_case(bench, variant, mode, M, docs, args.time_limit, solver))
+            print_row(rows[-1])
     print(f"total wall time {time.perf_counter() - t0:.1f} s")
     if args.json:
         with open(args.json, "w") as fh:

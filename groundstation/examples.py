@@ -111,15 +111,17 @@ def reach_avoid_mission(M: int, *, seed: int = 0, trajectory: str = "free-veloci
 def multi_mission(M: int, *, trajectory: str = "free-velocity") -> dict:
     """The multi-mission benchmark (method.md §3): workspace [-5,5]²×[0,5], two no-fly boxes,
     20 s; odd drones deliver (box (4,4,2)±0.5 within [0,10] s, then base (-4,4,1)±0.5 within
-    [10,20] s); even drones patrol (0,0,4)±0.5 and (4,-4,2)±0.5, each visited in every 5 s
-    window; v_max 1 m/s, a_max 2 m/s²; separation 0.2 m."""
+    [10,20] s); even drones patrol (0,0,4)±0.5 and (4,-4,2)±0.5 alternately, one visit in
+    each 5 s slot (A in [0,5], B in [5,10], A, B); v_max 1 m/s, a_max 2 m/s²; separation
+    0.2 m. (Visiting *both* in every 5 s window is impossible: the boxes are 3 m apart
+    per axis at 1 m/s per axis, so A → B → A takes over 6 s.)"""
     def box(c, r=0.5):
         return {"box": {"min": [x - r for x in c], "max": [x + r for x in c]}}
 
     starts = [[-4.0 + 1.0 * (i % 4), -4.0 + 1.0 * (i // 4), 1.0] for i in range(M)]
     delivery = [f"F[0,10] (d{i} in delivery) & F[10,20] (d{i} in base)" for i in range(1, M + 1, 2)]
-    patrol = [f"G[0,15] F[0,5] (d{i} in patrol_a) & G[0,15] F[0,5] (d{i} in patrol_b)"
-              for i in range(2, M + 1, 2)]
+    patrol = [f"F[0,5] (d{i} in patrol_a) & F[5,10] (d{i} in patrol_b) & "
+              f"F[10,15] (d{i} in patrol_a) & F[15,20] (d{i} in patrol_b)" for i in range(2, M + 1, 2)]
     return {
         "name": f"multi-mission-{M}", "frame": "enu", "period": 1.0, "sample_rate": 20,
         "horizon": 20.0, "workspace": {"min": [-5, -5, 0], "max": [5, 5, 5]},

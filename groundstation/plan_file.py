@@ -7,8 +7,9 @@ Schema ``logicflight.plan`` version 1 (units in the key names; frame ENU, metres
      "period_s": T, "sample_period_s": h, "horizon_s": H, "trajectory": "free-velocity" | "stop-and-go",
      "spec": str,                               # the grounded STL formula planned for
      "robustness": {"rho": float,               # continuous-time lower bound: what counts
-                    "rho_sampled": float, "rho_dense": float, "rho_smooth": float,
-                    "delta": float, "satisfied": bool,
+                    "rho_sampled": float, "rho_dense": float,
+                    "rho_smooth": float | null, "delta": float | null,   # null: solver slp
+                    "satisfied": bool,
                     "decided_by": [{"formula": str, "t_s": float, "rho": float}, ...]},
      "solver": {"mode": "R" | "B", "status": str, "iterations": int, "solve_s": float,
                 "build_s": float, "starts": int},
@@ -58,7 +59,7 @@ def plan_to_dict(plan: FleetPlan) -> dict:
         "trajectory": m.trajectory, "spec": str(m.spec.formula),
         "robustness": {
             "rho": plan.rho, "rho_sampled": plan.rho_sampled, "rho_dense": plan.rho_dense,
-            "rho_smooth": plan.rho_smooth, "delta": plan.delta, "satisfied": plan.satisfied,
+            "rho_smooth": _finite(plan.rho_smooth), "delta": _finite(plan.delta), "satisfied": plan.satisfied,
             "decided_by": [{"formula": f, "t_s": t, "rho": r} for f, t, r in plan.decided_by],
         },
         "solver": {"mode": plan.mode, "status": plan.status, "iterations": plan.iterations,

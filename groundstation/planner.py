@@ -7,10 +7,17 @@ mission's sample rate a *linear* function of (p, v), so the STL signals are spar
 maps of the decision variables; speed and acceleration limits are linear constraints; the
 workspace bounds the waypoints (and, for free velocity, every sample).
 
-The robustness NLP (:mod:`groundstation.robust_nlp`) maximises the smooth robustness with
-IPOPT, starting from a per-drone initial guess: each drone's own conjuncts (reach, avoid)
-scored with the exact robustness over a batch of steered candidate paths; the pairwise
-terms (separation) are left to IPOPT.
+Two solvers start from the same per-drone initial guess (each drone's own conjuncts
+scored with the exact robustness over a batch of steered candidate paths, chosen drone by
+drone against the ones chosen before):
+
+* ``slp`` (default): sequential linear programming on the *exact* robustness
+  (:mod:`groundstation.sequential_lp`): every LP is a certified lower bound of it, so the
+  robustness rises monotonically; pairs that cannot come close inside the trust region
+  cost no rows, so large fleets stay cheap;
+* ``ipopt``: the smooth robustness NLP of :mod:`groundstation.robust_nlp` (log-sum-exp,
+  exact first and second derivatives through CasADi) — the Fly-by-Logic formulation; its
+  build (the Hessian) grows with the number of atoms and is paid once per mission.
 
 After the solve the plan is verified in continuous time: the trajectories are sampled 10×
 denser and the exact robustness computed there; between dense samples a drone moves at
@@ -29,7 +36,9 @@ from typing import Callable, Sequence
 
 import casadi as ca
 import numpy as np
+from scipy import sparse
 
+from groundstation import sequential_lp
 from groundstation.mission import POSITION, Mission
 from groundstation.robust_nlp import RobustnessNLP, RobustnessProblem, SolverStats, bounded_score
 from groundstation.stl import And, Compare, Distance, InSet, Spec
@@ -40,6 +49,7 @@ from groundstation.trajectory import Trajectory, limit_constants, segment_basis
 
 DENSE_FACTOR = 10  # continuous-time verification samples this many times the sample rate
 CANDIDATES = 256  # steered candidate paths per drone for the initial guess
+SOLVERS = ("slp", "ipopt")
 
 
 # --- structure of the spec ---------------------------------------------------------------
@@ -118,7 +128,8 @@ class FleetPlan(SolverStats):
         rho: continuous-time lower bound of the exact robustness (what counts).
         rho_sampled: exact robustness at the mission's sample rate.
         rho_dense: exact robustness at DENSE_FACTOR × the sample rate.
-        rho_smooth, delta: the smooth objective's value and its Theorem 3.1 bound.
+        rho_smooth, delta: the smooth objective's value and its Theorem 3.1 bound (NaN for
+            the ``slp`` solver, which works on the exact robustness).
         decided_by: the chain (sub-formula, time s, robustness) that decides rho_dense.
         (and the solver facts of :class:`~groundstation.robust_nlp.SolverStats`)
     """
@@ -149,18 +160,27 @@ class FleetPlanner:
         mission: a validated mission.
         mode: "R" (maximise robustness) or "B" (stop at the first plan whose exact sampled
             robustness exceeds the strictification margin, so it satisfies in continuous time).
-        k: log-sum-exp constant.
-        max_iter, tol: IPOPT limits.
+        solver: "slp" (sequential LP on the exact robustness) or "ipopt" (smooth NLP).
+        k: log-sum-exp constant (ipopt).
+        max_iter, tol: iteration limit and tolerance (IPOPT's, or the LP iterations and the
+            least gain of robustness in metres).
         max_starts: initial guesses to try (the next per-drone candidates) while ρ <= 0.
-        time_limit_s: wall-clock limit of one IPOPT run (None: no limit).
-        progress: optional ``progress(iteration, smooth value, best exact sampled ρ so far)``
-            called every IPOPT iteration (for live displays; it costs an exact evaluation).
+        time_limit_s: wall-clock limit of one start (None: no limit).
+        progress: optional ``progress(iteration, objective, best exact sampled ρ so far)``
+            called every iteration (the smooth value for ipopt, the exact one for slp).
     """
 
-    def __init__(self, mission: Mission, *, mode: str = "R", k: float = 50.0, max_iter: int = 400,
-                 tol: float = 1e-4, max_starts: int = 2, time_limit_s: float | None = None,
+    def __init__(self, mission: Mission, *, mode: str = "R", solver: str = "slp", k: float = 50.0,
+                 max_iter: int | None = None, tol: float = 1e-4, max_starts: int = 2,
+                 time_limit_s: float | None = None,
                  progress: Callable[[int, float, float], None] | None = None):
+        if mode not in ("R", "B"):
+            raise ValueError(f"mode must be 'R' or 'B', got {mode!r}")
+        if solver not in SOLVERS:
+            raise ValueError(f"solver must be one of {SOLVERS}, got {solver!r}")
         self.mission, self.mode, self.k, self.max_starts = mission, mode, k, max_starts
+        self.solver, self.tol, self.time_limit_s, self.progress = solver, tol, time_limit_s, progress
+        self.max_iter = max_iter or (400 if solver == "ipopt" else 60)
         m = mission
         self.K, self.n = m.n_waypoints, m.samples_per_segment
         self.S = self.K * self.n + 1
@@ -178,7 +198,7 @@ class FleetPlanner:
         self._A_p, self._A_v = self._sample_maps()
         self._D_p, self._D_v = self._sample_maps(self.n * DENSE_FACTOR)
         t_build = time.perf_counter()
-        self._build(max_iter, tol, progress, time_limit_s)
+        self._build(self.max_iter, tol, progress, time_limit_s)
         self.build_s = time.perf_counter() - t_build
 
     # --- structure ----------------------------------------------------------------------
@@ -269,7 +289,30 @@ class FleetPlanner:
             p=ca.vertcat(*ps), signals=signals, g=ca.vertcat(*gs),
             g_lb=np.concatenate(g_lb), g_ub=np.concatenate(g_ub),
         )
+        self._z_lb, self._z_ub = problem.z_lb.copy(), problem.z_ub.copy()
+        self._g_lb, self._g_ub = problem.g_lb.copy(), problem.g_ub.copy()
+        self._fixed_segments = 0  # replanning: segments before this one are history
         self._best_seen = -math.inf
+        # g is linear: g(z, p) = J z + g(0, p)
+        z_sym, p_sym = problem.z, problem.p
+        J = ca.Function("J", [z_sym, p_sym], [ca.jacobian(problem.g, z_sym)])(0, 0)
+        self._g_offset = ca.Function("g0", [p_sym], [ca.substitute(problem.g, z_sym, ca.DM.zeros(z_sym.shape))])
+        samples, defining, trust = {}, [], np.ones(problem.z_lb.size)
+        for d, (_, offset, n_pv, _), (row0, n_rows) in zip(m.drones, self._layout, self._g_rows):
+            samples[d.id] = offset + n_pv + np.arange(3 * self.S).reshape(3, self.S).T  # (S, 3)
+            defining.append(row0 + n_rows + np.arange(3 * self.S).reshape(3, self.S).T.ravel())
+            if self.free:
+                trust[offset + 3 * K : offset + 6 * K] = 1 / T  # velocities: per metre of radius
+        self._linear = sequential_lp.LinearModel(
+            m.spec, samples, sparse.csr_matrix(J.sparse()), np.concatenate(defining), trust,
+            {d.id: (ws_lo, ws_hi) for d in m.drones})
+        self._nlp = None
+        if self.solver == "ipopt":
+            self._build_nlp(problem, max_iter, tol, progress, time_limit_s)
+
+    def _build_nlp(self, problem: RobustnessProblem, max_iter: int, tol: float, progress,
+                   time_limit_s) -> None:
+        m = self.mission
 
         def on_iterate(it: int, z: np.ndarray, smooth: float) -> None:
             paths = self.unpack(z, self._nlp.current_parameters)
@@ -288,9 +331,6 @@ class FleetPlanner:
                                   ipopt_options={"ipopt.mu_init": 1e-4, "ipopt.mumps_pivot_order": 5,
                                                  **({"ipopt.max_wall_time": float(time_limit_s)}
                                                     if time_limit_s else {})})
-        self._z_lb, self._z_ub = problem.z_lb.copy(), problem.z_ub.copy()
-        self._g_lb, self._g_ub = problem.g_lb.copy(), problem.g_ub.copy()
-        self._fixed_segments = 0  # replanning: segments before this one are history
 
     # --- decision vector <-> trajectories ------------------------------------------------
     def unpack(self, z: np.ndarray, params: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -495,14 +535,16 @@ class FleetPlanner:
         best, iterations, n = None, 0, 0
         for n in range(1, self.max_starts + 1):
             if warm is not None and n == 1:
-                w0, extra = warm.w, {}  # primal warm start
+                z0 = warm.z
             else:
                 paths = initial if (initial is not None and n == 1) else self.initial_paths(params, rng, rank=n - 1)
-                z0 = np.clip(self.pack(paths), z_lb, z_ub)
-                w0, extra = self._nlp.start_point(z0, params), {}
-            sol = self._nlp.solve(w0, params, z_lb=z_lb, z_ub=z_ub, g_lb=g_lb, g_ub=g_ub, **extra)
-            iterations += sol.iterations
-            plan = self._make_plan(sol.z, sol.w, params, sol.smooth, sol.status)
+                z0 = self.pack(paths)
+            if self.solver == "slp":
+                plan, its = self._solve_slp(z0, params, z_lb, z_ub, g_lb, g_ub)
+            else:
+                plan, its = self._solve_ipopt(z0, warm.w if (warm is not None and n == 1) else None,
+                                              params, z_lb, z_ub, g_lb, g_ub)
+            iterations += its
             if best is None or plan.rho > best.rho:
                 best = plan
             if best.rho > 0:
@@ -510,6 +552,28 @@ class FleetPlanner:
         best.iterations, best.starts = iterations, n
         best.solve_s = time.perf_counter() - t0
         return best
+
+    def _solve_slp(self, z0, params, z_lb, z_ub, g_lb, g_ub) -> tuple[FleetPlan, int]:
+        offset = np.asarray(self._g_offset(params)).ravel()
+        feasible0 = self._feasible(self.unpack(z0, params)) and bool(
+            np.all(z0 >= z_lb - 1e-9) and np.all(z0 <= z_ub + 1e-9))
+
+        def on_iterate(it: int, z: np.ndarray, rho: float) -> None:
+            self._best_seen = max(self._best_seen, rho)
+            self.progress(it, rho, self._best_seen)
+
+        result = sequential_lp.maximize(
+            self._linear, z0, z_lb=z_lb, z_ub=z_ub, g_lo=g_lb - offset, g_hi=g_ub - offset,
+            tol=self.tol, max_iter=self.max_iter, time_limit_s=self.time_limit_s,
+            accept=(lambda z: self._stop_check(z, params)) if self.mode == "B" else None,
+            on_iterate=on_iterate if self.progress is not None else None, feasible0=feasible0)
+        return self._make_plan(result.z, None, params, math.nan, f"slp: {result.status}"), result.iterations
+
+    def _solve_ipopt(self, z0, w0, params, z_lb, z_ub, g_lb, g_ub) -> tuple[FleetPlan, int]:
+        if w0 is None:
+            w0 = self._nlp.start_point(np.clip(z0, z_lb, z_ub), params)
+        sol = self._nlp.solve(w0, params, z_lb=z_lb, z_ub=z_ub, g_lb=g_lb, g_ub=g_ub)
+        return self._make_plan(sol.z, sol.w, params, sol.smooth, sol.status), sol.iterations
 
     # --- verification -------------------------------------------------------------------
     def _make_plan(self, z, w, params, smooth, status) -> FleetPlan:
@@ -546,7 +610,8 @@ class FleetPlanner:
             status = f"{status} (limits or workspace violated)"
         return FleetPlan(
             mission=m, drones=drones, rho=rho, rho_sampled=rho_sampled, rho_dense=rho_dense,
-            rho_smooth=smooth, delta=self._nlp.delta, decided_by=decided, mode=self.mode,
+            rho_smooth=smooth, delta=self._nlp.delta if self._nlp is not None else math.nan,
+            decided_by=decided, mode=self.mode,
             status=status, iterations=0, solve_s=0.0, build_s=self.build_s, starts=1, z=z, w=w,
         )
 

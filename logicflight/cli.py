@@ -123,7 +123,8 @@ def check(
 
 def _plan_and_report(mission, *, mode: str, out: Optional[Path], csv: Optional[Path],
                      allow_violating: bool, live: bool = True, qgc: Optional[Path] = None,
-                     plot: Optional[Path] = None, replan: tuple | None = None) -> bool:
+                     plot: Optional[Path] = None, replan: tuple | None = None,
+                     solver: str = "slp") -> bool:
     """Plan a mission, print progress and the per-drone table, write the requested files."""
     from rich.console import Console
     from rich.table import Table
@@ -132,17 +133,18 @@ def _plan_and_report(mission, *, mode: str, out: Optional[Path], csv: Optional[P
     from groundstation.planner import FleetPlanner
 
     console = Console(stderr=True)
-    status = console.status("building the NLP...") if live else None
+    status = console.status(f"building the {solver} problem...") if live else None
     if status is not None:
         status.start()
 
-    def progress(it: int, smooth: float, best: float) -> None:
+    def progress(it: int, objective: float, best: float) -> None:
         if status is not None:
-            status.update(f"IPOPT iteration {it}: smooth robustness {smooth:+.4f}, "
+            what = "smooth robustness" if solver == "ipopt" else "exact robustness (sampled)"
+            status.update(f"{solver} iteration {it}: {what} {objective:+.4f}, "
                           f"best exact (sampled) {best:+.4f}")
 
     try:
-        planner = FleetPlanner(mission, mode=mode, progress=progress if live else None)
+        planner = FleetPlanner(mission, mode=mode, solver=solver, progress=progress if live else None)
         plan = planner.plan() if replan is None else planner.replan(*replan)
     except ValueError as e:  # replanning inputs that do not fit the mission
         if status is not None:
@@ -161,12 +163,14 @@ def _plan_and_report(mission, *, mode: str, out: Optional[Path], csv: Optional[P
     Console().print(table)
     verdict = "satisfied" if plan.satisfied else "NOT satisfied"
     typer.echo(f"robustness (continuous-time lower bound): {plan.rho:+.4f}  ({verdict})")
+    smooth = (f", smooth {plan.rho_smooth:+.4f}, δ_φ {plan.delta:.4f}" if np.isfinite(plan.rho_smooth) else "")
     typer.echo(f"  sampled at {1 / mission.sample_period:g} Hz {plan.rho_sampled:+.4f}, "
-               f"dense ×10 {plan.rho_dense:+.4f}, smooth {plan.rho_smooth:+.4f}, δ_φ {plan.delta:.4f}")
+               f"dense ×10 {plan.rho_dense:+.4f}{smooth}")
     formula, t_s, value = plan.decided_by[-1]
     typer.echo(f"  decided by {plan.decided_by[1][0] if len(plan.decided_by) > 1 else formula}")
     typer.echo(f"    at t = {t_s:.3f} s: {formula}  (ρ = {value:+.4f})")
-    typer.echo(f"  IPOPT {plan.status}, {plan.iterations} iterations, {plan.starts} start(s); "
+    typer.echo(f"  {plan.status if solver == 'slp' else 'IPOPT ' + plan.status}, {plan.iterations} iterations, "
+               f"{plan.starts} start(s); "
                f"solve {plan.solve_s:.2f} s, build {plan.build_s:.2f} s")
     if not plan.satisfied and not allow_violating:
         typer.echo("the plan does not satisfy the spec: no files written (--allow-violating writes them)",
@@ -238,6 +242,8 @@ def plan(
     state: Optional[Path] = typer.Option(None, "--state",
                                          help="With --replan-from: CSV 'id,x,y,z[,vx,vy,vz]' of the drones now."),
     mode: str = typer.Option("R", "--mode", help="R: maximise robustness; B: stop once verified."),
+    solver: str = typer.Option("slp", "--solver",
+                               help="slp: sequential LP on the exact robustness; ipopt: the smooth NLP."),
     allow_violating: bool = typer.Option(False, "--allow-violating",
                                          help="Write the files even if the plan does not satisfy."),
 ) -> None:
@@ -249,6 +255,8 @@ def plan(
 
     if mode not in ("R", "B"):
         _fail(f"--mode must be R or B, got {mode!r}")
+    if solver not in ("slp", "ipopt"):
+        _fail(f"--solver must be slp or ipopt, got {solver!r}")
     try:
         m = load_mission(mission)
     except MissionError as e:
@@ -261,7 +269,7 @@ def plan(
             _fail("replanning needs all of --replan-from PLAN.json, --at SECONDS and --state STATE.csv")
         replan = _replan_inputs(m, replan_from, at, state)
     ok = _plan_and_report(m, mode=mode, out=out, csv=csv, allow_violating=allow_violating, qgc=qgc,
-                          plot=plot, replan=replan)
+                          plot=plot, replan=replan, solver=solver)
     raise typer.Exit(0 if ok else 1)
 
 

@@ -112,3 +112,36 @@ def test_corrupt_plan_files_are_rejected(tmp_path, plan_r, corrupt, words):
 
 def test_builtin_mission_plans():
     assert FleetPlanner(builtin_mission("reach-avoid-2"), mode="B").plan().satisfied
+
+
+@pytest.mark.parametrize("solver", ["slp", "ipopt"])
+def test_both_solvers_satisfy_the_mission(mission, solver, tmp_path):
+    plan = FleetPlanner(mission, mode="R", solver=solver).plan()
+    assert plan.satisfied and plan.rho > 0.05, plan.status
+    assert plan.status.startswith("slp") == (solver == "slp")
+    write_plan(plan, tmp_path / "plan.json")
+    doc = json.loads((tmp_path / "plan.json").read_text())
+    # the sequential LP works on the exact robustness: no smooth value to report
+    assert (doc["robustness"]["rho_smooth"] is None) == (solver == "slp")
+    read_plan(tmp_path / "plan.json")
+
+
+def test_sequential_lp_never_lowers_the_robustness(mission):
+    from groundstation import sequential_lp
+
+    planner = FleetPlanner(mission, mode="R")
+    params = planner.params()
+    z0 = planner.pack(planner.initial_paths(params, np.random.default_rng(0)))
+    offset = np.asarray(planner._g_offset(params)).ravel()
+    result = sequential_lp.maximize(planner._linear, z0, z_lb=planner._z_lb, z_ub=planner._z_ub,
+                                    g_lo=planner._g_lb - offset, g_hi=planner._g_ub - offset)
+    assert np.all(np.diff(result.history[1:]) >= 0) and result.iterations > 1
+    assert result.rho == pytest.approx(planner._linear.robustness(result.z))
+    assert planner._feasible(planner.unpack(result.z, params))  # limits and recursion hold
+
+
+def test_unknown_solver_and_mode_are_named(mission):
+    with pytest.raises(ValueError, match="solver"):
+        FleetPlanner(mission, solver="snopt")
+    with pytest.raises(ValueError, match="mode"):
+        FleetPlanner(mission, mode="X")

@@ -1,0 +1,277 @@
+r"""Maximise the exact robustness of linear trajectories by sequential linear programming.
+
+The planner's signals are *linear* in its decision vector z (waypoints, waypoint
+velocities, samples), and so are its constraints (speed and acceleration limits, the
+segment recursion). The robustness is not: it is a min/max tree of atoms. Each iteration
+here replaces it by the linear lower bound of :mod:`groundstation.stl.minorant` around the
+current iterate and solves
+
+.. math::  \max_{z, s}\; s \quad\text{s.t.}\quad s \le c_r + a_r\cdot X(z)\;\forall r,
+           \quad g_{lo} \le J z \le g_{hi},\quad z_{lb} \le z \le z_{ub},
+           \quad |X(z) - X(z_k)|_\infty \le \Delta
+
+with HiGHS. The bound is tight at z_k, so z_k is feasible with s = ρ(z_k): the exact
+robustness never decreases, and every LP optimum s is a certified lower bound of the
+exact robustness of its solution. Rows that cannot bind inside the trust region
+(``c_r + a_r·X(z_k) − L_r Δ`` above the smallest ``c_r + a_r·X(z_k) + L_r Δ``) are left
+out, which keeps the LP small when most drone pairs are far apart.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+from scipy import sparse
+from scipy.optimize import linprog
+
+from groundstation.stl.exact import robustness_signal
+from groundstation.stl.minorant import Minorant, minorant
+from groundstation.stl.spec import Spec
+
+
+@dataclass
+class SLPResult:
+    """The best iterate: z, its exact sampled robustness, iterations, status, ρ per iteration."""
+
+    z: np.ndarray
+    rho: float
+    iterations: int
+    status: str
+    history: list[float] = field(default_factory=list)
+    rows: int = 0  # robustness rows of the last LP
+
+
+@dataclass
+class LinearModel:
+    """Signals and constraints linear in z.
+
+    Attributes:
+        spec: the grounded spec at the sample period.
+        samples: signal name -> z indices of its samples, (T, 3): X[name] = z[samples[name]].
+        J: constraint matrix (m, n_z), sparse; the constraints are g_lo <= J z <= g_hi.
+        defining_rows: per sample (in the order of ``samples``, flattened), the row of J
+            that defines it (coefficient 1 on the sample, none on other samples): the LP
+            eliminates the samples through these equalities and works on the other
+            variables (waypoints, velocities). A row whose bounds are not an equality
+            (replanning drops them) leaves its sample fixed at its bound.
+        trust: (n_z,) the trust region of each variable per metre of radius (1 for
+            positions, 1/T for velocities); samples ignored.
+        domain: optional signal -> (lo, hi), the box the samples are bounded to (see
+            :func:`~groundstation.stl.minorant.minorant`).
+    """
+
+    spec: Spec
+    samples: dict[str, np.ndarray]
+    J: sparse.csr_matrix
+    defining_rows: np.ndarray
+    trust: np.ndarray
+    domain: dict[str, tuple[np.ndarray, np.ndarray]] | None = None
+
+    def signals(self, z: np.ndarray) -> dict[str, np.ndarray]:
+        return {name: z[idx] for name, idx in self.samples.items()}
+
+    def robustness(self, z: np.ndarray) -> float:
+        return float(robustness_signal(self.spec, self.signals(z))[0])
+
+
+class _Reduced:
+    """The model in the free variables y (z without the samples): X = S y + q0."""
+
+    def __init__(self, model: LinearModel, z_lb, z_ub, g_lo, g_hi):
+        n_z = model.J.shape[1]
+        self.Q = np.concatenate([idx.ravel() for idx in model.samples.values()])
+        self.Y = np.setdiff1d(np.arange(n_z), self.Q)
+        J = model.J.tocsc()
+        J_def = J[model.defining_rows]
+        if (J_def[:, self.Q] - sparse.identity(self.Q.size)).count_nonzero():
+            raise ValueError("defining_rows must have coefficient 1 on their own sample only")
+        active = g_lo[model.defining_rows] == g_hi[model.defining_rows]
+        if np.any(~active & (z_lb[self.Q] != z_ub[self.Q])):
+            raise ValueError("a sample without its defining equality must be fixed by its bounds")
+        keep = sparse.diags(active.astype(float))
+        self.S = (-(keep @ J_def[:, self.Y])).tocsr()  # (n_q, n_y)
+        self.q0 = np.where(active, g_lo[model.defining_rows], z_lb[self.Q])
+        others = np.setdiff1d(np.arange(J.shape[0]), model.defining_rows)
+        J_o = J[others]
+        A = (J_o[:, self.Y] + J_o[:, self.Q] @ self.S).tocsr()
+        shift = J_o[:, self.Q] @ self.q0
+        lo, hi = g_lo[others] - shift, g_hi[others] - shift
+        eq = lo == hi
+        up, down = ~eq & np.isfinite(hi), ~eq & np.isfinite(lo)
+        self.A_eq, self.b_eq = A[eq], lo[eq]
+        self.A_ub = sparse.vstack([A[up], -A[down]]).tocsr()
+        self.b_ub = np.concatenate([hi[up], -lo[down]])
+        self.y_lb, self.y_ub = z_lb[self.Y], z_ub[self.Y]
+        self.x_lb, self.x_ub = z_lb[self.Q], z_ub[self.Q]  # sample bounds (workspace)
+        self.trust = model.trust[self.Y]
+        self.kappa = abs(self.S) @ self.trust  # per sample: metres moved per metre of radius
+        self.q_pos = np.full(n_z, -1)
+        self.q_pos[self.Q] = np.arange(self.Q.size)
+        self.n_z = n_z
+
+    def expand(self, y: np.ndarray) -> np.ndarray:
+        z = np.empty(self.n_z)
+        z[self.Y] = y
+        z[self.Q] = self.S @ y + self.q0
+        return z
+
+
+def maximize(model: LinearModel, z0: np.ndarray, *, z_lb: np.ndarray, z_ub: np.ndarray,
+             g_lo: np.ndarray, g_hi: np.ndarray, step: float = 0.5, min_step: float = 0.01,
+             max_step: float = 2.0, soft: float = 0.05, min_soft: float = 0.01, tol: float = 1e-4,
+             max_iter: int = 60, time_limit_s: float | None = None,
+             accept: Callable[[np.ndarray], bool] | None = None,
+             on_iterate: Callable[[int, np.ndarray, float], None] | None = None,
+             feasible0: bool = True) -> SLPResult:
+    """Sequential LP from z0 (see ``feasible0``).
+
+    Each iteration solves the LP of the exact (hard) bound; when that gains nothing, the
+    iterate is a local optimum for the arguments that attain the maxima now, and the next
+    LPs use the soft bound (``minorant(..., soft=τ)``) to look for better ones, τ halving
+    from ``soft`` to ``min_soft`` until one gains; then the hard iterations go on.
+
+    Args:
+        step, min_step, max_step: trust-region radius r in metres (variables move at most
+            r × ``model.trust``): the initial one, doubled (up to max_step) when a gaining
+            step was held back by it, halved when the bound was loose (concave atoms) and
+            gained nothing; below min_step it stops.
+        soft, min_soft: the temperatures (m) of the escape steps.
+        tol: least gain of exact robustness (m) that counts as progress.
+        accept: optional ``accept(z) -> bool``: stop at the first iterate it accepts (mode B).
+        on_iterate: optional ``on_iterate(iteration, z, rho)`` after every iteration.
+        feasible0: False if z0 breaks the constraints (then the first LP's solution is taken
+            whatever its robustness).
+    """
+    t_end = math.inf if time_limit_s is None else time.perf_counter() + time_limit_s
+    red = _Reduced(model, z_lb, z_ub, g_lo, g_hi)
+    y = np.clip(np.asarray(z0, dtype=float)[red.Y], red.y_lb, red.y_ub)
+    z = red.expand(y)
+    rho = model.robustness(z)
+    history, status, rows_used = [rho], "step below the minimum", 0
+    if not feasible0:
+        rho = -math.inf  # any feasible LP solution is better
+    it, tau = 0, 0.0
+    if feasible0 and accept is not None and accept(z):
+        return SLPResult(z, rho, 0, "accepted", history)
+    while step >= min_step:
+        if it >= max_iter:
+            status = "iteration limit"
+            break
+        if time.perf_counter() > t_end:
+            status = "time limit"
+            break
+        it += 1
+        trace = model.signals(z)
+        bound = minorant(model.spec, trace, step * float(red.kappa.max()), model.domain, soft=tau)
+        remaining = None if math.isinf(t_end) else max(t_end - time.perf_counter(), 0.05)
+        y_new, rows_used, message = _solve_lp(red, model, bound, trace, z, y, step, remaining)
+        if y_new is None:
+            status = f"LP failed: {message}"
+            break
+        y_new = np.clip(y_new, red.y_lb, red.y_ub)
+        z_new = red.expand(y_new)
+        rho_new = model.robustness(z_new)
+        gain = rho_new - rho
+        held = np.any(np.abs(y_new - y) >= step * red.trust * (1 - 1e-6))
+        tight = tau == 0.0 and bound.bound(trace) >= rho - 1e-9
+        if gain > 0:
+            y, z, rho = y_new, z_new, rho_new
+        history.append(rho)
+        if on_iterate is not None:
+            on_iterate(it, z, rho)
+        if accept is not None and gain > 0 and accept(z):
+            status = "accepted"
+            break
+        if gain >= tol:
+            tau = 0.0
+            if held:  # the trust region held it back
+                step = min(step * 2, max_step)
+        elif tight:
+            tau = soft  # a local optimum of the exact bound: look for better arguments
+        elif tau > 0.0:
+            tau /= 2
+            if tau < min_soft:
+                status = "converged"
+                break
+        else:  # concave atoms: their bound loosens with the step
+            step /= 2
+    return SLPResult(z, rho, it, status, history, rows_used)
+
+
+def _solve_lp(red: _Reduced, model: LinearModel, bound: Minorant, trace, z, y, step, time_limit):
+    """One LP over [y, s, auxiliaries] (HiGHS through scipy): (y or None, rows, message)."""
+    n_y = red.Y.size
+    n_var = n_y + 1 + bound.n_aux
+    A_rows, b_rows = _bound_rows(red, model, bound, trace, step * red.kappa, n_var)
+    # the sample bounds that the trust region lets the samples reach
+    x = z[red.Q]
+    reach = step * red.kappa
+    hi = np.flatnonzero(red.x_ub - x < reach + 1e-9)
+    lo = np.flatnonzero(x - red.x_lb < reach + 1e-9)
+    A_x = sparse.vstack([red.S[hi], -red.S[lo]])
+    b_x = np.concatenate([red.x_ub[hi] - red.q0[hi], red.q0[lo] - red.x_lb[lo]])
+    widen = lambda A: sparse.hstack([A, sparse.csr_matrix((A.shape[0], n_var - n_y))])  # noqa: E731
+    c = np.zeros(n_var)
+    c[n_y] = -1.0
+    lb = np.maximum(red.y_lb, y - step * red.trust)
+    ub = np.minimum(red.y_ub, y + step * red.trust)
+    free = np.full((n_var - n_y, 2), np.inf)
+    free[:, 0] = -np.inf
+    res = linprog(c, A_ub=sparse.vstack([widen(red.A_ub), widen(A_x), A_rows]).tocsc(),
+                  b_ub=np.concatenate([red.b_ub, b_x, b_rows]), A_eq=widen(red.A_eq).tocsc(), b_eq=red.b_eq,
+                  bounds=np.vstack([np.column_stack([lb, ub]), free]),
+                  method="highs", options={"presolve": True, **({"time_limit": time_limit} if time_limit else {})})
+    if res.x is None:
+        return None, A_rows.shape[0], res.message
+    return res.x[:n_y], A_rows.shape[0], res.message
+
+
+def _bound_rows(red: _Reduced, model: LinearModel, bound: Minorant, trace, reach: np.ndarray,
+                n_var: int) -> tuple[sparse.csr_matrix, np.ndarray]:
+    """LP rows ``y_target - a_r · X(y) <= c_r`` of the bound's rows that may bind, and its
+    mixes ``y_target - Σ w y_source <= 0`` (y_-1 = s, the LP column after y).
+
+    ``reach``: per sample (in the order of ``red.Q``), how far it can move in the trust region."""
+    n_y = n_var - 1 - bound.n_aux
+    col = lambda target: np.where(target < 0, n_y, n_y + 1 + target)  # noqa: E731
+    step = float(reach.max())
+    values = [g.value(trace) for g in bound.rows]
+    lips = [g.lipschitz() for g in bound.rows]
+    top = [(v + L * step)[g.target < 0] for g, v, L in zip(bound.rows, values, lips)]
+    ceiling = min((float(x.min()) for x in top if x.size), default=math.inf)
+    data, row_idx, sample_idx, consts, own = [], [], [], [], []
+    r0 = 0
+    for g, v, L in zip(bound.rows, values, lips):
+        # a row of s that cannot come down to the ceiling inside the trust region never binds
+        keep = np.flatnonzero((g.target >= 0) | (v - L * step < ceiling))
+        if keep.size == 0:
+            continue
+        rows = r0 + np.arange(keep.size)
+        for signal, t, coef in g.terms:
+            cols = red.q_pos[model.samples[signal][t[keep], : coef.shape[1]]]  # (r, k) sample positions
+            data.append(-coef[keep].ravel())
+            row_idx.append(np.repeat(rows, coef.shape[1]))
+            sample_idx.append(cols.ravel())
+        consts.append(g.const[keep])
+        own.append(col(g.target[keep]))
+        r0 += keep.size
+    C = sparse.csr_matrix((np.concatenate(data), (np.concatenate(row_idx), np.concatenate(sample_idx))),
+                          shape=(r0, red.Q.size))
+    const = np.concatenate(consts) - C @ red.q0  # s + C (S y + q0) <= const, C = -a
+    own = np.concatenate(own)
+    A = sparse.hstack([C @ red.S, sparse.csr_matrix((r0, n_var - n_y))]).tocsr()
+    A = A + sparse.csr_matrix((np.ones(r0), (np.arange(r0), own)), shape=(r0, n_var))
+    target, sources, weights = bound.mixes
+    if target.size:
+        used = weights > 0
+        rows = np.arange(target.size)
+        M = sparse.csr_matrix((np.r_[np.ones(target.size), -weights[used]],
+                               (np.r_[rows, np.broadcast_to(rows[:, None], weights.shape)[used]],
+                                np.r_[col(target), col(sources[used])])), shape=(target.size, n_var))
+        A = sparse.vstack([A, M]).tocsr()
+        const = np.concatenate([const, np.zeros(target.size)])
+    return A, const
