@@ -239,8 +239,9 @@ def mission_from_dict(doc: object, source: str = "<mission>") -> Mission:
     )
 
 
-def load_mission(path: str | Path) -> Mission:
-    """Read and validate a mission YAML file."""
+def load_mission(path: str | Path, drones: int | None = None) -> Mission:
+    """Read and validate a mission YAML file; ``drones`` = N keeps only its first N drones
+    (the spec's ``forall`` then ranges over those)."""
     path = Path(path)
     try:
         text = path.read_text()
@@ -252,5 +253,11 @@ def load_mission(path: str | Path) -> Mission:
         mark = getattr(e, "problem_mark", None)
         where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""
         raise MissionError(f"{path}: {where}not valid YAML ({getattr(e, 'problem', e)})") from None
+    if drones is not None:
+        listed = doc.get("drones") if isinstance(doc, dict) else None
+        if not isinstance(listed, list) or not 1 <= drones <= len(listed):
+            raise MissionError(f"{path}: drones: cannot keep the first {drones} of "
+                               f"{len(listed) if isinstance(listed, list) else 'no'} drones")
+        doc = {**doc, "drones": listed[:drones]}
     return mission_from_dict(doc, str(path))
 

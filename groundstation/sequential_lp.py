@@ -78,6 +78,12 @@ class LinearModel:
         return float(robustness_signal(self.spec, self.signals(z))[0])
 
 
+ESCAPE_STEP = 0.5  # m: the least trust radius of the soft (escape) steps
+PROXIMAL_COST = 1e-6  # per metre of step: breaks ties in favour of short steps
+WORKING_MARGIN = 0.3  # m: the rows the LP sees first have less slack than this now
+LAZY_ROUNDS = 20  # rounds of adding broken rows before giving up
+
+
 class _Reduced:
     """The model in the free variables y (z without the samples): X = S y + q0."""
 
@@ -176,8 +182,9 @@ def maximize(model: LinearModel, z0: np.ndarray, *, z_lb: np.ndarray, z_ub: np.n
         z_new = red.expand(y_new)
         rho_new = model.robustness(z_new)
         gain = rho_new - rho
-        held = np.any(np.abs(y_new - y) >= step * red.trust * (1 - 1e-6))
-        tight = tau == 0.0 and bound.bound(trace) >= rho - 1e-9
+        moved = float((np.abs(y_new - y) / red.trust).max())  # in metres of radius
+        held = moved >= step * (1 - 1e-6)
+        exact = tau == 0.0 and not bound.concave  # the bound does not loosen with the step
         if gain > 0:
             y, z, rho = y_new, z_new, rho_new
         history.append(rho)
@@ -188,10 +195,12 @@ def maximize(model: LinearModel, z0: np.ndarray, *, z_lb: np.ndarray, z_ub: np.n
             break
         if gain >= tol:
             tau = 0.0
-            if held:  # the trust region held it back
-                step = min(step * 2, max_step)
-        elif tight:
+            # grow while the trust region holds the step back, else follow the steps taken
+            # (a small region keeps the LP small: fewer rows can bind in it)
+            step = min(step * 2, max_step) if held else max(2 * moved, ESCAPE_STEP / 4)
+        elif exact:
             tau = soft  # a local optimum of the exact bound: look for better arguments
+            step = max(step, ESCAPE_STEP)
         elif tau > 0.0:
             tau /= 2
             if tau < min_soft:
@@ -203,10 +212,19 @@ def maximize(model: LinearModel, z0: np.ndarray, *, z_lb: np.ndarray, z_ub: np.n
 
 
 def _solve_lp(red: _Reduced, model: LinearModel, bound: Minorant, trace, z, y, step, time_limit):
-    """One LP over [y, s, auxiliaries] (HiGHS through scipy): (y or None, rows, message)."""
+    """One LP (HiGHS through scipy): (y or None, rows, message).
+
+    The LP's columns are [up, down, s, auxiliaries] with y_new = y + up - down, up, down
+    >= 0 within the trust region, and a tiny cost on up + down: among the steps that reach
+    the same s it takes the shortest, so drones that do not bind stay where they are.
+
+    Rows of s and the samples' bounds are generated lazily: the LP first sees those with
+    less than ``WORKING_MARGIN`` of slack now, then every row its solution breaks (and those
+    it nearly breaks), until it breaks none: the solution is then the LP's optimum over all
+    rows."""
     n_y = red.Y.size
     n_var = n_y + 1 + bound.n_aux
-    A_rows, b_rows = _bound_rows(red, model, bound, trace, step * red.kappa, n_var)
+    A_rows, b_rows, now = _bound_rows(red, model, bound, trace, step * red.kappa, n_var)
     # the sample bounds that the trust region lets the samples reach
     x = z[red.Q]
     reach = step * red.kappa
@@ -214,26 +232,47 @@ def _solve_lp(red: _Reduced, model: LinearModel, bound: Minorant, trace, z, y, s
     lo = np.flatnonzero(x - red.x_lb < reach + 1e-9)
     A_x = sparse.vstack([red.S[hi], -red.S[lo]])
     b_x = np.concatenate([red.x_ub[hi] - red.q0[hi], red.q0[lo] - red.x_lb[lo]])
-    widen = lambda A: sparse.hstack([A, sparse.csr_matrix((A.shape[0], n_var - n_y))])  # noqa: E731
-    c = np.zeros(n_var)
-    c[n_y] = -1.0
-    lb = np.maximum(red.y_lb, y - step * red.trust)
-    ub = np.minimum(red.y_ub, y + step * red.trust)
-    free = np.full((n_var - n_y, 2), np.inf)
+    extra = n_var - n_y
+    split = lambda A: sparse.hstack([A[:, :n_y], -A[:, :n_y], A[:, n_y:]]).tocsr()  # noqa: E731
+    widen = lambda A: sparse.hstack([A, sparse.csr_matrix((A.shape[0], extra))]).tocsr()  # noqa: E731
+    A_fixed = split(widen(red.A_ub))  # the limits: few, always in
+    b_fixed = red.b_ub - red.A_ub @ y
+    A_lazy = split(sparse.vstack([widen(A_x), A_rows]))
+    b_lazy = np.concatenate([b_x - A_x @ y, b_rows - A_rows[:, :n_y] @ y])
+    A_eq = split(widen(red.A_eq))
+    b_eq = red.b_eq - red.A_eq @ y
+    c = np.concatenate([PROXIMAL_COST / np.tile(red.trust, 2), np.zeros(extra)])
+    c[2 * n_y] = -1.0
+    up = np.clip(np.minimum(red.y_ub - y, step * red.trust), 0, None)
+    down = np.clip(np.minimum(y - red.y_lb, step * red.trust), 0, None)
+    free = np.full((extra, 2), np.inf)
     free[:, 0] = -np.inf
-    res = linprog(c, A_ub=sparse.vstack([widen(red.A_ub), widen(A_x), A_rows]).tocsc(),
-                  b_ub=np.concatenate([red.b_ub, b_x, b_rows]), A_eq=widen(red.A_eq).tocsc(), b_eq=red.b_eq,
-                  bounds=np.vstack([np.column_stack([lb, ub]), free]),
-                  method="highs", options={"presolve": True, **({"time_limit": time_limit} if time_limit else {})})
-    if res.x is None:
-        return None, A_rows.shape[0], res.message
-    return res.x[:n_y], A_rows.shape[0], res.message
+    bounds = np.vstack([np.column_stack([np.zeros(n_y), up]), np.column_stack([np.zeros(n_y), down]), free])
+    # slack of each row at the current point (up = down = 0, s = the lowest row now)
+    s_now = float(now[np.isfinite(now)].min()) if np.isfinite(now).any() else 0.0
+    slack = np.concatenate([b_x - A_x @ y, now - s_now])
+    working = slack < WORKING_MARGIN  # rows of auxiliaries (slack -inf): always
+    for _ in range(LAZY_ROUNDS):
+        res = linprog(c, A_ub=sparse.vstack([A_fixed, A_lazy[working]]).tocsc(),
+                      b_ub=np.concatenate([b_fixed, b_lazy[working]]), A_eq=A_eq.tocsc(), b_eq=b_eq,
+                      bounds=bounds, method="highs-ipm" if bound.n_aux else "highs",
+                      options={"presolve": True, **({"time_limit": time_limit} if time_limit else {})})
+        if res.x is None:
+            return None, int(working.sum()), res.message
+        excess = A_lazy @ res.x - b_lazy
+        if not np.any(~working & (excess > 1e-9)):
+            break
+        working |= excess > -WORKING_MARGIN / 4  # the broken rows and those about to break
+    else:
+        return None, int(working.sum()), f"rows still broken after {LAZY_ROUNDS} rounds"
+    return y + res.x[:n_y] - res.x[n_y : 2 * n_y], int(working.sum()), res.message
 
 
 def _bound_rows(red: _Reduced, model: LinearModel, bound: Minorant, trace, reach: np.ndarray,
-                n_var: int) -> tuple[sparse.csr_matrix, np.ndarray]:
+                n_var: int) -> tuple[sparse.csr_matrix, np.ndarray, np.ndarray]:
     """LP rows ``y_target - a_r · X(y) <= c_r`` of the bound's rows that may bind, and its
-    mixes ``y_target - Σ w y_source <= 0`` (y_-1 = s, the LP column after y).
+    mixes ``y_target - Σ w y_source <= 0`` (y_-1 = s, the LP column after y); and each row's
+    value at the current trace (-inf for the rows of auxiliaries and the mixes).
 
     ``reach``: per sample (in the order of ``red.Q``), how far it can move in the trust region."""
     n_y = n_var - 1 - bound.n_aux
@@ -243,7 +282,7 @@ def _bound_rows(red: _Reduced, model: LinearModel, bound: Minorant, trace, reach
     lips = [g.lipschitz() for g in bound.rows]
     top = [(v + L * step)[g.target < 0] for g, v, L in zip(bound.rows, values, lips)]
     ceiling = min((float(x.min()) for x in top if x.size), default=math.inf)
-    data, row_idx, sample_idx, consts, own = [], [], [], [], []
+    data, row_idx, sample_idx, consts, own, now = [], [], [], [], [], []
     r0 = 0
     for g, v, L in zip(bound.rows, values, lips):
         # a row of s that cannot come down to the ceiling inside the trust region never binds
@@ -258,6 +297,7 @@ def _bound_rows(red: _Reduced, model: LinearModel, bound: Minorant, trace, reach
             sample_idx.append(cols.ravel())
         consts.append(g.const[keep])
         own.append(col(g.target[keep]))
+        now.append(np.where(g.target[keep] < 0, v[keep], -np.inf))  # rows of auxiliaries: always
         r0 += keep.size
     C = sparse.csr_matrix((np.concatenate(data), (np.concatenate(row_idx), np.concatenate(sample_idx))),
                           shape=(r0, red.Q.size))
@@ -274,4 +314,5 @@ def _bound_rows(red: _Reduced, model: LinearModel, bound: Minorant, trace, reach
                                 np.r_[col(target), col(sources[used])])), shape=(target.size, n_var))
         A = sparse.vstack([A, M]).tocsr()
         const = np.concatenate([const, np.zeros(target.size)])
-    return A, const
+        now.append(np.full(target.size, -np.inf))
+    return A, const, np.concatenate(now)

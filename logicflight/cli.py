@@ -550,6 +550,7 @@ def sitl(
                                          "(link, camera-blackout, garbage-frames, mavlink-loss, gust, stall)."),
     start_in: float = typer.Option(18.0, "--start-in", help="Mission: seconds from launch to the plan's t0."),
     timeout: float = typer.Option(150.0, "--timeout", help="Mission: stop everything after this many seconds."),
+    drones: Optional[int] = typer.Option(None, "--drones", min=1, help="Mission: fly only its first N drones."),
     count: int = typer.Option(1, "--count", min=1, max=64, help="How many vehicles (system ids 1..N)."),
     base_port: int = typer.Option(14540, "--base-port", help="Companion port of vehicle 1 (vehicle i: +i-1)."),
     duration: Optional[float] = typer.Option(None, "--duration", help="Stop after this many seconds."),
@@ -568,7 +569,7 @@ def sitl(
     the ground station, one emulated vehicle and one onboard service per drone, all on
     loopback; write flight.csv and a report to --out."""
     if target != "vehicles":
-        _fly(Path(target), out, controller, estimator, contracts, start_in, timeout, faults)
+        _fly(Path(target), out, controller, estimator, contracts, start_in, timeout, faults, drones)
         return
     import time
 
@@ -593,13 +594,14 @@ def sitl(
 
 
 def _fly(mission: Path, out: Path, controller: str, estimator: str, contracts: str, start_in: float,
-         timeout: float, faults: Optional[str] = None) -> None:
+         timeout: float, faults: Optional[str] = None, drones: Optional[int] = None) -> None:
     from groundstation.mission import MissionError
     from sitl.harness import fly_mission
 
     try:
         r = fly_mission(mission, out, controller=controller, estimator=estimator, contracts=contracts,
-                        start_in_s=start_in, timeout_s=timeout, faults=faults, progress=typer.echo)
+                        start_in_s=start_in, timeout_s=timeout, faults=faults, drones=drones,
+                        progress=typer.echo)
     except (MissionError, RuntimeError, ValueError) as e:
         _fail(str(e))
     typer.echo(f"flown robustness {r.rho_flown:+.4f} ({'satisfied' if r.satisfied else 'VIOLATED'}), "

@@ -107,12 +107,14 @@ def contract_table(cfg: OnboardConfig):
 
 class EstimatorWorker:
     """Runs the anytime VO on the newest camera frame in its own thread, so a slow frame
-    never stalls the control loop; ``latest`` is (estimate, frame) of the last one done."""
+    never stalls the control loop; ``latest`` is (estimate, frame) of the last one done,
+    ``cpu_s`` the CPU time (s) the estimator has used so far (its energy at a core's power)."""
 
     def __init__(self, vo: VisualOdometry, setting: str) -> None:
         self.vo, self.setting = vo, setting
         self.latest = None
         self.frames = 0
+        self.cpu_s = 0.0
         self._frame = None
         self._cv = threading.Condition()
         self._stop = False
@@ -139,6 +141,7 @@ class EstimatorWorker:
                 self.error = str(exc)
             self.latest = (est, frame)
             self.frames += 1
+            self.cpu_s += est.cpu_s if est is not None else 0.0
 
     def stop(self) -> None:
         with self._cv:
@@ -303,6 +306,7 @@ class OnboardService:
                                             "p_est": None if p_est is None else p_est.tolist(),
                                             "p_ap": tel.position_m.tolist(), "u": d.u_mps2.tolist(),
                                             "setting": d.setting, "fallback": d.fallback, "solve_s": d.solve_s,
+                                            "est_cpu_s": None if worker is None else worker.cpu_s,
                                             "events": d.events}) + "\n")
             if k % 2 == 0:
                 self._publish(fleet_link, gate, tel, p_est, d, plan, misses)

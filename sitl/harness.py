@@ -41,6 +41,10 @@ from sitl.vehicle.px4 import VehicleConfig
 from wire.signing import generate_keys
 
 
+CORE_WATTS = 2.0
+"""Power of one busy companion-computer core, W: the report's estimator energy is its CPU
+time times this (an assumption about the hardware, not a measurement)."""
+
 # The emulated vehicle's acceleration follows the setpoint with a lag of 0.06 s
 # (onboard.control.model.identify_lag on its step responses, both axes), so the controller
 # models it; the weights are tuned on the vehicle's closed loop (tests/benchmarks use defaults).
@@ -58,6 +62,7 @@ class FlightReport:
     setting_share: dict[str, dict[str, float]]
     exit_codes: dict[str, int | None]
     wall_s: float
+    estimator_cpu_s: dict[str, float | None]
 
     @property
     def satisfied(self) -> bool:
@@ -97,11 +102,12 @@ def _kill(proc: subprocess.Popen) -> int | None:
 def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: str = "rampc",
                 contracts: str = "published", estimator: str = "vo", start_in_s: float = 18.0,
                 timeout_s: float = 150.0, fleet: str = "fleet", faults: str | None = None,
-                progress=print) -> FlightReport:
+                drones: int | None = None, progress=print) -> FlightReport:
+    """Plan and fly a mission (``drones`` = N: only its first N drones); see the module."""
     started = time.monotonic()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    mission = load_mission(mission_path)
+    mission = load_mission(mission_path, drones)
     result = FleetPlanner(mission).plan()
     if not result.satisfied:
         raise RuntimeError(f"{mission_path}: the plan does not satisfy (robustness {result.rho:+.4f}); not flying it")
@@ -212,18 +218,23 @@ def _score(mission, result, out: Path, ids: list[str], codes: dict, wall_s: floa
         flown = signals[d["id"]]
         planned = np.column_stack([np.interp(t, t_ref, p_ref[:, k]) for k in range(3)])
         errors[d["id"]] = float(np.abs(flown - planned).max())
-    report = FlightReport(out, float(result.rho), rho, ids, errors, fallbacks, shares, codes, wall_s)
-    _write_report(report, doc, signals, t)
+    cpu = {vid: next((r["est_cpu_s"] for r in reversed(per_drone_logs[vid]) if r.get("est_cpu_s") is not None),
+                     None) for vid in ids}
+    report = FlightReport(out, float(result.rho), rho, ids, errors, fallbacks, shares, codes, wall_s, cpu)
+    _write_report(report, doc, signals, t, per_drone_logs)
     return report
 
 
-def _write_report(r: FlightReport, doc: dict, signals: dict, t: np.ndarray) -> None:
+def _write_report(r: FlightReport, doc: dict, signals: dict, t: np.ndarray, logs: dict[str, list[dict]]) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, (ax, er) = plt.subplots(1, 2, figsize=(12, 5))
+    fig, ((ax, er), (co, en)) = plt.subplots(2, 2, figsize=(12, 9))
+    settings = sorted({row["setting"] for rows in logs.values() for row in rows},
+                      key=lambda k: (len(k), k))  # "50" < "100" < "200" < "400"
+    t0 = min((rows[0]["t"] for rows in logs.values() if rows), default=0.0)
     for d in doc["drones"]:
         p = np.array(d["reference"]["p_m"])
         line, = ax.plot(p[:, 0], p[:, 1], "--", lw=1, label=f"{d['id']} planned")
@@ -233,6 +244,14 @@ def _write_report(r: FlightReport, doc: dict, signals: dict, t: np.ndarray) -> N
         planned = np.column_stack([np.interp(t, t_ref, p[:, k]) for k in range(3)])
         er.plot(t, np.abs(f - planned).max(axis=1), color=line.get_color(), label=f"{d['id']} |flown − planned|∞")
         er.axhline(float(np.min(d["tube_m"])), color=line.get_color(), ls=":", lw=1)
+        rows = logs.get(d["id"], [])
+        if rows:
+            tt = np.array([row["t"] for row in rows]) - t0
+            co.step(tt, [settings.index(row["setting"]) for row in rows], where="post",
+                    color=line.get_color(), label=d["id"])
+            cpu = [row.get("est_cpu_s") for row in rows]
+            if any(c is not None for c in cpu):
+                en.plot(tt, [CORE_WATTS * (c or 0.0) for c in cpu], color=line.get_color(), label=d["id"])
     ax.set_aspect("equal")
     ax.set_xlabel("east (m)")
     ax.set_ylabel("north (m)")
@@ -242,6 +261,15 @@ def _write_report(r: FlightReport, doc: dict, signals: dict, t: np.ndarray) -> N
     er.set_ylabel("tracking error (m); dotted: tube")
     er.legend(fontsize=8)
     er.grid(True, alpha=0.3)
+    co.set_yticks(range(len(settings)), settings)
+    co.set_xlabel("t since t0 (s)")
+    co.set_ylabel("estimator setting chosen (contract)")
+    co.legend(fontsize=8)
+    co.grid(True, alpha=0.3)
+    en.set_xlabel("t since t0 (s)")
+    en.set_ylabel(f"estimator energy (J, CPU time × {CORE_WATTS:g} W)")
+    en.legend(fontsize=8)
+    en.grid(True, alpha=0.3)
     fig.tight_layout()
     fig.savefig(r.out_dir / "flight.png", dpi=100)
     plt.close(fig)
@@ -250,12 +278,15 @@ def _write_report(r: FlightReport, doc: dict, signals: dict, t: np.ndarray) -> N
              f"- **flown robustness** (exact, true state at {1 / doc['sample_period_s']:g} Hz): {r.rho_flown:+.4f} "
              f"({'satisfied' if r.satisfied else 'VIOLATED'})",
              f"- wall time {r.wall_s:.0f} s; exit codes {r.exit_codes}", "",
-             "| drone | max tracking error m | tube m | controller fallbacks | setting share |", "|---|---|---|---|---|"]
+             "| drone | max tracking error m | tube m | controller fallbacks | setting share | "
+             f"estimator CPU s (energy J at {CORE_WATTS:g} W) |", "|---|---|---|---|---|---|"]
     for d in doc["drones"]:
         vid = d["id"]
         share = ", ".join(f"{k}: {v:.0%}" for k, v in sorted(r.setting_share[vid].items()))
+        cpu = r.estimator_cpu_s.get(vid)
+        energy = "-" if cpu is None else f"{cpu:.2f} ({CORE_WATTS * cpu:.1f})"
         lines.append(f"| {vid} | {r.max_tracking_error_m[vid]:.3f} | {np.min(d['tube_m']):.3f} | "
-                     f"{r.fallbacks[vid]} | {share} |")
+                     f"{r.fallbacks[vid]} | {share} | {energy} |")
     lines += ["", "![flight](flight.png)", "", "## Events", ""]
     for d in doc["drones"]:
         log = r.out_dir / f"onboard_{d['id']}.log"
@@ -265,5 +296,6 @@ def _write_report(r: FlightReport, doc: dict, signals: dict, t: np.ndarray) -> N
             "not admissible" in e for e in events) else []
     lines += ["", "Files: plan.json, flight.csv (`logicflight check` reads it), vehicles/*.csv (true state),",
               "onboard_*.jsonl (every period: estimate, autopilot position, setpoint, setting, fallback, solve",
-              "time, lateness), *.log."]
+              "time, lateness, the estimator's CPU time so far), *.log. flight.png: planned and flown paths,",
+              "tracking error against the tube, the contract (setting) over time, the estimator's energy."]
     (r.out_dir / "report.md").write_text("\n".join(lines) + "\n")

@@ -22,9 +22,16 @@ def test_demo_flies_the_mission_end_to_end(tmp_path):
     c = run("check", str(MISSIONS_DIR / "reach-avoid-2.yaml"), str(tmp_path / "flight.csv"))
     assert c.returncode == 0 and "(satisfied)" in c.stdout, c.stdout + c.stderr
     # both onboard services flew the plan with the contract MPC and VO, and landed
+    import json
+
     for d in ("d1", "d2"):
         log = (tmp_path / f"onboard_{d}.log").read_text()
         assert "plan flown" in log and "landed" in log, log[-2000:]
+        rows = [json.loads(line) for line in (tmp_path / f"onboard_{d}.jsonl").read_text().splitlines()]
+        cpu = [r["est_cpu_s"] for r in rows]
+        assert cpu[-1] > 0 and all(b >= a for a, b in zip(cpu, cpu[1:]))  # the estimator's CPU time, growing
+    report = (tmp_path / "report.md").read_text()
+    assert "estimator CPU s (energy J" in report and "contract (setting) over time" in report
     # nothing is left running
     left = subprocess.run(["pgrep", "-f", str(tmp_path)], capture_output=True, text=True).stdout.split()
     assert left == [], left

@@ -92,11 +92,13 @@ class Minorant:
             the minimum of the rows).
         mixes: (target (m,), sources (m, q), weights (m, q)); weights of a mix sum to 1
             (zero weights pad the shorter ones).
+        concave: whether concave atoms were bounded (their rows loosen with the step).
     """
 
     rows: list[Rows]
     n_aux: int
     mixes: tuple[np.ndarray, np.ndarray, np.ndarray]
+    concave: bool = False
 
     def bound(self, trace: Mapping[str, np.ndarray]) -> float:
         """The bound's value at a trace (hard minorants only: the minimum of the rows)."""
@@ -151,6 +153,7 @@ class _Builder:
         self.soft = soft
         self.rows: list[Rows] = []
         self.n_aux = 0
+        self.concave = False
         self.mixes: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
 
     def result(self) -> Minorant:
@@ -162,7 +165,7 @@ class _Builder:
                      np.concatenate([pad(m[2]) for m in self.mixes]))
         else:
             mixes = (np.zeros(0, int), np.zeros((0, 1), int), np.zeros((0, 1)))
-        return Minorant([r for r in self.rows if len(r)], self.n_aux, mixes)
+        return Minorant([r for r in self.rows if len(r)], self.n_aux, mixes, self.concave)
 
     def value(self, f: Formula, sign: int) -> np.ndarray:
         return sign * self.ev.signal(f)
@@ -297,6 +300,7 @@ class _Builder:
             s = sign * (1 if f.op in (">=", ">") else -1)  # margin = s (|a - b| - value)
             v0 = self.arrays[f.a][t, :dim] - self.arrays[f.b][t, :dim]
             const, coef = self.norm_bound(v0, s, 2 * self.step)
+            self.concave |= s < 0
             self.add(const - s * f.value, target, (f.a, t, coef), (f.b, t, -coef))
 
     def in_set(self, signal: str, s, t: np.ndarray, target: np.ndarray, sign: int) -> None:
@@ -325,6 +329,7 @@ class _Builder:
                 self.add(-b[i], tgts, (signal, t[cols], A[i]))
         elif isinstance(s, Ball):  # margin = r - |x - c|
             const, coef = self.norm_bound(x - s.center, -sign, self.step)
+            self.concave |= sign > 0
             self.add(sign * s.radius + const - np.einsum("rc,c->r", coef, s.center), target, (signal, t, coef))
         else:
             raise TypeError(f"no linear bound for set {s!r}")

@@ -71,3 +71,14 @@ def test_benchmark_missions_are_valid():
     for M in (1, 4, 12, 16):
         m = mission_from_dict(reach_avoid_mission(M, seed=3))
         assert len(m.drones) == M
+
+
+def test_first_n_drones_only(tmp_path):
+    import yaml
+
+    path = tmp_path / "m.yaml"
+    path.write_text(yaml.safe_dump(GOOD))
+    assert load_mission(path, drones=1).drone_ids == [GOOD["drones"][0]["id"]]
+    assert len(load_mission(path).drones) == len(GOOD["drones"])
+    with pytest.raises(MissionError, match="drones: cannot keep the first 5"):
+        load_mission(path, drones=5)
