@@ -135,10 +135,13 @@ def maximize(model: LinearModel, z0: np.ndarray, *, z_lb: np.ndarray, z_ub: np.n
              feasible0: bool = True) -> SLPResult:
     """Sequential LP from z0 (see ``feasible0``).
 
-    Each iteration solves the LP of the exact (hard) bound; when that gains nothing, the
-    iterate is a local optimum for the arguments that attain the maxima now, and the next
-    LPs use the soft bound (``minorant(..., soft=τ)``) to look for better ones, τ halving
-    from ``soft`` to ``min_soft`` until one gains; then the hard iterations go on.
+    Each iteration solves the LP of the exact (hard) bound, preferring short steps; when
+    that gains nothing, the iterate is a local optimum for the arguments that attain the
+    maxima now, and escape LPs look for better ones: the soft bound (``minorant(...,
+    soft=τ)``), τ halving from ``soft`` to ``min_soft``, then the exact bound over a
+    ``max_step`` trust region; these take whichever optimal vertex HiGHS finds (no
+    preference for short steps: moving the drones that do not bind explores). After one
+    gains, the hard iterations go on; when none does, it has converged.
 
     Args:
         step, min_step, max_step: trust-region radius r in metres (variables move at most
@@ -160,7 +163,8 @@ def maximize(model: LinearModel, z0: np.ndarray, *, z_lb: np.ndarray, z_ub: np.n
     history, status, rows_used = [rho], "step below the minimum", 0
     if not feasible0:
         rho = -math.inf  # any feasible LP solution is better
-    it, tau = 0, 0.0
+    escapes = [(tau, 0.0, None) for tau in _halvings(soft, min_soft)] + [(0.0, 0.0, max_step)]
+    it, escape = 0, None  # None: the exact bound; k: the k-th escape step
     if feasible0 and accept is not None and accept(z):
         return SLPResult(z, rho, 0, "accepted", history)
     while step >= min_step:
@@ -171,10 +175,12 @@ def maximize(model: LinearModel, z0: np.ndarray, *, z_lb: np.ndarray, z_ub: np.n
             status = "time limit"
             break
         it += 1
+        tau, proximal, radius = escapes[escape] if escape is not None else (0.0, PROXIMAL_COST, None)
+        step = radius or step
         trace = model.signals(z)
         bound = minorant(model.spec, trace, step * float(red.kappa.max()), model.domain, soft=tau)
         remaining = None if math.isinf(t_end) else max(t_end - time.perf_counter(), 0.05)
-        y_new, rows_used, message = _solve_lp(red, model, bound, trace, z, y, step, remaining)
+        y_new, rows_used, message = _solve_lp(red, model, bound, trace, z, y, step, remaining, proximal)
         if y_new is None:
             status = f"LP failed: {message}"
             break
@@ -184,7 +190,7 @@ def maximize(model: LinearModel, z0: np.ndarray, *, z_lb: np.ndarray, z_ub: np.n
         gain = rho_new - rho
         moved = float((np.abs(y_new - y) / red.trust).max())  # in metres of radius
         held = moved >= step * (1 - 1e-6)
-        exact = tau == 0.0 and not bound.concave  # the bound does not loosen with the step
+        exact = escape is None and not bound.concave  # the bound does not loosen with the step
         if gain > 0:
             y, z, rho = y_new, z_new, rho_new
         history.append(rho)
@@ -194,16 +200,16 @@ def maximize(model: LinearModel, z0: np.ndarray, *, z_lb: np.ndarray, z_ub: np.n
             status = "accepted"
             break
         if gain >= tol:
-            tau = 0.0
+            escape = None
             # grow while the trust region holds the step back, else follow the steps taken
             # (a small region keeps the LP small: fewer rows can bind in it)
             step = min(step * 2, max_step) if held else max(2 * moved, ESCAPE_STEP / 4)
         elif exact:
-            tau = soft  # a local optimum of the exact bound: look for better arguments
+            escape = 0  # a local optimum of the exact bound: look for better arguments
             step = max(step, ESCAPE_STEP)
-        elif tau > 0.0:
-            tau /= 2
-            if tau < min_soft:
+        elif escape is not None:
+            escape += 1
+            if escape == len(escapes):
                 status = "converged"
                 break
         else:  # concave atoms: their bound loosens with the step
@@ -211,7 +217,17 @@ def maximize(model: LinearModel, z0: np.ndarray, *, z_lb: np.ndarray, z_ub: np.n
     return SLPResult(z, rho, it, status, history, rows_used)
 
 
-def _solve_lp(red: _Reduced, model: LinearModel, bound: Minorant, trace, z, y, step, time_limit):
+def _halvings(start: float, stop: float) -> list[float]:
+    """start, start/2, ... down to the last one >= stop."""
+    out = []
+    while start >= stop:
+        out.append(start)
+        start /= 2
+    return out
+
+
+def _solve_lp(red: _Reduced, model: LinearModel, bound: Minorant, trace, z, y, step, time_limit,
+              proximal: float = 0.0):
     """One LP (HiGHS through scipy): (y or None, rows, message).
 
     The LP's columns are [up, down, s, auxiliaries] with y_new = y + up - down, up, down
@@ -241,7 +257,7 @@ def _solve_lp(red: _Reduced, model: LinearModel, bound: Minorant, trace, z, y, s
     b_lazy = np.concatenate([b_x - A_x @ y, b_rows - A_rows[:, :n_y] @ y])
     A_eq = split(widen(red.A_eq))
     b_eq = red.b_eq - red.A_eq @ y
-    c = np.concatenate([PROXIMAL_COST / np.tile(red.trust, 2), np.zeros(extra)])
+    c = np.concatenate([proximal / np.tile(red.trust, 2), np.zeros(extra)])
     c[2 * n_y] = -1.0
     up = np.clip(np.minimum(red.y_ub - y, step * red.trust), 0, None)
     down = np.clip(np.minimum(y - red.y_lb, step * red.trust), 0, None)
