@@ -43,11 +43,13 @@ from groundstation.mission import POSITION, Mission
 from groundstation.robust_nlp import RobustnessNLP, RobustnessProblem, SolverStats, bounded_score
 from groundstation.stl import And, Compare, Distance, InSet, Spec
 from groundstation.stl.exact import explain, robustness_signal
+from groundstation.stl.minorant import minorant
 from groundstation.stl.sets import Ball, Box, Complement, Polytope
 from groundstation.stl.syntax import Formula
 from groundstation.trajectory import Trajectory, limit_constants, segment_basis
 
 DENSE_FACTOR = 10  # continuous-time verification samples this many times the sample rate
+TUBE_MAX_M = 1.0  # tube half-width where no atom of the spec constrains a drone
 CANDIDATES = 256  # steered candidate paths per drone for the initial guess
 SOLVERS = ("slp", "ipopt")
 
@@ -99,8 +101,11 @@ class DronePlan:
         trajectory: waypoints every T s and the segment variant (sample it at any time).
         t: reference sample times (S,), s since the plan's t0, at the mission sample rate.
         p, v, a: reference position/velocity/acceleration (S, 3), ENU metres, m/s, m/s².
-        tube: robustness tube half-width per sample (S,), metres, ∞-norm: staying within
-            it of p at every sample keeps the spec satisfied.
+        tube: robustness tube half-width per sample (S,), metres, ∞-norm, this drone's own:
+            if every drone stays within its tube of its reference (the smaller of the two
+            neighbouring samples' half-widths in between) and no faster than v_max per axis,
+            the spec stays satisfied (see :meth:`FleetPlanner.tubes`); 0 if the plan does
+            not satisfy.
         rho_own: exact (dense, strictified) robustness of this drone's own conjuncts.
         v_used, a_used: max |v| and |a| per axis over the trajectory (3,), dense sampling.
         min_separation: closest approach to any other drone (dense sampling), metres.
@@ -588,6 +593,7 @@ class FleetPlanner:
         limits_ok = True
         rho = rho_dense - self.L * v_step
         decided = [(str(s.formula), s.time_s, s.value) for s in explain(self.dense_spec, dense)]
+        tubes = self.tubes(dense) if rho > 0 else {d.id: np.zeros(self.S) for d in m.drones}
         drones = []
         for j, (d, tr) in enumerate(zip(m.drones, trajectories)):
             p, v, a = tr.sample(t_ref)
@@ -601,7 +607,7 @@ class FleetPlanner:
                        if own is not None else math.inf)
             drones.append(DronePlan(
                 id=d.id, sysid=d.sysid, trajectory=tr, t=t_ref, p=p, v=v, a=a,
-                tube=np.full(self.S, max(rho, 0.0) / self.L), rho_own=own_rho,
+                tube=tubes[d.id], rho_own=own_rho,
                 v_used=v_used, a_used=a_used, min_separation=min_sep,
             ))
         inside = all(m.workspace.margin(dense[d.id]).min() >= -1e-9 for d in m.drones)
@@ -614,6 +620,36 @@ class FleetPlanner:
             decided_by=decided, mode=self.mode,
             status=status, iterations=0, solve_s=0.0, build_s=self.build_s, starts=1, z=z, w=w,
         )
+
+
+    def tubes(self, dense: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """Per drone, the tube half-width at each reference sample (S,), metres, ∞-norm.
+
+        The exact robustness at the dense samples is at least the minimum of the linear rows
+        of :func:`~groundstation.stl.minorant.minorant` there — for any trajectories, the
+        spec's atoms being affine or convex (boxes, polytopes, components, separations; a
+        spec with concave atoms, inside a ball, gets its rows' tangents, which is what the
+        verification used too). A row r of value v_r and coefficients a_r,d on drone d's
+        position stays positive while Σ_d |a_r,d|₁ τ_d < v_r − L_r v_step (v_step: the most a
+        drone moves per axis between dense samples, L_r = Σ_d |a_r,d|₁), so each drone may
+        take τ_d = v_r / L_r − v_step for each row that sees it at that instant. The tube at
+        a reference sample is the smallest over the dense samples of the segments on both
+        sides (the onboard reference uses the smaller neighbour in between), capped at
+        TUBE_MAX_M where no row sees the drone.
+        """
+        v_step = self._v_step_dense
+        per_dense = {d.id: np.full(next(iter(dense.values())).shape[0], np.inf) for d in self.mission.drones}
+        for rows in minorant(self.dense_spec, dense).rows:
+            width = rows.value(dense) / rows.lipschitz() - v_step
+            for signal, t, _ in rows.terms:
+                np.minimum.at(per_dense[signal], t, width)
+        out = {}
+        F = DENSE_FACTOR
+        for name, tau in per_dense.items():
+            tau = np.clip(np.minimum(tau, TUBE_MAX_M), 0.0, None)
+            k = np.arange(self.S)
+            out[name] = np.array([tau[max(0, (i - 1) * F): (i + 1) * F + 1].min() for i in k])
+        return out
 
 
 def _centre(s) -> np.ndarray | None:

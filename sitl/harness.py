@@ -243,7 +243,7 @@ def _write_report(r: FlightReport, doc: dict, signals: dict, t: np.ndarray, logs
         t_ref = np.array(d["reference"]["t_s"])
         planned = np.column_stack([np.interp(t, t_ref, p[:, k]) for k in range(3)])
         er.plot(t, np.abs(f - planned).max(axis=1), color=line.get_color(), label=f"{d['id']} |flown − planned|∞")
-        er.axhline(float(np.min(d["tube_m"])), color=line.get_color(), ls=":", lw=1)
+        er.plot(t_ref, d["tube_m"], color=line.get_color(), ls=":", lw=1)
         rows = logs.get(d["id"], [])
         if rows:
             tt = np.array([row["t"] for row in rows]) - t0
@@ -278,7 +278,7 @@ def _write_report(r: FlightReport, doc: dict, signals: dict, t: np.ndarray, logs
              f"- **flown robustness** (exact, true state at {1 / doc['sample_period_s']:g} Hz): {r.rho_flown:+.4f} "
              f"({'satisfied' if r.satisfied else 'VIOLATED'})",
              f"- wall time {r.wall_s:.0f} s; exit codes {r.exit_codes}", "",
-             "| drone | max tracking error m | tube m | controller fallbacks | setting share | "
+             "| drone | max tracking error m | narrowest tube m | controller fallbacks | setting share | "
              f"estimator CPU s (energy J at {CORE_WATTS:g} W) |", "|---|---|---|---|---|---|"]
     for d in doc["drones"]:
         vid = d["id"]

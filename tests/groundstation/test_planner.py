@@ -145,3 +145,23 @@ def test_unknown_solver_and_mode_are_named(mission):
         FleetPlanner(mission, solver="snopt")
     with pytest.raises(ValueError, match="mode"):
         FleetPlanner(mission, mode="X")
+
+
+@pytest.mark.parametrize("builtin", [False, True])
+def test_deviations_within_the_tubes_keep_the_spec(mission, plan_r, builtin):
+    """Every drone pushed to the corners of its tube (random signs per axis, the tube of the
+    reference rule: the smaller neighbour between samples) at every dense instant: the exact
+    robustness there stays positive."""
+    plan = FleetPlanner(builtin_mission("reach-avoid-2")).plan() if builtin else plan_r
+    m = plan.mission
+    t = np.linspace(0, m.horizon, int(round(m.horizon / m.sample_period)) * DENSE_FACTOR + 1)
+    spec = Spec.build(m.formula, signals={d.id: ("x", "y", "z") for d in m.drones}, sets=m.sets,
+                      period=m.sample_period / DENSE_FACTOR)
+    k = np.minimum(np.arange(t.size) // DENSE_FACTOR, len(plan.drones[0].t) - 2)
+    rng = np.random.default_rng(0)
+    widths = {d.id: np.minimum(d.tube[k], d.tube[k + 1]) for d in plan.drones}
+    assert min(float(np.median(w)) for w in widths.values()) > plan.rho / (2 * np.sqrt(3))  # wider than uniform
+    for _ in range(30):
+        flown = {d.id: d.trajectory.sample(t)[0] + widths[d.id][:, None] * rng.choice([-1.0, 1.0], (t.size, 3))
+                 for d in plan.drones}
+        assert spec.robustness(flown) > 0
