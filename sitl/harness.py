@@ -11,7 +11,8 @@ Zenoh and real MAVLink/UDP:
 It waits for the onboard services to land (or a timeout), stops everything — also on
 Ctrl-C or an error: no process is left behind — and writes into ``out_dir``: ``plan.json``,
 ``flight.csv`` (column ``t`` in s since the plan's t0, ``<id>.x,<id>.y,<id>.z`` from the
-vehicles' true state, ENU; readable by ``logicflight check``), the processes' logs, the
+vehicles' true state, ENU; readable by ``logicflight check``), ``flight.mcap`` (plans, true
+and estimated states, contracts, events: :mod:`sitl.flight_log`), the processes' logs, the
 onboard services' per-period logs (JSON lines) and ``report.md`` with ``flight.png``.
 """
 
@@ -34,6 +35,7 @@ from groundstation.plan_file import write_plan
 from groundstation.planner import FleetPlanner
 from groundstation.stl.trace import write_csv
 from sitl.faults import parse_faults
+from sitl.flight_log import write_flight_mcap
 from sitl.link_proxy import LinkProxy
 from sitl.ports import free_port, free_tcp_endpoint
 from sitl.vehicle.fleet import Fleet
@@ -195,9 +197,10 @@ def _score(mission, result, out: Path, ids: list[str], codes: dict, wall_s: floa
         raise RuntimeError(f"no onboard service flew (see {out}/onboard_*.log)")
     rate = round(1.0 / mission.sample_period)
     t = np.arange(0, int(round(mission.horizon * rate)) + 1) / rate
-    signals, components = {}, {}
+    signals, components, true_states = {}, {}, {}
     for i, vid in enumerate(ids):
         data = np.loadtxt(out / "vehicles" / f"vehicle{i + 1}.csv", delimiter=",", skiprows=1, usecols=range(0, 4))
+        true_states[vid] = data
         unix = data[:, 0]
         signals[vid] = np.column_stack([np.interp(t0 + t, unix, data[:, k]) for k in (1, 2, 3)])
         components[vid] = ("x", "y", "z")
@@ -212,6 +215,7 @@ def _score(mission, result, out: Path, ids: list[str], codes: dict, wall_s: floa
             counts[r["setting"]] = counts.get(r["setting"], 0) + 1
         shares[vid] = {k: v / max(len(rows), 1) for k, v in counts.items()}
     doc = json.loads((out / "plan.json").read_text())
+    write_flight_mcap(out / "flight.mcap", doc, t0, true_states, per_drone_logs)
     for d in doc["drones"]:
         p_ref = np.array(d["reference"]["p_m"])
         t_ref = np.array(d["reference"]["t_s"])
@@ -294,7 +298,8 @@ def _write_report(r: FlightReport, doc: dict, signals: dict, t: np.ndarray, logs
         lines += [f"- {e}" for e in events if "not admissible" not in e]
         lines += [f"- [{d['id']}] no setting admissible for this plan's tube (see the log)"] if any(
             "not admissible" in e for e in events) else []
-    lines += ["", "Files: plan.json, flight.csv (`logicflight check` reads it), vehicles/*.csv (true state),",
+    lines += ["", "Files: plan.json, flight.csv (`logicflight check` reads it), flight.mcap (plans, true and",
+              "estimated states, contracts, events; opens in Foxglove), vehicles/*.csv (true state),",
               "onboard_*.jsonl (every period: estimate, autopilot position, setpoint, setting, fallback, solve",
               "time, lateness, the estimator's CPU time so far), *.log. flight.png: planned and flown paths,",
               "tracking error against the tube, the contract (setting) over time, the estimator's energy."]

@@ -30,6 +30,12 @@ def test_demo_flies_the_mission_end_to_end(tmp_path):
         rows = [json.loads(line) for line in (tmp_path / f"onboard_{d}.jsonl").read_text().splitlines()]
         cpu = [r["est_cpu_s"] for r in rows]
         assert cpu[-1] > 0 and all(b >= a for a, b in zip(cpu, cpu[1:]))  # the estimator's CPU time, growing
+    from mcap.reader import make_reader
+
+    with open(tmp_path / "flight.mcap", "rb") as f:
+        topics = {channel.topic for _, channel, _ in make_reader(f).iter_messages()}
+    for d in ("d1", "d2"):
+        assert {f"/{d}/plan", f"/{d}/state/true", f"/{d}/state/estimated", f"/{d}/contract"} <= topics, topics
     report = (tmp_path / "report.md").read_text()
     assert "estimator CPU s (energy J" in report and "contract (setting) over time" in report
     # nothing is left running
