@@ -8,6 +8,7 @@ home_enu_m: [-1.5, -1.5, 0.0]     # where this drone stands, in the mission's EN
 estimator: vo                     # vo (downward camera frames on <fleet>/v/<id>/camera) or autopilot
 contracts: /etc/logicflight/contracts.json       # from logicflight profile; or "published"
 controller: rampc                 # rampc | sampc | fixed:200
+forward_odometry: false           # true: also send each accepted VO estimate to PX4 as ODOMETRY (EKF2_EV_CTRL)
 control:
   period_s: 0.05
   horizon: 20

@@ -81,6 +81,7 @@ class OnboardConfig(BaseModel):
     failsafe: FailsafePolicy = Field(default_factory=FailsafePolicy)
     log_path: Path | None = None  # JSON lines: every period's estimate, decision, setpoint
     stall_faults: list[tuple[float, float]] = []  # SITL fault injection: (start s from t0, duration s)
+    forward_odometry: bool = False  # also send each accepted VO estimate to PX4 as ODOMETRY (EKF2)
 
     def dump(self) -> str:
         return yaml.safe_dump(json.loads(self.model_dump_json()), sort_keys=False)
@@ -256,6 +257,7 @@ class OnboardService:
         return worker_box["w"]
 
     async def _fly(self, ap, ctl: ContractMPC, ref: Reference, plan: Plan, fleet_link, gate, worker) -> int:
+        sigma = {s.setting: np.array(s.sigma_m) for s in contract_table(self.cfg).settings}  # for ODOMETRY
         cfg, h = self.cfg, self.cfg.control.period_s
         k, misses, last_valid, rejected = 0, 0, time.monotonic(), 0
         fallback_count = 0
@@ -290,6 +292,9 @@ class OnboardService:
                         p_est = None
                     else:
                         last_valid = time.monotonic()
+                        if cfg.forward_odometry:
+                            await ap.send_odometry(frame.t_s, est.position_m, est.velocity_mps,
+                                                   sigma.get(est.setting))
             if time.monotonic() - last_valid > cfg.failsafe.estimator_timeout_s:
                 self._event(f"estimator lost for {cfg.failsafe.estimator_timeout_s} s: {cfg.failsafe.estimator_loss}")
                 if cfg.failsafe.estimator_loss == "hold":

@@ -163,6 +163,7 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
                 "stall_faults": [[f.start_s, f.duration_s] for f in injected if f.drone == vid and f.kind == "stall"],
                 "mavlink_url": f"udpin://127.0.0.1:{base + i}", "home_enu_m": [s[0], s[1], 0.0],
                 "estimator": estimator, "contracts": contracts, "controller": controller,
+                "forward_odometry": estimator == "vo",
                 "control": SITL_CONTROL,
                 "log_path": str(out / f"onboard_{vid}.jsonl")}))
             log = open(out / f"onboard_{vid}.log", "w")

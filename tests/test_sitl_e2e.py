@@ -36,6 +36,9 @@ def test_demo_flies_the_mission_end_to_end(tmp_path):
         topics = {channel.topic for _, channel, _ in make_reader(f).iter_messages()}
     for d in ("d1", "d2"):
         assert {f"/{d}/plan", f"/{d}/state/true", f"/{d}/state/estimated", f"/{d}/contract"} <= topics, topics
+    for i in (1, 2):  # the VO estimates also reached the autopilots as ODOMETRY
+        received = json.loads((tmp_path / "vehicles" / f"vehicle{i}.messages.json").read_text())
+        assert received.get("ODOMETRY", 0) > 50, received
     report = (tmp_path / "report.md").read_text()
     assert "estimator CPU s (energy J" in report and "contract (setting) over time" in report
     # nothing is left running

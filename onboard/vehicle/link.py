@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from onboard.vehicle.frames import enu_to_ned, ned_to_enu, yaw_enu_to_ned
+from onboard.vehicle.frames import enu_to_ned, ned_to_enu, rotation_from_wxyz, yaw_enu_to_ned
 
 
 class LinkError(RuntimeError):
@@ -115,6 +115,7 @@ class AutopilotLink:
         """Connect and pass the gates: connected, healthy, home known."""
         from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
         from mavsdk.asyncio.plugins.action import ActionAsync
+        from mavsdk.asyncio.plugins.mocap import MocapAsync
         from mavsdk.asyncio.plugins.offboard import OffboardAsync
         from mavsdk.asyncio.plugins.param import ParamAsync
         from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
@@ -131,6 +132,7 @@ class AutopilotLink:
         self.action = ActionAsync(self.system)
         self.offboard = OffboardAsync(self.system)
         self.param = ParamAsync(self.system)
+        self.mocap = MocapAsync(self.system)
         self._event("connected")
         self._tasks = [asyncio.create_task(self._stream(name, gen())) for name, gen in (
             ("position", self.telemetry.subscribe_position_velocity_ned),
@@ -197,7 +199,7 @@ class AutopilotLink:
         self._tasks, self._watch = [], None
         # MAVSDK aborts the process if a plugin or System outlives its Mavsdk instance:
         # destroy the plugins and drop every reference first.
-        for name in ("telemetry", "action", "offboard", "param"):
+        for name in ("telemetry", "action", "offboard", "param", "mocap"):
             plugin = getattr(self, name, None)
             if plugin is not None and hasattr(plugin, "destroy"):
                 plugin.destroy()
@@ -313,6 +315,48 @@ class AutopilotLink:
         if self.watchdog_stage:
             self._event("owner back: setpoints resumed")
         self.misses, self.watchdog_stage = 0, ""
+
+    async def send_odometry(self, t_s: float, position_m: np.ndarray, velocity_mps: np.ndarray | None = None,
+                            sigma_m: np.ndarray | None = None) -> None:
+        """Forward an external position estimate to the autopilot's EKF as ODOMETRY.
+
+        Args:
+            t_s: when the estimate holds, UNIX seconds.
+            position_m: ENU position (3,), mission frame; sent relative to home with NED axes,
+                frame LOCAL_FRD (what PX4 takes for external vision; MOCAP_NED is
+                deprecated in MAVLink): the mission frame is north-aligned, and EKF2 aligns
+                an external-vision frame's heading itself.
+            velocity_mps: optional ENU velocity (3,); sent in the body FRD frame through the
+                autopilot's own attitude (NaN, i.e. not provided, while that is unknown).
+            sigma_m: optional per-axis position standard deviation (3,), ENU, for the
+                covariance (the estimator's contract error); unknown otherwise.
+        The attitude is not sent (NaN): the estimator here measures position only.
+        """
+        from mavsdk.asyncio.plugins.mocap import (AngularVelocityBody, Covariance, Odometry, PositionBody,
+                                                  Quaternion, SpeedBody)
+
+        n, e, d = (float(x) for x in enu_to_ned(np.asarray(position_m, float) - self.home))
+        speed = np.full(3, np.nan)
+        q = self.latest.attitude_wxyz_ned
+        if velocity_mps is not None and np.all(np.isfinite(q)):
+            speed = rotation_from_wxyz(q).T @ enu_to_ned(np.asarray(velocity_mps, float))
+        pose = np.full(21, np.nan)  # upper triangle of the 6×6 pose covariance, row-major
+        if sigma_m is not None:
+            pose = np.zeros(21)
+            pose[[0, 6, 11]] = np.asarray(enu_to_ned(np.asarray(sigma_m, float)), float) ** 2
+            pose[[15, 18, 20]] = np.nan  # no attitude
+        nan = float("nan")
+        try:
+            await self.mocap.set_odometry(Odometry(
+                time_usec=int(t_s * 1e6), frame_id=Odometry.MavFrame.LOCAL_FRD,
+                position_body=PositionBody(n, e, d), q=Quaternion(nan, nan, nan, nan),
+                speed_body=SpeedBody(*(float(x) for x in speed)),
+                angular_velocity_body=AngularVelocityBody(nan, nan, nan),
+                pose_covariance=Covariance([float(x) for x in pose]),
+                velocity_covariance=Covariance([nan] + [0.0] * 20), reset_counter=0,
+                estimator_type=Odometry.MavEstimatorType.VISION, quality_percent=-1))
+        except Exception as exc:  # noqa: BLE001 — MAVSDK raises one error class per plugin
+            raise LinkError(f"odometry refused: {exc}") from None
 
     async def stop_offboard(self) -> None:
         if self._watch is not None:

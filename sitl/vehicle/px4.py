@@ -18,9 +18,11 @@ What it implements (see notes/ecosystem.md §1.1 and notes/libraries.md):
   (position, velocity, acceleration, yaw, yaw rate; LOCAL_NED only) and SET_ATTITUDE_TARGET;
   a stream silent for COM_OF_LOSS_T triggers COM_OBL_RC_ACT; a companion silent for
   COM_DL_LOSS_T triggers NAV_DLL_ACT; landing disarms after COM_DISARM_LAND.
+* ODOMETRY (external vision) is received and recorded (``odometry_receipts``), not fused.
 * Dynamics: :mod:`sitl.vehicle.dynamics` (rigid body, rotors, cascaded controller) at
   400 Hz, wind, telemetry noise and latency; the true state is logged as CSV (UNIX time,
-  ENU position and velocity, attitude quaternion, mode, armed) at 50 Hz.
+  ENU position and velocity, attitude quaternion, mode, armed) at 50 Hz, and the counts of
+  MAVLink messages received per type next to it (``<log>.messages.json``) when it stops.
 
 Malformed or unexpected MAVLink is counted and ignored. Internally ENU/FLU; the wire is
 NED/FRD (conversions from :mod:`onboard.vehicle.frames`).
@@ -29,6 +31,7 @@ NED/FRD (conversions from :mod:`onboard.vehicle.frames`).
 from __future__ import annotations
 
 import collections
+import json
 import math
 import os
 import struct
@@ -157,6 +160,8 @@ class EmulatedPX4:
         self.link.port.settimeout(0.1)
         self.inbox: collections.deque = collections.deque()
         self.setpoint_receipts: collections.deque = collections.deque(maxlen=100_000)  # (monotonic, x, vx, afx)
+        # ODOMETRY from the companion: (monotonic, frame_id, estimator_type, xyz NED, vxyz, pose covariance)
+        self.odometry_receipts: collections.deque = collections.deque(maxlen=100_000)
         self.tick_lateness_s: collections.deque = collections.deque(maxlen=100_000)
 
     # ------------------------------------------------------------------ lifecycle
@@ -174,6 +179,9 @@ class EmulatedPX4:
         self.link.close()
         if self._log:
             self._log.close()
+            # what the vehicle received, for the harness and tests: MAVLink message counts
+            Path(self.cfg.log_path).with_suffix(".messages.json").write_text(
+                json.dumps(dict(sorted(self.counters.items()))))
 
     def now(self) -> float:
         return time.monotonic() - self._t0
@@ -394,6 +402,9 @@ class EmulatedPX4:
             self._position_target(msg, t)
         elif kind == "SET_ATTITUDE_TARGET":
             self._attitude_target(msg, t)
+        elif kind == "ODOMETRY":  # external vision for the EKF: recorded (NED, home-relative)
+            self.odometry_receipts.append((stamp, msg.frame_id, msg.estimator_type, np.array([msg.x, msg.y, msg.z]),
+                                           np.array([msg.vx, msg.vy, msg.vz]), list(msg.pose_covariance)))
         elif kind == "PARAM_REQUEST_LIST":
             for i, name in enumerate(self.params):
                 self._send_param(name, i)

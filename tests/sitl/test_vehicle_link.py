@@ -248,3 +248,32 @@ def test_local_setpoints_are_relative_to_the_vehicles_home():
         asyncio.run(go())
     finally:
         v.stop()
+
+
+def test_odometry_reaches_the_autopilot_in_its_frame():
+    """The onboard estimate forwarded as ODOMETRY: LOCAL_FRD with NED axes from home, velocity in
+    the body FRD frame through the autopilot's attitude, position variances from sigma."""
+    from pymavlink.dialects.v20 import common as mav
+
+    v, cfg = _vehicle(start_enu_m=(1.0, -2.0, 0.0))
+    cfg = cfg.model_copy(update={"home_enu_m": (1.0, -2.0, 0.0)})
+
+    async def go():
+        async with AutopilotLink(cfg) as link:
+            await _until(lambda: np.all(np.isfinite(link.latest.attitude_wxyz_ned)), 5, "attitude")
+            for _ in range(5):
+                await link.send_odometry(time.time(), np.array([1.5, -1.0, 2.0]), np.array([0.3, 0.0, 0.0]),
+                                         sigma_m=np.array([0.01, 0.02, 0.03]))
+                await asyncio.sleep(0.05)
+            await _until(lambda: len(v.odometry_receipts) >= 5, 3, "ODOMETRY at the vehicle")
+
+    try:
+        asyncio.run(go())
+        _, frame, kind, ned, vel, cov = v.odometry_receipts[-1]
+        assert frame == mav.MAV_FRAME_LOCAL_FRD and kind == mav.MAV_ESTIMATOR_TYPE_VISION
+        np.testing.assert_allclose(ned, [1.0, 0.5, -2.0], atol=1e-5)  # (E 0.5, N 1.0, U 2.0) from home
+        # on the ground, facing its start heading: |v_body| = |v|, and east 0.3 m/s has no down part
+        assert abs(np.linalg.norm(vel) - 0.3) < 1e-3 and abs(vel[2]) < 0.02
+        np.testing.assert_allclose([cov[0], cov[6], cov[11]], [0.02**2, 0.01**2, 0.03**2], rtol=1e-5)
+    finally:
+        v.stop()
