@@ -2,17 +2,21 @@
 
     python benchmarks/fleet.py [--quick] [--json PATH] [--time-limit S] [--max-drones M]
                                [--sets N] [--solvers slp,ipopt] [--ipopt-max-drones M]
+                               [--benches reach-avoid,multi-mission,scaling,long]
 
 * reach-avoid (map0, method.md §3) for M = 1, 2, 4, 8, 16, both trajectory variants, modes R
   and B, 10 seeded start sets where M >= 2 (groundstation.examples.reach_avoid_mission:
   the fixed MAP0_STARTS for M <= 12, seeded random free-space starts above);
 * multi-mission for M = 2, 4, 8 (modes R and B, free velocity);
 * scaling: M = 32 and 64 in map0 scaled by c = (M/16)^(1/3) in every length (and in v_max,
-  a_max, so the 6 s horizon stays as hard): 16 drones per map0 volume, same set proportions.
+  a_max, so the 6 s horizon stays as hard): 16 drones per map0 volume, same set proportions;
+* long missions (groundstation.examples.long_mission: 100 m scale, pickup then dropoff):
+  2 and 4 drones over 120 s (120 waypoints each), 2 drones over 240 s.
 
 Both solvers of groundstation.planner run side by side on the same start sets: ``slp``
 (sequential LP on the exact robustness, the default) and ``ipopt`` (the smooth NLP; only
-up to --ipopt-max-drones, default 4, because its build grows with the number of atoms).
+up to --ipopt-max-drones, default 4, and not on the long missions, because its build grows
+with the number of atoms).
 Success = the continuous-time lower bound of the exact robustness is > 0 (see
 groundstation.planner). Each start is capped at --time-limit seconds (default 60); a
 capped run counts as it ended. --sets N: start sets per case (default 10). --quick:
@@ -30,7 +34,7 @@ import time
 
 import numpy as np
 
-from groundstation.examples import multi_mission, reach_avoid_mission
+from groundstation.examples import long_mission, multi_mission, reach_avoid_mission
 from groundstation.mission import mission_from_dict
 from groundstation.planner import FleetPlanner
 
@@ -70,6 +74,10 @@ def cases(quick: bool, max_drones: int, n_sets: int):
     for M in (m for m in scaling if m <= max_drones):
         doc = reach_avoid_mission(M, seed=0, scale=(M / 16) ** (1 / 3))
         yield "scaling", "free-velocity", "B", M, [doc]
+    for M, horizon in ([] if quick else [(2, 120.0), (4, 120.0), (2, 240.0)]):
+        if M <= max_drones:
+            for mode in ("R", "B"):
+                yield f"long {horizon:g}s", "free-velocity", mode, M, [long_mission(M, horizon)]
 
 
 def print_row(r: dict) -> None:
@@ -87,15 +95,20 @@ def main() -> None:
     ap.add_argument("--sets", type=int, default=10, help="start sets per case with M >= 2")
     ap.add_argument("--solvers", default="slp,ipopt", help="comma-separated: slp, ipopt")
     ap.add_argument("--ipopt-max-drones", type=int, default=4, help="run ipopt only up to this fleet size")
+    ap.add_argument("--benches", default="reach-avoid,multi-mission,scaling,long",
+                    help="comma-separated: which benchmarks to run")
     args = ap.parse_args()
     solvers = [x.strip() for x in args.solvers.split(",") if x.strip()]
     print(f"Fleet planner — {os.cpu_count()} CPUs, each start capped at {args.time_limit:g} s")
     print(f"{'bench':>13} {'variant':>13} {'mode':>4} {'M':>3} {'solver':>6} {'runs':>4} {'solve med':>10} "
           f"{'solve p90':>10} {'build':>9} {'success':>7} {'ρ med':>8} {'min sep':>8}")
     t0, rows = time.perf_counter(), []
+    benches = {x.strip() for x in args.benches.split(",")}
     for bench, variant, mode, M, docs in cases(args.quick, args.max_drones, args.sets):
+        if bench.split()[0] not in benches:
+            continue
         for solver in solvers:
-            if solver == "ipopt" and M > args.ipopt_max_drones:
+            if solver == "ipopt" and (M > args.ipopt_max_drones or bench.startswith("long")):
                 continue
             rows.append(run_case(bench, variant, mode, M, docs, args.time_limit, solver))
             print_row(rows[-1])

@@ -136,6 +136,29 @@ def multi_mission(M: int, *, trajectory: str = "free-velocity") -> dict:
     }
 
 
+def long_mission(M: int, horizon_s: float = 120.0, *, trajectory: str = "free-velocity") -> dict:
+    """A 100 m-scale pickup-and-delivery over minutes (the long-mission benchmark).
+
+    Workspace 100×100×30 m, two no-fly boxes (16×30×20 m around (35, 30), 20×24×24 m around
+    (65, 70)), pickup (80, 20, 5)±(3, 3, 2) within the first half, dropoff (20, 85, 5)±(3, 3, 2)
+    within the second; drones start 3 m apart at (5 + 3i, 5, 2); v_max 2 m/s, a_max 1 m/s²,
+    separation 2 m; waypoints every 1 s (``horizon_s`` of them), samples at 20 Hz."""
+    def box(c, r):
+        return {"box": {"min": [x - y for x, y in zip(c, r)], "max": [x + y for x, y in zip(c, r)]}}
+
+    H, half = f"{horizon_s:g}", f"{horizon_s / 2:g}"
+    return {
+        "name": f"long-{M}-{H}s", "frame": "enu", "period": 1.0, "sample_rate": 20, "horizon": horizon_s,
+        "workspace": {"min": [0, 0, 0], "max": [100, 100, 30]}, "limits": {"v_max": 2.0, "a_max": 1.0},
+        "separation": 2.0, "trajectory": trajectory,
+        "sets": {"nofly_a": box([35, 30, 10], [8, 15, 10]), "nofly_b": box([65, 70, 12], [10, 12, 12]),
+                 "pickup": box([80, 20, 5], [3, 3, 2]), "dropoff": box([20, 85, 5], [3, 3, 2])},
+        "drones": [{"id": f"d{i + 1}", "start": [5.0 + 3 * i, 5.0, 2.0]} for i in range(M)],
+        "spec": f"forall d: G[0,{H}] !(d in nofly_a) & G[0,{H}] !(d in nofly_b) & "
+                f"F[0,{half}] (d in pickup) & F[{half},{H}] (d in dropoff)",
+    }
+
+
 MISSIONS_DIR = Path(__file__).parent / "missions"
 
 

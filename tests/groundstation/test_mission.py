@@ -68,9 +68,14 @@ def test_bad_yaml_names_line(tmp_path):
 
 
 def test_benchmark_missions_are_valid():
+    from groundstation.examples import long_mission, multi_mission
+
     for M in (1, 4, 12, 16):
         m = mission_from_dict(reach_avoid_mission(M, seed=3))
         assert len(m.drones) == M
+    assert len(mission_from_dict(multi_mission(8)).drones) == 8
+    m = mission_from_dict(long_mission(2, 240.0))
+    assert m.n_waypoints == 240 and m.horizon == 240.0
 
 
 def test_first_n_drones_only(tmp_path):
