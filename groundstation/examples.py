@@ -131,7 +131,7 @@ def multi_mission(M: int, *, trajectory: str = "free-velocity") -> dict:
                  "delivery": box([4, 4, 2]), "base": box([-4, 4, 1]),
                  "patrol_a": box([0, 0, 4]), "patrol_b": box([4, -4, 2])},
         "drones": [{"id": f"d{i + 1}", "start": starts[i]} for i in range(M)],
-        "spec": " & ".join(["forall d: G[0,20] !(d in nofly_1) & G[0,20] !(d in nofly_2)"]
+        "spec": " & ".join(["(forall d: G[0,20] !(d in nofly_1) & G[0,20] !(d in nofly_2))"]
                            + delivery + patrol),
     }
 
