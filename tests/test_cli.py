@@ -152,3 +152,10 @@ def test_replan_at_a_bad_time_is_a_clear_error(tmp_path):
     r = run("plan", str(tmp_path / "m.yaml"), "--replan-from", str(tmp_path / "p.json"), "--at", "2.5",
             "--state", str(tmp_path / "s.csv"))
     assert r.returncode == 2 and "waypoint time" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_sitl_refuses_more_drones_than_the_mission_has():
+    from groundstation.examples import MISSIONS_DIR
+
+    r = run("sitl", str(MISSIONS_DIR / "reach-avoid-2.yaml"), "--drones", "5")
+    assert r.returncode == 2 and "drones: cannot keep the first 5 of 2 drones" in r.stdout + r.stderr
