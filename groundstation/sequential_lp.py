@@ -145,9 +145,10 @@ def maximize(model: LinearModel, z0: np.ndarray, *, z_lb: np.ndarray, z_ub: np.n
 
     Args:
         step, min_step, max_step: trust-region radius r in metres (variables move at most
-            r × ``model.trust``): the initial one, doubled (up to max_step) when a gaining
-            step was held back by it, halved when the bound was loose (concave atoms) and
-            gained nothing; below min_step it stops.
+            r × ``model.trust``): the initial one; after a gaining step, doubled (up to
+            max_step) if the region held it back, else twice the step taken (at least
+            ESCAPE_STEP / 4); at least ESCAPE_STEP for the escapes; halved when the bound
+            was loose (concave atoms) and gained nothing; below min_step it stops.
         soft, min_soft: the temperatures (m) of the escape steps.
         tol: least gain of exact robustness (m) that counts as progress.
         accept: optional ``accept(z) -> bool``: stop at the first iterate it accepts (mode B).
