@@ -621,18 +621,18 @@ class FleetPlanner:
             status=status, iterations=0, solve_s=0.0, build_s=self.build_s, starts=1, z=z, w=w,
         )
 
-
     def tubes(self, dense: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """Per drone, the tube half-width at each reference sample (S,), metres, ∞-norm.
 
-        The exact robustness at the dense samples is at least the minimum of the linear rows
-        of :func:`~groundstation.stl.minorant.minorant` there — for any trajectories, the
-        spec's atoms being affine or convex (boxes, polytopes, components, separations; a
-        spec with concave atoms, inside a ball, gets its rows' tangents, which is what the
-        verification used too). A row r of value v_r and coefficients a_r,d on drone d's
-        position stays positive while Σ_d |a_r,d|₁ τ_d < v_r − L_r v_step (v_step: the most a
-        drone moves per axis between dense samples, L_r = Σ_d |a_r,d|₁), so each drone may
-        take τ_d = v_r / L_r − v_step for each row that sees it at that instant. The tube at
+        At the dense samples the exact robustness is at least the minimum over the atom
+        instances that :func:`~groundstation.stl.minorant.minorant` selects (every argument of a
+        minimum, the one that attains each maximum), for any trajectories. Each instance of
+        margin v_r now changes by at most L_r,d per metre that drone d moves per axis
+        (:meth:`~groundstation.stl.minorant.Rows.atom_lipschitz`: the row's coefficients for
+        affine and convex atoms, √3 per drone for concave ones), so it stays positive while
+        Σ_d L_r,d (τ_d + v_step) < v_r (v_step: the most a drone moves per axis between dense
+        samples); each drone may take τ_d = v_r / L_r − v_step, L_r = Σ_d L_r,d, for each
+        instance that sees it at that instant. The tube at
         a reference sample is the smallest over the dense samples of the segments on both
         sides (the onboard reference uses the smaller neighbour in between), capped at
         TUBE_MAX_M where no row sees the drone.
@@ -640,7 +640,7 @@ class FleetPlanner:
         v_step = self._v_step_dense
         per_dense = {d.id: np.full(next(iter(dense.values())).shape[0], np.inf) for d in self.mission.drones}
         for rows in minorant(self.dense_spec, dense).rows:
-            width = rows.value(dense) / rows.lipschitz() - v_step
+            width = rows.value(dense) / rows.atom_lipschitz() - v_step
             for signal, t, _ in rows.terms:
                 np.minimum.at(per_dense[signal], t, width)
         out = {}

@@ -59,11 +59,14 @@ class Rows:
         terms: one or two ``(signal, t, coef)``: sample indices t (n,) and coefficients
             (n, k) on the signal's first k components.
         target: (n,) which variable each row bounds.
+        concave: the rows stand for a concave norm atom (inside a ball, ``dist <= d``):
+            tangents minus the trust region's gap, valid only there.
     """
 
     const: np.ndarray
     terms: list[tuple[str, np.ndarray, np.ndarray]]
     target: np.ndarray
+    concave: bool = False
 
     def __len__(self) -> int:
         return self.const.size
@@ -78,6 +81,14 @@ class Rows:
     def lipschitz(self) -> np.ndarray:
         """Per row, the largest change per metre of per-axis movement of every sample, (n,)."""
         return sum(np.abs(coef).sum(axis=1) for _, _, coef in self.terms)
+
+    def atom_lipschitz(self) -> np.ndarray:
+        """Per row, the largest change of the *atom* it stands for per metre of per-axis
+        movement of every sample, (n,): the row's own for affine and convex atoms (the row is
+        the atom or below it everywhere), √k per term for a concave norm atom (|·|₂ <= √k |·|∞)."""
+        if not self.concave:
+            return self.lipschitz()
+        return np.full(len(self), sum(np.sqrt(coef.shape[1]) for _, _, coef in self.terms))
 
 
 @dataclass
@@ -282,8 +293,10 @@ class _Builder:
                 self.select(f.left, np.concatenate(lefts).astype(int), np.concatenate(l_tg).astype(int), -1)
 
     # --- atoms --------------------------------------------------------------------------
-    def add(self, const: np.ndarray, target: np.ndarray, *terms: tuple[str, np.ndarray, np.ndarray]) -> None:
-        self.rows.append(Rows(np.asarray(const, dtype=float), list(terms), target))
+    def add(self, const: np.ndarray, target: np.ndarray, *terms: tuple[str, np.ndarray, np.ndarray],
+            concave: bool = False) -> None:
+        self.rows.append(Rows(np.asarray(const, dtype=float), list(terms), target, concave))
+        self.concave |= concave
 
     def atom(self, f: InSet | Compare | Distance, t: np.ndarray, target: np.ndarray, sign: int) -> None:
         if isinstance(f, Compare):
@@ -300,8 +313,7 @@ class _Builder:
             s = sign * (1 if f.op in (">=", ">") else -1)  # margin = s (|a - b| - value)
             v0 = self.arrays[f.a][t, :dim] - self.arrays[f.b][t, :dim]
             const, coef = self.norm_bound(v0, s, 2 * self.step)
-            self.concave |= s < 0
-            self.add(const - s * f.value, target, (f.a, t, coef), (f.b, t, -coef))
+            self.add(const - s * f.value, target, (f.a, t, coef), (f.b, t, -coef), concave=s < 0)
 
     def in_set(self, signal: str, s, t: np.ndarray, target: np.ndarray, sign: int) -> None:
         if isinstance(s, Complement):
@@ -329,8 +341,8 @@ class _Builder:
                 self.add(-b[i], tgts, (signal, t[cols], A[i]))
         elif isinstance(s, Ball):  # margin = r - |x - c|
             const, coef = self.norm_bound(x - s.center, -sign, self.step)
-            self.concave |= sign > 0
-            self.add(sign * s.radius + const - np.einsum("rc,c->r", coef, s.center), target, (signal, t, coef))
+            self.add(sign * s.radius + const - np.einsum("rc,c->r", coef, s.center), target, (signal, t, coef),
+                     concave=sign > 0)
         else:
             raise TypeError(f"no linear bound for set {s!r}")
 

@@ -147,12 +147,24 @@ def test_unknown_solver_and_mode_are_named(mission):
         FleetPlanner(mission, mode="X")
 
 
-@pytest.mark.parametrize("builtin", [False, True])
-def test_deviations_within_the_tubes_keep_the_spec(mission, plan_r, builtin):
+BALL_GOAL = {  # a concave atom (inside a ball): its bound holds only in a trust region
+    "name": "ball", "period": 1.0, "sample_rate": 20, "horizon": 6.0,
+    "workspace": {"min": [-2, -2, 0], "max": [2, 2, 2]}, "limits": {"v_max": 0.75, "a_max": 1.0},
+    "sets": {"goal": {"ball": {"center": [1.2, 1.2, 1.0], "radius": 0.4}},
+             "unsafe": {"box": {"min": [-0.5, -0.5, 0], "max": [0.5, 0.5, 1.5]}}},
+    "drones": [{"id": "d1", "start": [-1.5, -1.0, 1.0]}],
+    "spec": "G[0,6] !(d1 in unsafe) & F[2,6] (d1 in goal)",
+}
+
+
+@pytest.mark.parametrize("which", ["fixture", "builtin", "ball"])
+def test_deviations_within_the_tubes_keep_the_spec(plan_r, which):
     """Every drone pushed to the corners of its tube (random signs per axis, the tube of the
     reference rule: the smaller neighbour between samples) at every dense instant: the exact
     robustness there stays positive."""
-    plan = FleetPlanner(builtin_mission("reach-avoid-2")).plan() if builtin else plan_r
+    plan = {"fixture": lambda: plan_r, "builtin": lambda: FleetPlanner(builtin_mission("reach-avoid-2")).plan(),
+            "ball": lambda: FleetPlanner(mission_from_dict(BALL_GOAL)).plan()}[which]()
+    assert plan.satisfied
     m = plan.mission
     t = np.linspace(0, m.horizon, int(round(m.horizon / m.sample_period)) * DENSE_FACTOR + 1)
     spec = Spec.build(m.formula, signals={d.id: ("x", "y", "z") for d in m.drones}, sets=m.sets,
