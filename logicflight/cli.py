@@ -255,8 +255,10 @@ def plan(
 
     if mode not in ("R", "B"):
         _fail(f"--mode must be R or B, got {mode!r}")
-    if solver not in ("slp", "ipopt"):
-        _fail(f"--solver must be slp or ipopt, got {solver!r}")
+    from groundstation.planner import SOLVERS
+
+    if solver not in SOLVERS:
+        _fail(f"--solver must be one of {', '.join(SOLVERS)}, got {solver!r}")
     try:
         m = load_mission(mission)
     except MissionError as e:

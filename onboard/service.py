@@ -257,7 +257,7 @@ class OnboardService:
         return worker_box["w"]
 
     async def _fly(self, ap, ctl: ContractMPC, ref: Reference, plan: Plan, fleet_link, gate, worker) -> int:
-        sigma = {s.setting: np.array(s.sigma_m) for s in contract_table(self.cfg).settings}  # for ODOMETRY
+        sigma = {s.setting: np.array(s.sigma_m) for s in ctl.table.settings}  # for ODOMETRY
         cfg, h = self.cfg, self.cfg.control.period_s
         k, misses, last_valid, rejected = 0, 0, time.monotonic(), 0
         fallback_count = 0
