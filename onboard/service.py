@@ -38,7 +38,7 @@ from onboard.estimation.camera_frames import sensor_frame
 from onboard.estimation.vo import VisualOdometry
 from onboard.reference import Reference
 from onboard.vehicle.frames import camera_pose, rotation_from_wxyz, rotation_ned_frd_to_enu_flu
-from onboard.vehicle.link import AutopilotLink, LinkConfig, SetpointENU
+from onboard.vehicle.link import AutopilotLink, LinkConfig, LinkError, SetpointENU
 from wire.contracts import published_svo_table, read_contracts
 from wire.keys import vehicle_key
 from wire.messages import CameraFrame, Contract, Health, Plan, State, decode
@@ -258,6 +258,7 @@ class OnboardService:
 
     async def _fly(self, ap, ctl: ContractMPC, ref: Reference, plan: Plan, fleet_link, gate, worker) -> int:
         sigma = {s.setting: np.array(s.sigma_m) for s in ctl.table.settings}  # for ODOMETRY
+        odometry_lost = 0  # ODOMETRY is best effort: a refused one never stops the flight
         cfg, h = self.cfg, self.cfg.control.period_s
         k, misses, last_valid, rejected = 0, 0, time.monotonic(), 0
         fallback_count = 0
@@ -293,8 +294,13 @@ class OnboardService:
                     else:
                         last_valid = time.monotonic()
                         if cfg.forward_odometry:
-                            await ap.send_odometry(frame.t_s, est.position_m, est.velocity_mps,
-                                                   sigma.get(est.setting))
+                            try:
+                                await ap.send_odometry(frame.t_s, est.position_m, est.velocity_mps,
+                                                       sigma.get(est.setting))
+                            except LinkError as exc:
+                                if not odometry_lost:
+                                    self._event(f"ODOMETRY not forwarded ({exc}); flying on")
+                                odometry_lost += 1
             if time.monotonic() - last_valid > cfg.failsafe.estimator_timeout_s:
                 self._event(f"estimator lost for {cfg.failsafe.estimator_timeout_s} s: {cfg.failsafe.estimator_loss}")
                 if cfg.failsafe.estimator_loss == "hold":
@@ -317,7 +323,8 @@ class OnboardService:
                 self._publish(fleet_link, gate, tel, p_est, d, plan, misses)
             k += 1
         self._event(f"plan flown: {k} periods, {misses} late, {fallback_count} fallback decisions, "
-                    f"{ctl.misses} estimates missed, {rejected} rejected by the gate")
+                    f"{ctl.misses} estimates missed, {rejected} rejected by the gate, "
+                    f"{odometry_lost} ODOMETRY not forwarded")
         return 0
 
     def _publish(self, link, gate, tel, p_est, d, plan, misses) -> None:
