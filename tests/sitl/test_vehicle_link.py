@@ -186,6 +186,9 @@ def test_malformed_and_unexpected_mavlink_crash_neither_side():
                     blob = b"\xfd" + blob  # looks like a MAVLink 2 frame start
                 junk.sendto(blob, ("127.0.0.1", v.cfg.port))  # at the vehicle
                 junk.sendto(blob, ("127.0.0.1", port))  # at MAVSDK
+            # let the vehicle drain the flood first: a full UDP receive buffer would drop the
+            # odd messages below, which must each arrive exactly once
+            await asyncio.sleep(0.5)
             odd = [encoder.set_position_target_local_ned_encode(0, 1, 1, mav.MAV_FRAME_BODY_FRD, 0, 1, 2, 3, 0, 0, 0, 0, 0, 0, 0, 0),
                    encoder.set_attitude_target_encode(0, 1, 1, 0, [2.0, 0, 0, 0], 0, 0, 0, 0.5),
                    encoder.mission_item_int_encode(1, 1, 0, 0, 16, 0, 0, 0, 0, 0, 0, 0, 0, 0),
