@@ -5,10 +5,13 @@
 1. connect to the fleet (Zenoh client of the ground station's router) and to the
    autopilot (MAVSDK, readiness gates); ask for the plan and verify it (the drone's Gate:
    signed by the configured key, addressed to this vehicle, newer, unexpired);
-2. arm, take off to the plan's first altitude, fly to its first point, wait for t0;
+2. arm, take off to the plan's first altitude, fly to its first point; build the controller
+   and start the VO while hovering (restarted from the autopilot's pose just before t0),
+   so that the first period is on time;
 3. from t0 on, time-triggered at the control period h: the latest camera estimate (an
-   anytime VO in its own thread, run at the setting the controller chose last period,
-   carried forward to the tick with the autopilot's velocity) → the contract-driven MPC →
+   anytime VO in its own thread, below the loop's priority, run at the setting the
+   controller chose last period, carried forward to the tick with the autopilot's
+   velocity) → the contract-driven MPC →
    an acceleration setpoint through the autopilot link (ENU → NED there);
 4. publish State (10 Hz), Contract and Health (2 Hz); at the plan's end hold, then land.
 
@@ -23,6 +26,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import os
 import threading
 import time
 from pathlib import Path
@@ -46,6 +50,10 @@ from wire.session import SessionConfig, open_session
 from wire.signing import Gate, load_public_key
 from wire.validation import describe
 
+
+
+ESTIMATOR_NICE = 5  # the estimator thread's nice value, relative to the control loop's 0
+VO_ANCHOR_LEAD_S = 0.3  # s before t0: the VO restarts from the autopilot's pose (its first estimates are ready by t0)
 
 
 class ServiceError(RuntimeError):
@@ -116,11 +124,20 @@ class EstimatorWorker:
         self.latest = None
         self.frames = 0
         self.cpu_s = 0.0
+        self.error = ""  # the last exception of the estimator, if any
         self._frame = None
+        self._anchor: np.ndarray | None = None
         self._cv = threading.Condition()
         self._stop = False
         self._thread = threading.Thread(target=self._run, name="estimator", daemon=True)
         self._thread.start()
+
+    def reanchor(self, T_world_cam: np.ndarray) -> None:
+        """Restart the VO from this camera pose (4×4, mission frame) at the next frame; the
+        estimates made before it are dropped."""
+        with self._cv:
+            self._anchor = np.array(T_world_cam, float)
+            self.latest = None
 
     def submit(self, frame) -> None:
         with self._cv:
@@ -128,6 +145,10 @@ class EstimatorWorker:
             self._cv.notify()
 
     def _run(self) -> None:
+        try:  # below the control loop: on a busy core the period's decision goes first
+            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), ESTIMATOR_NICE)
+        except (AttributeError, OSError):  # not Linux (per-thread priorities), or not allowed
+            pass
         while True:
             with self._cv:
                 while self._frame is None and not self._stop:
@@ -135,12 +156,17 @@ class EstimatorWorker:
                 if self._stop:
                     return
                 frame, self._frame = self._frame, None
+                anchor, self._anchor = self._anchor, None
+            if anchor is not None:
+                self.vo.reset(anchor)
             try:
                 est = self.vo.estimate(frame, self.setting)
             except Exception as exc:  # noqa: BLE001 — a garbage frame must not kill estimation
                 est = None
-                self.error = str(exc)
-            self.latest = (est, frame)
+                self.error = f"{type(exc).__name__}: {exc}"
+            with self._cv:
+                if self._anchor is None:  # not made stale by a reanchor meanwhile
+                    self.latest = (est, frame)
             self.frames += 1
             self.cpu_s += est.cpu_s if est is not None else 0.0
 
@@ -149,6 +175,12 @@ class EstimatorWorker:
             self._stop = True
             self._cv.notify()
         self._thread.join(timeout=2)
+
+
+def _camera_pose_of(tel) -> np.ndarray:
+    """The camera pose T_world_cam (4×4, mission ENU) that the autopilot's telemetry implies."""
+    R = rotation_ned_frd_to_enu_flu(rotation_from_wxyz(tel.attitude_wxyz_ned))
+    return camera_pose(tel.position_m, R)
 
 
 class OnboardService:
@@ -190,21 +222,30 @@ class OnboardService:
                 await ap.arm()
                 await ap.takeoff(float(start[2] - cfg.home_enu_m[2]))
                 await ap.start_offboard(SetpointENU(position_m=start))
-                while time.time() < plan.t0 - cfg.control.period_s:
-                    await ap.setpoint(SetpointENU(position_m=start))
-                    await asyncio.sleep(cfg.control.period_s)
+                # Everything the loop needs is built while hovering, so the first period is on time.
                 table = contract_table(cfg)
                 only = cfg.controller.split(":", 1)[1] if cfg.controller.startswith("fixed:") else None
                 control_cfg = cfg.control.model_copy(update={"policy": "chance" if cfg.controller == "sampc" else "robust"})
                 ctl = self.ctl = ContractMPC(table, control_cfg, only=only)
-                tel = ap.latest
-                notes = ctl.start(ref, tel.position_m, tel.velocity_mps)
-                for n in notes:
-                    self._event(n)
                 if cfg.estimator == "vo":
                     self._cam_session = open_session(SessionConfig(mode="client", connect=cfg.camera_connect)) \
                         if cfg.camera_connect else None
                     worker = await self._start_vo(self._cam_session or session, ctl, ap)
+                anchored = worker is None  # the VO ran while hovering; it restarts from the autopilot's pose
+                while time.time() < plan.t0 - cfg.control.period_s:
+                    if not anchored and time.time() >= plan.t0 - VO_ANCHOR_LEAD_S:
+                        worker.reanchor(_camera_pose_of(ap.latest))
+                        anchored = True
+                    await ap.setpoint(SetpointENU(position_m=start))
+                    await asyncio.sleep(min(cfg.control.period_s, max(0.0, plan.t0 - cfg.control.period_s - time.time())))
+                if not anchored:
+                    worker.reanchor(_camera_pose_of(ap.latest))
+                tel = ap.latest
+                notes = ctl.start(ref, tel.position_m, tel.velocity_mps)
+                for n in notes:
+                    self._event(n)
+                if worker is not None:
+                    worker.setting = ctl.ings[ctl.sigma].name
                 code = await self._fly(ap, ctl, ref, plan, fleet_link, gate, worker)
                 try:
                     await ap.stop_offboard()
@@ -242,10 +283,9 @@ class OnboardService:
                 return
             if state["vo"] is None:
                 vo = VisualOdometry(frame.camera, "ground", [g.name for g in ctl.ings])
-                R = rotation_ned_frd_to_enu_flu(rotation_from_wxyz(ap.latest.attitude_wxyz_ned))
-                vo.reset(camera_pose(ap.latest.position_m, R))
+                vo.reset(_camera_pose_of(ap.latest))
                 state["vo"] = vo
-                worker_box["w"] = EstimatorWorker(vo, ctl.ings[ctl.sigma].name)
+                worker_box["w"] = EstimatorWorker(vo, ctl.ings[ctl.accurate].name)
             worker_box["w"].submit(frame)
 
         self._cam_sub = session.declare_subscriber(vehicle_key(self.cfg.fleet, self.cfg.vehicle, "camera"), on_frame)
@@ -280,17 +320,25 @@ class OnboardService:
             if now - tick > h:
                 misses += 1  # this loop itself was late
             tel = ap.latest
-            p_est = None
+            p_est, missing = None, ""  # missing: why there is no estimate this period
             if cfg.estimator == "autopilot":
                 p_est = tel.position_m
                 last_valid = time.monotonic()
-            elif worker is not None and worker.latest is not None:
+            elif worker is None or worker.latest is None:
+                missing = "no estimate yet"
+            else:
                 est, frame = worker.latest
-                if est is not None and est.valid and now - frame.t_s < 3 * h:
+                if est is None:
+                    missing = f"estimator failed: {worker.error}"
+                elif not est.valid:
+                    missing = f"invalid: {est.reason}"
+                elif now - frame.t_s >= 3 * h:
+                    missing = f"stale: frame {1e3 * (now - frame.t_s):.0f} ms old"
+                else:
                     p_est = est.position_m + tel.velocity_mps * (tick - frame.t_s)  # carried to the tick
                     if np.abs(p_est - tel.position_m).max() > cfg.failsafe.estimator_gate_m:
                         rejected += 1  # garbage: far from what the autopilot believes
-                        p_est = None
+                        p_est, missing = None, "rejected by the gate"
                     else:
                         last_valid = time.monotonic()
                         if cfg.forward_odometry:
@@ -302,7 +350,8 @@ class OnboardService:
                                     self._event(f"ODOMETRY not forwarded ({exc}); flying on")
                                 odometry_lost += 1
             if time.monotonic() - last_valid > cfg.failsafe.estimator_timeout_s:
-                self._event(f"estimator lost for {cfg.failsafe.estimator_timeout_s} s: {cfg.failsafe.estimator_loss}")
+                self._event(f"estimator lost for {cfg.failsafe.estimator_timeout_s} s ({missing}): "
+                            f"{cfg.failsafe.estimator_loss}")
                 if cfg.failsafe.estimator_loss == "hold":
                     await ap.hold()
                     await asyncio.sleep(2.0)  # hold where it is, then land (the caller lands)
@@ -314,7 +363,7 @@ class OnboardService:
             await ap.setpoint(SetpointENU(acceleration_mps2=d.u_mps2))
             if self._log:
                 self._log.write(json.dumps({"t": tick, "late_s": now - tick,
-                                            "p_est": None if p_est is None else p_est.tolist(),
+                                            "p_est": None if p_est is None else p_est.tolist(), "missing": missing,
                                             "p_ap": tel.position_m.tolist(), "u": d.u_mps2.tolist(),
                                             "setting": d.setting, "fallback": d.fallback, "solve_s": d.solve_s,
                                             "est_cpu_s": None if worker is None else worker.cpu_s,

@@ -7,7 +7,8 @@ UNIX nanoseconds:
   ``a_mps2`` and the tube ``tube_m`` (as in the plan file);
 * ``/<id>/state/true`` — the emulated vehicle's true position, every row of its log;
 * ``/<id>/state/estimated`` — the onboard estimate the controller used, every control
-  period (``p_m`` null when the estimate was missing or rejected), with the autopilot's
+  period (``p_m`` null when the estimate was missing or rejected, ``missing`` then says why:
+  none yet, estimator failed, invalid, stale, rejected by the gate), with the autopilot's
   own position ``p_autopilot_m``;
 * ``/<id>/contract`` — every control period: the estimator setting chosen, the controller's
   fallback ("" robust MPC, "soft", "brake"), its solve time, how late the period was, the
@@ -32,7 +33,7 @@ SCHEMAS = {
         "tube_m": {"type": "array", "items": _NUM}}},
     "logicflight.TrueState": {"type": "object", "properties": {"p_m": _VEC}},
     "logicflight.EstimatedState": {"type": "object", "properties": {
-        "p_m": {"oneOf": [_VEC, {"type": "null"}]}, "p_autopilot_m": _VEC}},
+        "p_m": {"oneOf": [_VEC, {"type": "null"}]}, "p_autopilot_m": _VEC, "missing": {"type": "string"}}},
     "logicflight.Contract": {"type": "object", "properties": {
         "setting": {"type": "string"}, "fallback": {"type": "string"}, "solve_s": _NUM, "late_s": _NUM,
         "u_mps2": _VEC, "estimator_cpu_s": {"oneOf": [_NUM, {"type": "null"}]}}},
@@ -83,7 +84,7 @@ def write_flight_mcap(path: str | Path, plan_doc: dict, t0_unix_s: float,
         for vid, rows in onboard.items():
             for r in rows:
                 put(f"/{vid}/state/estimated", "logicflight.EstimatedState", r["t"],
-                    {"p_m": r["p_est"], "p_autopilot_m": r["p_ap"]})
+                    {"p_m": r["p_est"], "p_autopilot_m": r["p_ap"], "missing": r.get("missing", "")})
                 put(f"/{vid}/contract", "logicflight.Contract", r["t"],
                     {"setting": r["setting"], "fallback": r["fallback"] or "", "solve_s": r["solve_s"],
                      "late_s": r["late_s"], "u_mps2": r["u"], "estimator_cpu_s": r.get("est_cpu_s")})

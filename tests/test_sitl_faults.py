@@ -1,5 +1,7 @@
 """Faults in SITL flights: each configured action happens, and the other drone keeps flying."""
 
+import re
+
 import pytest
 
 from groundstation.examples import MISSIONS_DIR
@@ -15,14 +17,14 @@ def _fly(tmp_path, faults):
     return r, logs
 
 
-@pytest.mark.parametrize("fault, expect", [
-    ("d1:camera-blackout@1+4", "estimator lost for 0.5 s: hold"),
-    ("d1:garbage-frames@1+4", "estimator lost for 0.5 s: hold"),
-    ("d1:stall@2+2", "the autopilot link's watchdog commanded"),
+@pytest.mark.parametrize("fault, expect", [  # expect: a regular expression on d1's log
+    ("d1:camera-blackout@1+4", r"estimator lost for 0\.5 s \(stale: frame \d+ ms old\): hold"),
+    ("d1:garbage-frames@1+4", r"estimator lost for 0\.5 s \((invalid: .+|rejected by the gate)\): hold"),
+    ("d1:stall@2+2", r"the autopilot link's watchdog commanded"),
 ])
 def test_fault_triggers_its_action(tmp_path, fault, expect):
     r, logs = _fly(tmp_path, fault)
-    assert expect in logs["d1"], logs["d1"][-2000:]
+    assert re.search(expect, logs["d1"]), logs["d1"][-2000:]
     assert "landed" in logs["d1"]  # the action ends on the ground, not in a crash
 
 

@@ -258,7 +258,8 @@ class Health(Message):
 class CameraFrame(Message):
     """One camera image as a camera driver would publish it, with its intrinsics.
 
-    ``image`` is the encoded picture (``encoding`` png or jpeg, 8-bit grey); ``t`` the
+    ``image`` is the picture, 8-bit grey: ``mono8`` raw rows (width × height bytes, as a
+    camera driver puts on the drone's own bus), or encoded ``png`` / ``jpeg``; ``t`` the
     exposure time (UNIX s, or the logged time for a replay); ``intrinsics`` (fx, fy, cx, cy)
     in pixels and ``distortion`` (k1, k2, p1, p2[, k3]) or empty; ``range_m`` holds the
     rangefinder reading along the optical axis (one number) or nothing.
@@ -276,7 +277,7 @@ class CameraFrame(Message):
     range_m: np.ndarray
     image: bytes
     KINDS: ClassVar[dict] = {
-        "fleet": _name, "vehicle": _name, "t": _real, "seq": _count, "encoding": _choice(("png", "jpeg")),
+        "fleet": _name, "vehicle": _name, "t": _real, "seq": _count, "encoding": _choice(("png", "jpeg", "mono8")),
         "width": _count, "height": _count, "intrinsics": _fixed(4), "distortion": _array(None),
         "range_m": _array(None), "image": _blob(MAX_MESSAGE_BYTES - 4096),
     }
@@ -286,6 +287,9 @@ class CameraFrame(Message):
             raise ValueError("field width: expected an image size of 1 to 8192 pixels")
         if len(self.distortion) not in (0, 4, 5) or len(self.range_m) > 1:
             raise ValueError("field distortion: expected 0, 4 or 5 coefficients; range_m at most one")
+        if self.encoding == "mono8" and len(self.image) != self.width * self.height:
+            raise ValueError(f"field image: mono8 of {self.width}×{self.height} needs {self.width * self.height} "
+                             f"bytes, got {len(self.image)}")
 
 
 @dataclass

@@ -11,7 +11,10 @@ from wire.messages import CameraFrame
 
 def sensor_frame(msg: CameraFrame) -> SensorFrame | None:
     """Decode the image (grey); None when it does not decode to the announced size."""
-    image = cv2.imdecode(np.frombuffer(msg.image, np.uint8), cv2.IMREAD_GRAYSCALE)
+    if msg.encoding == "mono8":  # raw rows (CameraFrame.check has matched the size)
+        image = np.frombuffer(msg.image, np.uint8).reshape(msg.height, msg.width).copy()
+    else:
+        image = cv2.imdecode(np.frombuffer(msg.image, np.uint8), cv2.IMREAD_GRAYSCALE)
     if image is None or image.shape != (msg.height, msg.width):
         return None
     fx, fy, cx, cy = (float(v) for v in msg.intrinsics)

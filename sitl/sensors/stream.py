@@ -25,18 +25,25 @@ from wire.messages import CameraFrame, encode
 
 
 def frame_message(fleet: str, vehicle: str, t: float, seq: int, image: np.ndarray, camera: Camera,
-                  range_m: float | None = None, encoding: str = "jpeg", quality: int = 95) -> CameraFrame:
-    ext, params = (".png", [cv2.IMWRITE_PNG_COMPRESSION, 1]) if encoding == "png" else (
-        ".jpg", [cv2.IMWRITE_JPEG_QUALITY, quality])
-    ok, data = cv2.imencode(ext, image, params)
-    if not ok:
-        raise ValueError("the image could not be encoded")
+                  range_m: float | None = None, encoding: str = "mono8", quality: int = 95) -> CameraFrame:
+    """A (H, W) uint8 grey image as a CameraFrame: ``mono8`` raw, or ``png`` / ``jpeg`` (quality)."""
+    if image.ndim != 2 or image.dtype != np.uint8:
+        raise ValueError(f"expected a (H, W) uint8 grey image, got {image.dtype} of shape {image.shape}")
+    if encoding == "mono8":
+        data = np.ascontiguousarray(image).tobytes()
+    else:
+        ext, params = (".png", [cv2.IMWRITE_PNG_COMPRESSION, 1]) if encoding == "png" else (
+            ".jpg", [cv2.IMWRITE_JPEG_QUALITY, quality])
+        ok, encoded = cv2.imencode(ext, image, params)
+        if not ok:
+            raise ValueError("the image could not be encoded")
+        data = encoded.tobytes()
     return CameraFrame(fleet=fleet, vehicle=vehicle, t=float(t), seq=seq, encoding=encoding,
                        width=image.shape[1], height=image.shape[0],
                        intrinsics=np.array([camera.fx, camera.fy, camera.cx, camera.cy]),
                        distortion=np.array(camera.distortion, float),
                        range_m=np.array([] if range_m is None or not np.isfinite(range_m) else [range_m]),
-                       image=data.tobytes())
+                       image=data)
 
 
 class RenderedSource:
@@ -77,10 +84,14 @@ class ReplaySource:
 
 
 class CameraPublisher:
-    """Publishes a source's frames; ``start()`` / ``stop()``; counts what it sent."""
+    """Publishes a source's frames; ``start()`` / ``stop()``; counts what it sent.
+
+    ``encoding``: ``mono8`` (raw, the default: the drone's own bus has the bandwidth, and
+    neither side spends 1–2 ms per frame on a codec) or ``jpeg`` / ``png`` for thin links.
+    """
 
     def __init__(self, session: zenoh.Session, fleet: str, vehicle: str, source, rate_hz: float = 20.0,
-                 encoding: str = "jpeg", fault: Callable[[str], float | None] | None = None) -> None:
+                 encoding: str = "mono8", fault: Callable[[str], float | None] | None = None) -> None:
         self.key = vehicle_key(fleet, vehicle, "camera")
         self.pub = session.declare_publisher(self.key, congestion_control=zenoh.CongestionControl.DROP, express=True)
         self.fleet, self.vehicle, self.source, self.rate_hz, self.encoding = fleet, vehicle, source, rate_hz, encoding

@@ -117,7 +117,7 @@ class Quadrotor:
             self.w[:] = 0.0
             self.R = _level(self.R)
         if not self.on_ground:
-            dw = self.J_inv @ (f[1:] - np.cross(self.w, self.J @ self.w))
+            dw = self.J_inv @ (f[1:] - _cross(self.w, self.J @ self.w))
             self.w += dw * dt
             self.R = self.R @ _exp_so3(self.w * dt)
 
@@ -189,17 +189,22 @@ class CascadedController:
                 z_b = np.array([h[0] * np.sin(g.tilt_max_rad), h[1] * np.sin(g.tilt_max_rad), np.cos(g.tilt_max_rad)])
             yaw = sp.yaw if np.isfinite(sp.yaw) else yaw_of(q.R)
             x_c = np.array([np.cos(yaw), np.sin(yaw), 0.0])
-            y_b = np.cross(z_b, x_c)
+            y_b = _cross(z_b, x_c)
             y_b /= np.linalg.norm(y_b)
-            R_d = np.column_stack([np.cross(y_b, z_b), y_b, z_b])
+            R_d = np.column_stack([_cross(y_b, z_b), y_b, z_b])
             thrust = float(np.clip(f @ q.R[:, 2], 0.0, q.max_thrust_n))
         e_R = 0.5 * _vee(R_d.T @ q.R - q.R.T @ R_d)
         w_sp = -np.array([g.att, g.att, g.att_yaw]) * e_R
         if np.isfinite(sp.yaw_rate):
             w_sp[2] = sp.yaw_rate
-        tau = np.array(g.rate) * (w_sp - q.w) + np.cross(q.w, q.J @ q.w)
+        tau = np.array(g.rate) * (w_sp - q.w) + _cross(q.w, q.J @ q.w)
         omega_sq = q.mix_inv @ np.concatenate([[thrust], tau])
         return np.sqrt(np.clip(omega_sq, 0.0, None))
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a × b of two 3-vectors (np.cross costs 40 µs of axis handling at 400 Hz, this 2 µs)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 
 def _vee(S: np.ndarray) -> np.ndarray:

@@ -2,19 +2,21 @@
 
 import time
 
+import msgpack
 import numpy as np
 import pytest
 
 from onboard.estimation import LidarOdometry, SensorFrame
+from onboard.estimation.base import Camera
 from onboard.estimation.camera_frames import sensor_frame
 from profiling.datasets import open_dataset
 from sitl.sensors.lidar import SimulatedLidar
 from sitl.ports import free_tcp_endpoint
-from sitl.sensors.stream import CameraPublisher, RenderedSource, ReplaySource
+from sitl.sensors.stream import CameraPublisher, RenderedSource, ReplaySource, frame_message
 from sitl.vehicle.dynamics import Quadrotor
 from tests.data import TUM, data
 from wire.keys import vehicle_key
-from wire.messages import CameraFrame, decode
+from wire.messages import CameraFrame, decode, encode
 from wire.session import SessionConfig, open_session
 
 
@@ -111,3 +113,25 @@ def test_kiss_icp_follows_simulated_scans():
     truth = np.linalg.inv(T0) @ T
     travelled = np.linalg.norm(truth[:3, 3])
     assert np.linalg.norm(est.T_world_sensor[:3, 3] - truth[:3, 3]) < 0.2 * travelled
+
+
+@pytest.mark.parametrize("encoding", ["mono8", "png", "jpeg"])
+def test_frame_encodings_round_trip(encoding):
+    image = np.random.default_rng(0).integers(0, 256, (48, 64), dtype=np.uint8)
+    msg = frame_message("f", "d1", 12.5, 3, image, Camera(50.0, 50.0, 31.5, 23.5, 64, 48), 1.2, encoding)
+    back, error = decode(encode(msg), CameraFrame)
+    assert error is None and back.encoding == encoding
+    frame = sensor_frame(back)
+    assert frame.image.shape == (48, 64) and frame.t_s == 12.5 and frame.range_m == pytest.approx(1.2)
+    if encoding != "jpeg":  # lossless
+        assert np.array_equal(frame.image, image)
+
+
+def test_mono8_frame_of_the_wrong_size_is_refused():
+    image = np.zeros((48, 64), np.uint8)
+    doc = msgpack.unpackb(encode(frame_message("f", "d1", 0.0, 0, image, Camera(50.0, 50.0, 31.5, 23.5, 64, 48))))
+    doc["body"]["image"] = doc["body"]["image"][:-1]  # forged: one byte short of 64 × 48
+    back, error = decode(msgpack.packb(doc, use_bin_type=True), CameraFrame)
+    assert back is None and "field image" in error and "3072 bytes, got 3071" in error
+    with pytest.raises(ValueError, match="uint8 grey image"):
+        frame_message("f", "d1", 0.0, 0, np.zeros((48, 64, 3), np.uint8), Camera(50.0, 50.0, 31.5, 23.5, 64, 48))
