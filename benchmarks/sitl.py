@@ -8,9 +8,10 @@ rendered cameras, M onboard services (VO + RAMPC + MAVSDK), all processes on thi
 Columns: share of runs whose flown trajectory satisfies the spec (exact robustness of the
 true state > 0), median flown and planned ρ, control-period jitter p99 (how late each
 period's decision started, all drones), deadline-miss rate (periods that started more
-than one period late), controller fallback share, wall time per flight.
+than one period late), controller fallback share, CPU load (the machine's busy share
+while the drones fly, from /proc/stat, median over runs), wall time per flight.
 JSON rows: {"drones", "runs", "satisfied_rate", "rho_flown_median", "rho_planned_median",
-"jitter_ms_p99", "deadline_miss_rate"}.
+"jitter_ms_p99", "deadline_miss_rate", "cpu_load_median", ...}.
 """
 
 from __future__ import annotations
@@ -20,6 +21,8 @@ import json
 import os
 import sys
 import tempfile
+import threading
+import time
 from pathlib import Path
 
 sys.path[:] = [p for p in sys.path if os.path.abspath(p or ".") != os.path.dirname(os.path.abspath(__file__))]
@@ -31,6 +34,38 @@ from groundstation.examples import reach_avoid_mission  # noqa: E402
 from sitl.harness import fly_mission  # noqa: E402
 
 
+class CpuSampler:
+    """The machine's busy and total jiffies every ``period_s`` (Linux /proc/stat), in a thread."""
+
+    def __init__(self, period_s: float = 0.25) -> None:
+        self.samples: list[tuple[float, int, int]] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, args=(period_s,), daemon=True)
+
+    def __enter__(self) -> "CpuSampler":
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        self._thread.join()
+
+    def _run(self, period_s: float) -> None:
+        while not self._stop.is_set():
+            fields = [int(x) for x in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
+            idle = fields[3] + fields[4]  # idle + iowait
+            self.samples.append((time.time(), sum(fields) - idle, sum(fields)))
+            self._stop.wait(period_s)
+
+    def load(self, t_from: float, t_to: float) -> float:
+        """Busy share of all cores between two UNIX times (NaN if too few samples)."""
+        inside = [s for s in self.samples if t_from <= s[0] <= t_to]
+        if len(inside) < 2:
+            return float("nan")
+        (_, b0, n0), (_, b1, n1) = inside[0], inside[-1]
+        return (b1 - b0) / max(n1 - n0, 1)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--runs", type=int, default=20)
@@ -40,12 +75,13 @@ def main() -> None:
     rows = []
     base = Path(tempfile.mkdtemp(prefix="lf-sitl-bench-"))
     for M in (int(x) for x in args.drones.split(",")):
-        flown, planned, late, fallbacks, walls, periods = [], [], [], [], [], 0
+        flown, planned, late, fallbacks, walls, loads, periods = [], [], [], [], [], [], 0
         for seed in range(args.runs):
             mission = base / f"m{M}-s{seed}.yaml"
             mission.write_text(yaml.safe_dump(reach_avoid_mission(M, seed=seed)))
             try:
-                r = fly_mission(mission, base / f"m{M}-s{seed}", progress=lambda *_: None)
+                with CpuSampler() as cpu:
+                    r = fly_mission(mission, base / f"m{M}-s{seed}", progress=lambda *_: None)
             except RuntimeError as e:  # a plan that does not satisfy, or nothing flew
                 print(f"  M={M} seed={seed}: {e}")
                 flown.append(float("-inf"))
@@ -53,26 +89,35 @@ def main() -> None:
             flown.append(r.rho_flown)
             planned.append(r.rho_planned)
             walls.append(r.wall_s)
+            ticks = []
             for d in r.drones:
                 log = [json.loads(x) for x in (r.out_dir / f"onboard_{d}.jsonl").read_text().splitlines()]
                 late += [x["late_s"] for x in log]
                 fallbacks += [bool(x["fallback"]) for x in log]
+                ticks += [x["t"] for x in log]
                 periods += len(log)
-            print(f"  M={M} seed={seed}: flown {r.rho_flown:+.4f} planned {r.rho_planned:+.4f} ({r.wall_s:.0f} s)")
+            if ticks:
+                loads.append(cpu.load(min(ticks), max(ticks)))
+            print(f"  M={M} seed={seed}: flown {r.rho_flown:+.4f} planned {r.rho_planned:+.4f} "
+                  f"CPU {loads[-1] if ticks else float('nan'):.0%} ({r.wall_s:.0f} s)")
         late_ms = np.array(late) * 1e3
         row = {"drones": M, "runs": args.runs, "satisfied_rate": float(np.mean(np.array(flown) > 0)),
                "rho_flown_median": float(np.median(flown)), "rho_planned_median": float(np.median(planned)) if planned else float("nan"),
                "jitter_ms_p99": float(np.percentile(late_ms, 99)) if len(late_ms) else float("nan"),
                "deadline_miss_rate": float(np.mean(late_ms > 50.0)) if len(late_ms) else float("nan"),
                "fallback_share": float(np.mean(fallbacks)) if fallbacks else float("nan"),
+               "cpu_load_median": float(np.nanmedian(loads)) if loads else float("nan"),
                "wall_s_median": float(np.median(walls)) if walls else float("nan")}
         rows.append(row)
     print(f"\n{'drones':>6s} {'runs':>4s} {'satisfied':>9s} {'ρ flown':>8s} {'ρ planned':>9s} {'jitter p99':>10s} "
-          f"{'misses':>7s} {'fallback':>8s} {'wall':>6s}")
+          f"{'misses':>7s} {'fallback':>8s} {'CPU':>5s} {'wall':>6s}")
     for r in rows:
         print(f"{r['drones']:6d} {r['runs']:4d} {r['satisfied_rate']:9.0%} {r['rho_flown_median']:+8.4f} "
               f"{r['rho_planned_median']:+9.4f} {r['jitter_ms_p99']:8.2f}ms {r['deadline_miss_rate']:7.2%} "
-              f"{r['fallback_share']:8.0%} {r['wall_s_median']:5.0f}s")
+              f"{r['fallback_share']:8.0%} {r['cpu_load_median']:5.0%} {r['wall_s_median']:5.0f}s")
+    real_time = [r["drones"] for r in rows if r["deadline_miss_rate"] < 1e-3 and r["satisfied_rate"] >= 0.95]
+    print(f"largest fleet flown in real time here (deadline misses < 0.1 %, ≥ 95 % satisfied): "
+          f"{max(real_time) if real_time else 'none'} of {[r['drones'] for r in rows]}")
     print(f"(flights under {base})")
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=1))

@@ -9,6 +9,8 @@ estimator: vo                     # vo (downward camera frames on <fleet>/v/<id>
 contracts: /etc/logicflight/contracts.json       # from logicflight profile; or "published"
 controller: rampc                 # rampc | sampc | fixed:200
 forward_odometry: false           # true: also send each accepted VO estimate to PX4 as ODOMETRY (EKF2_EV_CTRL)
+tick_offset_s: 0.0                # s into each period the loop runs (SITL staggers co-hosted drones)
+opencv_threads: null              # the VO process's OpenCV threads (null: one per core)
 control:
   period_s: 0.05
   horizon: 20

@@ -8,11 +8,11 @@
 2. arm, take off to the plan's first altitude, fly to its first point; build the controller
    and start the VO while hovering (restarted from the autopilot's pose just before t0),
    so that the first period is on time;
-3. from t0 on, time-triggered at the control period h: the latest camera estimate (an
-   anytime VO in its own thread, below the loop's priority, run at the setting the
-   controller chose last period, carried forward to the tick with the autopilot's
-   velocity) → the contract-driven MPC →
-   an acceleration setpoint through the autopilot link (ENU → NED there);
+3. from t0 on, time-triggered at the control period h (plus ``tick_offset_s``): the latest
+   camera estimate (an anytime VO in its own process, :mod:`onboard.estimator_process`,
+   run at the setting the controller chose last period, carried forward to the tick with
+   the autopilot's velocity) → the contract-driven MPC → an acceleration setpoint through
+   the autopilot link (ENU → NED there);
 4. publish State (10 Hz), Contract and Health (2 Hz); at the plan's end hold, then land.
 
 Failsafes (``FailsafePolicy``): plan loss (none arrives in time) → land or hold; ground
@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import asyncio
 import json
-import os
 import threading
 import time
 from pathlib import Path
@@ -34,25 +33,23 @@ from typing import Literal
 
 import numpy as np
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from onboard.control.config import ControllerConfig
 from onboard.control.rampc import ContractMPC
-from onboard.estimation.camera_frames import sensor_frame
-from onboard.estimation.vo import VisualOdometry
+from onboard.estimator_process import EstimatorError, EstimatorProcess
 from onboard.reference import Reference
 from onboard.vehicle.frames import camera_pose, rotation_from_wxyz, rotation_ned_frd_to_enu_flu
 from onboard.vehicle.link import AutopilotLink, LinkConfig, LinkError, SetpointENU
 from wire.contracts import published_svo_table, read_contracts
 from wire.keys import vehicle_key
-from wire.messages import CameraFrame, Contract, Health, Plan, State, decode
+from wire.messages import Contract, Health, Plan, State
 from wire.session import SessionConfig, open_session
 from wire.signing import Gate, load_public_key
 from wire.validation import describe
 
 
 
-ESTIMATOR_NICE = 5  # the estimator thread's nice value, relative to the control loop's 0
 VO_ANCHOR_LEAD_S = 0.3  # s before t0: the VO restarts from the autopilot's pose (its first estimates are ready by t0)
 
 
@@ -90,6 +87,19 @@ class OnboardConfig(BaseModel):
     log_path: Path | None = None  # JSON lines: every period's estimate, decision, setpoint
     stall_faults: list[tuple[float, float]] = []  # SITL fault injection: (start s from t0, duration s)
     forward_odometry: bool = False  # also send each accepted VO estimate to PX4 as ODOMETRY (EKF2)
+    # s after t0 + k·h at which period k runs (0 ≤ offset < h): services sharing a computer
+    # (SITL) are staggered so that they do not all wake at once; the reference is continuous
+    tick_offset_s: float = Field(0.0, ge=0)
+    # threads OpenCV may use in the VO's process (None: its default, one per core); services
+    # that share a computer (SITL) take 1: on a busy machine a second thread costs ~50 % more CPU
+    opencv_threads: int | None = Field(None, ge=1)
+
+    @model_validator(mode="after")
+    def _offset_within_period(self) -> "OnboardConfig":
+        if self.tick_offset_s >= self.control.period_s:
+            raise ValueError(f"tick_offset_s ({self.tick_offset_s}) must be below the control period "
+                             f"({self.control.period_s} s)")
+        return self
 
     def dump(self) -> str:
         return yaml.safe_dump(json.loads(self.model_dump_json()), sort_keys=False)
@@ -112,69 +122,6 @@ def load_config(path: str | Path) -> OnboardConfig:
 def contract_table(cfg: OnboardConfig):
     table = published_svo_table(cfg.control.period_s) if cfg.contracts == "published" else read_contracts(cfg.contracts)
     return table
-
-
-class EstimatorWorker:
-    """Runs the anytime VO on the newest camera frame in its own thread, so a slow frame
-    never stalls the control loop; ``latest`` is (estimate, frame) of the last one done,
-    ``cpu_s`` the CPU time (s) the estimator has used so far (its energy at a core's power)."""
-
-    def __init__(self, vo: VisualOdometry, setting: str) -> None:
-        self.vo, self.setting = vo, setting
-        self.latest = None
-        self.frames = 0
-        self.cpu_s = 0.0
-        self.error = ""  # the last exception of the estimator, if any
-        self._frame = None
-        self._anchor: np.ndarray | None = None
-        self._cv = threading.Condition()
-        self._stop = False
-        self._thread = threading.Thread(target=self._run, name="estimator", daemon=True)
-        self._thread.start()
-
-    def reanchor(self, T_world_cam: np.ndarray) -> None:
-        """Restart the VO from this camera pose (4×4, mission frame) at the next frame; the
-        estimates made before it are dropped."""
-        with self._cv:
-            self._anchor = np.array(T_world_cam, float)
-            self.latest = None
-
-    def submit(self, frame) -> None:
-        with self._cv:
-            self._frame = frame  # an older unprocessed frame is dropped: the newest counts
-            self._cv.notify()
-
-    def _run(self) -> None:
-        try:  # below the control loop: on a busy core the period's decision goes first
-            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), ESTIMATOR_NICE)
-        except (AttributeError, OSError):  # not Linux (per-thread priorities), or not allowed
-            pass
-        while True:
-            with self._cv:
-                while self._frame is None and not self._stop:
-                    self._cv.wait(0.5)
-                if self._stop:
-                    return
-                frame, self._frame = self._frame, None
-                anchor, self._anchor = self._anchor, None
-            if anchor is not None:
-                self.vo.reset(anchor)
-            try:
-                est = self.vo.estimate(frame, self.setting)
-            except Exception as exc:  # noqa: BLE001 — a garbage frame must not kill estimation
-                est = None
-                self.error = f"{type(exc).__name__}: {exc}"
-            with self._cv:
-                if self._anchor is None:  # not made stale by a reanchor meanwhile
-                    self.latest = (est, frame)
-            self.frames += 1
-            self.cpu_s += est.cpu_s if est is not None else 0.0
-
-    def stop(self) -> None:
-        with self._cv:
-            self._stop = True
-            self._cv.notify()
-        self._thread.join(timeout=2)
 
 
 def _camera_pose_of(tel) -> np.ndarray:
@@ -227,12 +174,15 @@ class OnboardService:
                 only = cfg.controller.split(":", 1)[1] if cfg.controller.startswith("fixed:") else None
                 control_cfg = cfg.control.model_copy(update={"policy": "chance" if cfg.controller == "sampc" else "robust"})
                 ctl = self.ctl = ContractMPC(table, control_cfg, only=only)
-                if cfg.estimator == "vo":
-                    self._cam_session = open_session(SessionConfig(mode="client", connect=cfg.camera_connect)) \
-                        if cfg.camera_connect else None
-                    worker = await self._start_vo(self._cam_session or session, ctl, ap)
+                if cfg.estimator == "vo":  # its process starts while the hover setpoints stream on
+                    worker = self._start_vo(ctl, ap)
                 anchored = worker is None  # the VO ran while hovering; it restarts from the autopilot's pose
                 while time.time() < plan.t0 - cfg.control.period_s:
+                    if worker is not None and not worker.ready:
+                        try:
+                            worker.check_ready()
+                        except EstimatorError as exc:
+                            raise ServiceError(f"{vehicle_key(cfg.fleet, cfg.vehicle, 'camera')}: {exc}") from None
                     if not anchored and time.time() >= plan.t0 - VO_ANCHOR_LEAD_S:
                         worker.reanchor(_camera_pose_of(ap.latest))
                         anchored = True
@@ -260,41 +210,17 @@ class OnboardService:
         finally:
             if worker is not None:
                 worker.stop()
-            if self._cam_sub is not None:
-                self._cam_sub.undeclare()
-            if getattr(self, "_cam_session", None) is not None:
-                self._cam_session.close()
             fleet_link.close()
             session.close()
             if self._log:
                 self._log.close()
 
-    _cam_sub = None
-
-    async def _start_vo(self, session, ctl: ContractMPC, ap: AutopilotLink) -> EstimatorWorker:
-        """VO in the mission frame: initialised at the first frame from the autopilot's pose."""
-        state = {"vo": None}
-        worker_box: dict = {}
-
-        def on_frame(sample) -> None:
-            msg, _ = decode(sample.payload.to_bytes(), CameraFrame)
-            frame = sensor_frame(msg) if msg is not None else None
-            if frame is None:
-                return
-            if state["vo"] is None:
-                vo = VisualOdometry(frame.camera, "ground", [g.name for g in ctl.ings])
-                vo.reset(_camera_pose_of(ap.latest))
-                state["vo"] = vo
-                worker_box["w"] = EstimatorWorker(vo, ctl.ings[ctl.accurate].name)
-            worker_box["w"].submit(frame)
-
-        self._cam_sub = session.declare_subscriber(vehicle_key(self.cfg.fleet, self.cfg.vehicle, "camera"), on_frame)
-        end = time.monotonic() + 5
-        while "w" not in worker_box and time.monotonic() < end:
-            await asyncio.sleep(0.02)
-        if "w" not in worker_box:
-            raise ServiceError("no camera frames on " + vehicle_key(self.cfg.fleet, self.cfg.vehicle, "camera"))
-        return worker_box["w"]
+    def _start_vo(self, ctl: ContractMPC, ap: AutopilotLink) -> EstimatorProcess:
+        """The VO in its own process on the camera's bus, from the autopilot's pose."""
+        cfg = self.cfg
+        return EstimatorProcess(cfg.camera_connect or cfg.connect, vehicle_key(cfg.fleet, cfg.vehicle, "camera"),
+                                [g.name for g in ctl.ings], ctl.ings[ctl.accurate].name, _camera_pose_of(ap.latest),
+                                cfg.opencv_threads)
 
     async def _fly(self, ap, ctl: ContractMPC, ref: Reference, plan: Plan, fleet_link, gate, worker) -> int:
         sigma = {s.setting: np.array(s.sigma_m) for s in ctl.table.settings}  # for ODOMETRY
@@ -312,7 +238,7 @@ class OnboardService:
                 if ap.watchdog_stage in ("hold", "land"):
                     self._event(f"the autopilot link's watchdog commanded {ap.watchdog_stage}")
                     return 3
-            tick = plan.t0 + k * h
+            tick = plan.t0 + cfg.tick_offset_s + k * h
             await asyncio.sleep(max(0.0, tick - time.time()))
             now = time.time()
             if now > end_t:
@@ -321,21 +247,21 @@ class OnboardService:
                 misses += 1  # this loop itself was late
             tel = ap.latest
             p_est, missing = None, ""  # missing: why there is no estimate this period
+            est_age_s = est_compute_s = None  # s: the estimate's frame age at the tick, its compute time
             if cfg.estimator == "autopilot":
                 p_est = tel.position_m
                 last_valid = time.monotonic()
-            elif worker is None or worker.latest is None:
-                missing = "no estimate yet"
+            elif (est := None if worker is None else worker.poll()) is None:
+                missing = "no estimate yet" + (f" (estimator: {worker.error})" if worker and worker.error else "")
             else:
-                est, frame = worker.latest
-                if est is None:
-                    missing = f"estimator failed: {worker.error}"
-                elif not est.valid:
+                est_age_s, est_compute_s = now - est.t_s, est.compute_s
+                if not est.valid:
                     missing = f"invalid: {est.reason}"
-                elif now - frame.t_s >= 3 * h:
-                    missing = f"stale: frame {1e3 * (now - frame.t_s):.0f} ms old"
+                elif now - est.t_s >= 3 * h:
+                    missing = f"stale: frame {1e3 * (now - est.t_s):.0f} ms old" + (
+                        f" (estimator: {worker.error})" if worker.error else "")
                 else:
-                    p_est = est.position_m + tel.velocity_mps * (tick - frame.t_s)  # carried to the tick
+                    p_est = est.position_m + tel.velocity_mps * (tick - est.t_s)  # carried to the tick
                     if np.abs(p_est - tel.position_m).max() > cfg.failsafe.estimator_gate_m:
                         rejected += 1  # garbage: far from what the autopilot believes
                         p_est, missing = None, "rejected by the gate"
@@ -343,7 +269,7 @@ class OnboardService:
                         last_valid = time.monotonic()
                         if cfg.forward_odometry:
                             try:
-                                await ap.send_odometry(frame.t_s, est.position_m, est.velocity_mps,
+                                await ap.send_odometry(est.t_s, est.position_m, est.velocity_mps,
                                                        sigma.get(est.setting))
                             except LinkError as exc:
                                 if not odometry_lost:
@@ -367,6 +293,7 @@ class OnboardService:
                                             "p_ap": tel.position_m.tolist(), "u": d.u_mps2.tolist(),
                                             "setting": d.setting, "fallback": d.fallback, "solve_s": d.solve_s,
                                             "est_cpu_s": None if worker is None else worker.cpu_s,
+                                            "est_age_s": est_age_s, "est_compute_s": est_compute_s,
                                             "events": d.events}) + "\n")
             if k % 2 == 0:
                 self._publish(fleet_link, gate, tel, p_est, d, plan, misses)

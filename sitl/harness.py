@@ -34,6 +34,7 @@ from groundstation.mission import load_mission
 from groundstation.plan_file import write_plan
 from groundstation.planner import FleetPlanner
 from groundstation.stl.trace import write_csv
+from onboard.control.config import ControllerConfig
 from sitl.faults import parse_faults
 from sitl.flight_log import write_flight_mcap
 from sitl.link_proxy import LinkProxy
@@ -164,6 +165,8 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
                 "mavlink_url": f"udpin://127.0.0.1:{base + i}", "home_enu_m": [s[0], s[1], 0.0],
                 "estimator": estimator, "contracts": contracts, "controller": controller,
                 "forward_odometry": estimator == "vo",
+                # one machine hosts every drone: ticks staggered, one OpenCV thread each
+                "tick_offset_s": i * ControllerConfig(**SITL_CONTROL).period_s / len(ids), "opencv_threads": 1,
                 "control": SITL_CONTROL,
                 "log_path": str(out / f"onboard_{vid}.jsonl")}))
             log = open(out / f"onboard_{vid}.log", "w")

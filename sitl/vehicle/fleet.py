@@ -16,12 +16,15 @@ import signal
 import time
 from dataclasses import replace
 
+import cv2
+
 from sitl.vehicle.px4 import EmulatedPX4, VehicleConfig
 
 
 def _child(config: VehicleConfig, stop, parent_pid: int, duration_s: float | None,
            camera: tuple[str, str] | None, name: str) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops us
+    cv2.setNumThreads(1)  # one emulator of many on this machine: rendering keeps to its own core
     vehicle = EmulatedPX4(config).start()
     publisher = session = None
     if camera is not None:  # (fleet, endpoint): the rendered downward camera at 20 Hz

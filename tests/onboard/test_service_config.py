@@ -30,6 +30,12 @@ def test_bad_configs_name_the_field(tmp_path):
     assert r.returncode == 2 and "nope.pub" in r.stderr
     r = run("onboard", "--config", str(tmp_path / "missing.yaml"))
     assert r.returncode == 2 and "no such config file" in r.stderr
+    path.write_text("vehicle: d1\npublic_key: /nope.pub\ntick_offset_s: 0.05\n")  # a whole period
+    r = run("onboard", "--config", str(path))
+    assert r.returncode == 2 and "tick_offset_s (0.05) must be below the control period (0.05 s)" in r.stderr
+    path.write_text("vehicle: d1\npublic_key: /nope.pub\nopencv_threads: 0\n")
+    r = run("onboard", "--config", str(path))
+    assert r.returncode == 2 and "opencv_threads" in r.stderr
 
 
 def test_check_reports_a_dead_autopilot_link(tmp_path):

@@ -1,0 +1,212 @@
+"""The anytime VO in its own process: it never shares an interpreter lock with the control loop.
+
+On a busy computer a thread of the service would wait for Python's lock behind the
+control loop, Zenoh's and MAVSDK's callbacks, and they behind it (measured in SITL: a VO
+frame of 6.5 ms CPU took 25–55 ms of wall time as a thread of the service). So the VO
+runs in a child process that subscribes to the camera on the drone's bus itself and
+sends back only each frame's estimate (a ``PoseEstimate``: pose, validity, setting, delay,
+CPU time) over a pipe; the service sends it the setting to use and, once, the pose to
+restart from. The newest frame always wins: a frame that arrives while one is being
+processed replaces any older one still waiting.
+
+The child ends when the service says so, when the pipe closes, or when its parent dies.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import threading
+import time
+from multiprocessing.connection import Connection
+
+import numpy as np
+
+from onboard.estimation.base import PoseEstimate
+
+READY_TIMEOUT_S = 10.0  # start-up (imports, Zenoh session) plus the first camera frame
+
+
+class EstimatorError(RuntimeError):
+    """The estimator process did not start or see a camera frame; the message says why."""
+
+
+class EstimatorProcess:
+    """The VO of one drone in a child process.
+
+    Args:
+        connect: Zenoh endpoints of the bus that carries the camera (client mode).
+        key: the camera's key (``<fleet>/v/<id>/camera``).
+        settings: the VO's knob settings, cheapest first (the contract table's names).
+        setting: the setting for the first frames.
+        initial_pose: (4, 4) T_world_cam at start (mission ENU), until ``reanchor``.
+        opencv_threads: threads OpenCV may use in the child (None: its default).
+
+    ``latest`` is the newest estimate (or None); ``cpu_s`` the CPU time (s) the VO has used,
+    ``frames`` how many frames it processed, ``error`` its last exception ("" if none).
+    """
+
+    def __init__(self, connect: list[str], key: str, settings: list[str], setting: str,
+                 initial_pose: np.ndarray, opencv_threads: int | None = None) -> None:
+        ctx = mp.get_context("spawn")
+        self._conn, child_conn = ctx.Pipe()
+        self._setting = setting
+        self._anchors_pending = 0  # reanchors sent; estimates made before the last are dropped
+        self.latest: PoseEstimate | None = None
+        self.cpu_s, self.frames, self.error = 0.0, 0, ""
+        self._process = ctx.Process(target=_child, name=f"estimator-{key}", daemon=True,
+                                    args=(child_conn, list(connect), key, list(settings), setting,
+                                          np.asarray(initial_pose, float), opencv_threads, os.getpid()))
+        self._process.start()
+        child_conn.close()
+        self._started = time.monotonic()
+        self.ready, self._failure = False, ""
+
+    def check_ready(self) -> bool:
+        """Whether the child has processed its first camera frame (non-blocking);
+        EstimatorError if it failed, ended, or saw no frame within READY_TIMEOUT_S."""
+        self.poll()
+        if self.ready:
+            return True
+        if self._failure:
+            raise EstimatorError(self._failure)
+        if not self._process.is_alive():
+            raise EstimatorError(f"the estimator process ended (exit code {self._process.exitcode})")
+        if time.monotonic() - self._started > READY_TIMEOUT_S:
+            raise EstimatorError(f"no camera frame reached the estimator within {READY_TIMEOUT_S:g} s")
+        return False
+
+    def wait_ready(self) -> None:
+        """Block until ``check_ready``."""
+        while not self.check_ready():
+            time.sleep(0.02)
+
+    @property
+    def setting(self) -> str:
+        return self._setting
+
+    @setting.setter
+    def setting(self, name: str) -> None:
+        if name != self._setting:
+            self._setting = name
+            self._send(("setting", name))
+
+    def reanchor(self, T_world_cam: np.ndarray) -> None:
+        """Restart the VO from this camera pose (4×4, mission ENU) at its next frame; the
+        estimates made before it are dropped."""
+        self._send(("anchor", np.asarray(T_world_cam, float)))
+        self.latest = None
+        self._anchors_pending += 1
+
+    def poll(self) -> PoseEstimate | None:
+        """Take in what the child has sent; returns the newest estimate (``latest``)."""
+        try:
+            while not self._conn.closed and self._conn.poll():
+                self._recv()
+        except (EOFError, OSError):  # the child is gone: no new estimates (the service's failsafe acts)
+            if not self.error:
+                self.error = f"the estimator process ended (exit code {self._process.exitcode})"
+        return self.latest
+
+    def _recv(self) -> tuple:
+        msg = self._conn.recv()
+        kind = msg[0]
+        if kind == "estimate":
+            _, est, cpu_s, frames, anchors = msg
+            self.cpu_s, self.frames = cpu_s, frames
+            if anchors == self._anchors_pending:  # not from before a reanchor
+                self.latest = est
+        elif kind == "error":
+            self.error = msg[1]
+        elif kind == "ready":
+            self.ready = True
+        elif kind == "failed":
+            self._failure = self.error = msg[1]
+        return msg
+
+    def _send(self, msg: tuple) -> None:
+        try:
+            self._conn.send(msg)
+        except (BrokenPipeError, OSError):
+            if not self.error:
+                self.error = "the estimator process is gone"
+
+    def stop(self) -> None:
+        self._send(("stop",))
+        self._process.join(2.0)
+        if self._process.is_alive():
+            self._process.terminate()
+            self._process.join(1.0)
+        self._conn.close()
+
+
+def _child(conn: Connection, connect: list[str], key: str, settings: list[str], setting: str,
+           pose: np.ndarray, opencv_threads: int | None, parent_pid: int) -> None:
+    import signal
+
+    import cv2
+
+    from onboard.estimation.camera_frames import sensor_frame
+    from onboard.estimation.vo import VisualOdometry
+    from wire.messages import CameraFrame, decode
+    from wire.session import SessionConfig, open_session
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the service stops us
+    if opencv_threads is not None:
+        cv2.setNumThreads(opencv_threads)
+    newest: dict = {}
+    arrived = threading.Condition()
+
+    def on_frame(sample) -> None:
+        msg, _ = decode(sample.payload.to_bytes(), CameraFrame)
+        frame = sensor_frame(msg) if msg is not None else None
+        if frame is not None:  # an undecodable frame is skipped: the newest good one counts
+            with arrived:
+                newest["frame"] = frame
+                arrived.notify()
+
+    try:
+        session = open_session(SessionConfig(mode="client", connect=connect))
+        sub = session.declare_subscriber(key, on_frame)
+    except Exception as exc:  # noqa: BLE001 — reported to the service, which stops
+        conn.send(("failed", f"camera bus {connect}: {exc}"))
+        return
+    vo, anchors, cpu_s, frames, stop = None, 0, 0.0, 0, False
+    try:
+        while not stop and os.getppid() == parent_pid:
+            while conn.poll():
+                kind, *arg = conn.recv()
+                if kind == "stop":
+                    stop = True
+                elif kind == "setting":
+                    setting = arg[0]
+                elif kind == "anchor":
+                    anchors += 1
+                    if vo is not None:
+                        vo.reset(arg[0])
+                    else:
+                        pose = arg[0]
+            with arrived:
+                if "frame" not in newest:
+                    arrived.wait(0.1)
+                frame = newest.pop("frame", None)
+            if frame is None or stop:
+                continue
+            if vo is None:
+                vo = VisualOdometry(frame.camera, "ground", settings)
+                vo.reset(pose)
+            try:
+                est = vo.estimate(frame, setting)
+            except Exception as exc:  # noqa: BLE001 — a garbage frame must not kill estimation
+                conn.send(("error", f"{type(exc).__name__}: {exc}"))
+                continue
+            cpu_s += est.cpu_s
+            frames += 1
+            if frames == 1:
+                conn.send(("ready",))
+            conn.send(("estimate", est, cpu_s, frames, anchors))
+    except (EOFError, BrokenPipeError, OSError):
+        pass  # the service is gone
+    finally:
+        sub.undeclare()
+        session.close()

@@ -1,0 +1,94 @@
+"""The VO in its own process: real rendered frames over Zenoh in, estimates out over a pipe."""
+
+import time
+
+import numpy as np
+import pytest
+
+import onboard.estimator_process as ep
+from onboard.estimator_process import EstimatorError, EstimatorProcess
+from onboard.vehicle.frames import camera_pose
+from sitl.ports import free_tcp_endpoint
+from sitl.sensors.stream import CameraPublisher, RenderedSource
+from wire.keys import vehicle_key
+from wire.session import SessionConfig, open_session
+
+KEY = vehicle_key("f", "d1", "camera")
+
+
+@pytest.fixture()
+def camera_bus():
+    """A router with a rendered downward camera at a fixed pose (1.5 m up) on it."""
+    ep_ = free_tcp_endpoint()
+    router = open_session(SessionConfig(mode="router", listen=[ep_]))
+    p, R = np.array([0.3, -0.2, 1.5]), np.eye(3)
+    pub = CameraPublisher(router, "f", "d1", RenderedSource(lambda: (p.copy(), R.copy()))).start()
+    yield ep_, camera_pose(p, R)
+    pub.stop()
+    router.close()
+
+
+def _next_estimate(worker, after_t, timeout_s=5.0):
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        est = worker.poll()
+        if est is not None and est.t_s > after_t:
+            return est
+        time.sleep(0.02)
+    raise AssertionError("no new estimate")
+
+
+def test_estimates_arrive_follow_the_setting_and_restart_at_a_new_pose(camera_bus):
+    endpoint, T = camera_bus
+    worker = EstimatorProcess([endpoint], KEY, ["50", "200"], "200", T, opencv_threads=1)
+    try:
+        worker.wait_ready()
+        est = _next_estimate(worker, 0.0)
+        assert est.valid and est.setting == "200"
+        assert np.abs(est.position_m - T[:3, 3]).max() < 0.02  # hovering: stays at the start pose
+        worker.setting = "50"
+        est = _next_estimate(worker, est.t_s + 0.2)  # a few frames later
+        assert est.setting == "50"
+        moved = T.copy()
+        moved[:3, 3] += [1.0, 0.0, 0.0]  # restart one metre east: later estimates are there
+        worker.reanchor(moved)
+        assert worker.latest is None  # the estimates from before are dropped
+        est = _next_estimate(worker, 0.0)
+        assert np.abs(est.position_m - moved[:3, 3]).max() < 0.02
+        assert worker.frames > 3 and worker.cpu_s > 0 and worker.error == ""
+    finally:
+        worker.stop()
+    assert not worker._process.is_alive()
+
+
+def test_no_bus_or_no_camera_is_a_clear_error(monkeypatch):
+    worker = EstimatorProcess([free_tcp_endpoint()], KEY, ["50"], "50", np.eye(4))  # nobody listens there
+    try:
+        with pytest.raises(EstimatorError, match=r"camera bus .*cannot open a Zenoh session"):
+            worker.wait_ready()
+    finally:
+        worker.stop()
+    monkeypatch.setattr(ep, "READY_TIMEOUT_S", 3.0)
+    endpoint = free_tcp_endpoint()
+    router = open_session(SessionConfig(mode="router", listen=[endpoint]))  # a bus, but no camera on it
+    worker = EstimatorProcess([endpoint], KEY, ["50"], "50", np.eye(4))
+    try:
+        with pytest.raises(EstimatorError, match="no camera frame reached the estimator within 3 s"):
+            worker.wait_ready()
+    finally:
+        worker.stop()
+        router.close()
+    assert not worker._process.is_alive()
+
+
+def test_a_dead_estimator_process_is_reported_not_raised(camera_bus):
+    endpoint, T = camera_bus
+    worker = EstimatorProcess([endpoint], KEY, ["50"], "50", T)
+    worker.wait_ready()
+    worker._process.kill()
+    worker._process.join(2)
+    time.sleep(0.1)
+    worker.poll()  # the control loop keeps polling: no exception, the error says why
+    assert "ended" in worker.error or "gone" in worker.error
+    worker.setting = "100"  # sending to a dead child is no exception either
+    worker.stop()
