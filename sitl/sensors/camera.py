@@ -69,6 +69,7 @@ class DownwardCamera:
 
     def __post_init__(self) -> None:
         self.texture = ground_texture(self.size_m, self.px_per_m, self.seed)
+        self._noise: np.ndarray | None = None  # the noise field (see _noise_window)
         half = self.size_m / 2
         s = 1.0 / self.px_per_m
         # texture pixel (u, v, 1) → ground (x, y, 1): u grows east, v grows south
@@ -88,13 +89,24 @@ class DownwardCamera:
         image = cv2.warpPerspective(self.texture, H, size, flags=cv2.INTER_LINEAR, borderValue=0)
         if self.blur_px > 0:
             image = cv2.GaussianBlur(image, (0, 0), self.blur_px)
-        if self.noise_grey > 0:  # OpenCV's generator, seeded from rng: 5× faster than numpy's normals
+        if self.noise_grey > 0:
             rng = rng or np.random.default_rng()
-            cv2.setRNGSeed(int(rng.integers(2**31)))
-            noise = np.empty(image.shape, np.int16)
-            cv2.randn(noise, 0.0, self.noise_grey)
-            image = cv2.add(image, noise, dtype=cv2.CV_8U)  # saturates at 0 and 255
+            image = cv2.add(image, self._noise_window(image.shape, rng), dtype=cv2.CV_8U)  # saturates
         return image
+
+    def _noise_window(self, shape: tuple[int, int], rng: np.random.Generator) -> np.ndarray:
+        """Gaussian pixel noise (int16, σ = noise_grey) of ``shape``: a window at a random
+        offset into a field of twice the size, drawn once (OpenCV's generator, seeded from
+        rng). Every frame's noise is white; two frames share it only under the shift between
+        their offsets, a random one, never a motion LK could follow. Fresh noise per frame
+        cost 1.5 ms, a third of a rendered frame; the window costs 0.1 ms."""
+        h, w = shape
+        if self._noise is None or self._noise.shape != (2 * h, 2 * w):
+            cv2.setRNGSeed(int(rng.integers(2**31)))
+            self._noise = np.empty((2 * h, 2 * w), np.int16)
+            cv2.randn(self._noise, 0.0, self.noise_grey)
+        dy, dx = (int(v) for v in rng.integers(0, (h, w)))
+        return self._noise[dy:dy + h, dx:dx + w]
 
     @staticmethod
     def range_to_ground(T_world_cam: np.ndarray) -> float:
