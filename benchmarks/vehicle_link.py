@@ -7,7 +7,7 @@
   timestamp of the first SET_POSITION_TARGET_LOCAL_NED carrying it − the time just before
   ``AutopilotLink.setpoint`` (one clock, one machine). p50/p99, and the sustained rate of
   distinct setpoints arriving; then the same at 200 Hz to show the headroom;
-* vehicles in real time: N emulated vehicles (one process each, 400 Hz physics, full
+* vehicles in real time: N emulated vehicles (one process each, 200 Hz physics, full
   telemetry) with one MAVSDK instance holding all N connections, for N = 1, 2, 4, 8, …;
   a vehicle keeps real time when its control ticks (5 ms) are late by less than one tick
   at p99; the largest N where all do;

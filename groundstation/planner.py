@@ -169,14 +169,16 @@ class FleetPlanner:
         k: log-sum-exp constant (ipopt).
         max_iter, tol: iteration limit and tolerance (IPOPT's, or the LP iterations and the
             least gain of robustness in metres).
-        max_starts: initial guesses to try (the next per-drone candidates) while ρ <= 0.
+        max_starts: initial guesses to try (the next per-drone candidates) while ρ <= 0
+            (4: on 4-drone map0 start sets where the first two starts end in local optima,
+            the third satisfied).
         time_limit_s: wall-clock limit of one start (None: no limit).
         progress: optional ``progress(iteration, objective, best exact sampled ρ so far)``
             called every iteration (the smooth value for ipopt, the exact one for slp).
     """
 
     def __init__(self, mission: Mission, *, mode: str = "R", solver: str = "slp", k: float = 50.0,
-                 max_iter: int | None = None, tol: float = 1e-4, max_starts: int = 2,
+                 max_iter: int | None = None, tol: float = 1e-4, max_starts: int = 4,
                  time_limit_s: float | None = None,
                  progress: Callable[[int, float, float], None] | None = None):
         if mode not in ("R", "B"):

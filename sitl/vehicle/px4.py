@@ -20,7 +20,7 @@ What it implements (see notes/ecosystem.md §1.1 and notes/libraries.md):
   COM_DL_LOSS_T triggers NAV_DLL_ACT; landing disarms after COM_DISARM_LAND.
 * ODOMETRY (external vision) is received and recorded (``odometry_receipts``), not fused.
 * Dynamics: :mod:`sitl.vehicle.dynamics` (rigid body, rotors, cascaded controller) at
-  400 Hz, wind, telemetry noise and latency; the true state is logged as CSV (UNIX time,
+  200 Hz, wind, telemetry noise and latency; the true state is logged as CSV (UNIX time,
   ENU position and velocity, attitude quaternion, mode, armed) at 50 Hz, and the counts of
   MAVLink messages received per type next to it (``<log>.messages.json``) when it stops.
 
