@@ -57,10 +57,10 @@ class EstimatorProcess:
         self._process = ctx.Process(target=_child, name=f"estimator-{key}", daemon=True,
                                     args=(child_conn, list(connect), key, list(settings), setting,
                                           np.asarray(initial_pose, float), opencv_threads, os.getpid()))
+        self.ready, self._failure = False, ""  # the first frame processed; why the child failed
         self._process.start()
         child_conn.close()
         self._started = time.monotonic()
-        self.ready, self._failure = False, ""
 
     def check_ready(self) -> bool:
         """Whether the child has processed its first camera frame (non-blocking);
@@ -73,7 +73,8 @@ class EstimatorProcess:
         if not self._process.is_alive():
             raise EstimatorError(f"the estimator process ended (exit code {self._process.exitcode})")
         if time.monotonic() - self._started > READY_TIMEOUT_S:
-            raise EstimatorError(f"no camera frame reached the estimator within {READY_TIMEOUT_S:g} s")
+            raise EstimatorError(f"no camera frame reached the estimator within {READY_TIMEOUT_S:g} s"
+                                 + (f" (last error: {self.error})" if self.error else ""))
         return False
 
     def wait_ready(self) -> None:

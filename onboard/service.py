@@ -130,6 +130,11 @@ def _camera_pose_of(tel) -> np.ndarray:
     return camera_pose(tel.position_m, R)
 
 
+def _error_note(worker: EstimatorProcess | None) -> str:
+    """" (estimator: <its last error>)", or "" when it has none."""
+    return f" (estimator: {worker.error})" if worker is not None and worker.error else ""
+
+
 class OnboardService:
     def __init__(self, cfg: OnboardConfig) -> None:
         self.cfg = cfg
@@ -252,14 +257,13 @@ class OnboardService:
                 p_est = tel.position_m
                 last_valid = time.monotonic()
             elif (est := None if worker is None else worker.poll()) is None:
-                missing = "no estimate yet" + (f" (estimator: {worker.error})" if worker and worker.error else "")
+                missing = "no estimate yet" + _error_note(worker)
             else:
                 est_age_s, est_compute_s = now - est.t_s, est.compute_s
                 if not est.valid:
                     missing = f"invalid: {est.reason}"
                 elif now - est.t_s >= 3 * h:
-                    missing = f"stale: frame {1e3 * (now - est.t_s):.0f} ms old" + (
-                        f" (estimator: {worker.error})" if worker.error else "")
+                    missing = f"stale: frame {1e3 * (now - est.t_s):.0f} ms old" + _error_note(worker)
                 else:
                     p_est = est.position_m + tel.velocity_mps * (tick - est.t_s)  # carried to the tick
                     if np.abs(p_est - tel.position_m).max() > cfg.failsafe.estimator_gate_m:

@@ -8,7 +8,7 @@ UNIX nanoseconds:
 * ``/<id>/state/true`` — the emulated vehicle's true position, every row of its log;
 * ``/<id>/state/estimated`` — the onboard estimate the controller used, every control
   period (``p_m`` null when the estimate was missing or rejected, ``missing`` then says why:
-  none yet, estimator failed, invalid, stale, rejected by the gate), with the autopilot's
+  no estimate yet, invalid, stale, rejected by the gate), with the autopilot's
   own position ``p_autopilot_m``;
 * ``/<id>/contract`` — every control period: the estimator setting chosen, the controller's
   fallback ("" robust MPC, "soft", "brake"), its solve time, how late the period was, the
