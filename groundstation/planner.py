@@ -171,7 +171,13 @@ class FleetPlanner:
             least gain of robustness in metres).
         max_starts: initial guesses to try (the next per-drone candidates) while ρ <= 0
             (4: on 4-drone map0 start sets where the first two starts end in local optima,
-            the third satisfied).
+            the third satisfied); with ``target_rho``, also while ρ < target_rho.
+        target_rho: the least exact robustness (metres) worth stopping for: further starts
+            are tried while the best plan's ρ is below it (0: stop at the first satisfying
+            plan). A flight needs a margin at least as wide as its tracking error; the SITL
+            harness asks for 0.1 m (map0 2-drone start sets where the first start ends at
+            ρ = 0.0375 have plans of 0.14–0.22 at the next ones). The best plan found is
+            returned either way.
         time_limit_s: wall-clock limit of one start (None: no limit).
         progress: optional ``progress(iteration, objective, best exact sampled ρ so far)``
             called every iteration (the smooth value for ipopt, the exact one for slp).
@@ -179,13 +185,16 @@ class FleetPlanner:
 
     def __init__(self, mission: Mission, *, mode: str = "R", solver: str = "slp", k: float = 50.0,
                  max_iter: int | None = None, tol: float = 1e-4, max_starts: int = 4,
-                 time_limit_s: float | None = None,
+                 target_rho: float = 0.0, time_limit_s: float | None = None,
                  progress: Callable[[int, float, float], None] | None = None):
         if mode not in ("R", "B"):
             raise ValueError(f"mode must be 'R' or 'B', got {mode!r}")
         if solver not in SOLVERS:
             raise ValueError(f"solver must be one of {SOLVERS}, got {solver!r}")
+        if not (math.isfinite(target_rho) and target_rho >= 0):
+            raise ValueError(f"target_rho must be a finite robustness >= 0 m, got {target_rho!r}")
         self.mission, self.mode, self.k, self.max_starts = mission, mode, k, max_starts
+        self.target_rho = float(target_rho)
         self.solver, self.tol, self.time_limit_s, self.progress = solver, tol, time_limit_s, progress
         self.max_iter = max_iter or (400 if solver == "ipopt" else 60)
         m = mission
@@ -554,7 +563,7 @@ class FleetPlanner:
             iterations += its
             if best is None or plan.rho > best.rho:
                 best = plan
-            if best.rho > 0:
+            if best.rho > 0 and best.rho >= self.target_rho:
                 break
         best.iterations, best.starts = iterations, n
         best.solve_s = time.perf_counter() - t0

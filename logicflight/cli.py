@@ -553,6 +553,9 @@ def sitl(
     start_in: float = typer.Option(18.0, "--start-in", help="Mission: seconds from launch to the plan's t0."),
     timeout: float = typer.Option(150.0, "--timeout", help="Mission: stop everything after this many seconds."),
     drones: Optional[int] = typer.Option(None, "--drones", min=1, help="Mission: fly only its first N drones."),
+    min_altitude: Optional[float] = typer.Option(None, "--min-altitude", min=0.0, help="Mission: plan no waypoint "
+                                                 "below this z, m (default: 0.4 with vo, where the rendered "
+                                                 "camera's VO keeps track; 0 otherwise)."),
     count: int = typer.Option(1, "--count", min=1, max=64, help="How many vehicles (system ids 1..N)."),
     base_port: int = typer.Option(14540, "--base-port", help="Companion port of vehicle 1 (vehicle i: +i-1)."),
     duration: Optional[float] = typer.Option(None, "--duration", help="Stop after this many seconds."),
@@ -571,7 +574,7 @@ def sitl(
     the ground station, one emulated vehicle and one onboard service per drone, all on
     loopback; write flight.csv and a report to --out."""
     if target != "vehicles":
-        _fly(Path(target), out, controller, estimator, contracts, start_in, timeout, faults, drones)
+        _fly(Path(target), out, controller, estimator, contracts, start_in, timeout, faults, drones, min_altitude)
         return
     import time
 
@@ -596,14 +599,15 @@ def sitl(
 
 
 def _fly(mission: Path, out: Path, controller: str, estimator: str, contracts: str, start_in: float,
-         timeout: float, faults: Optional[str] = None, drones: Optional[int] = None) -> None:
+         timeout: float, faults: Optional[str] = None, drones: Optional[int] = None,
+         min_altitude: Optional[float] = None) -> None:
     from groundstation.mission import MissionError
     from sitl.harness import fly_mission
 
     try:
         r = fly_mission(mission, out, controller=controller, estimator=estimator, contracts=contracts,
                         start_in_s=start_in, timeout_s=timeout, faults=faults, drones=drones,
-                        progress=typer.echo)
+                        min_altitude_m=min_altitude, progress=typer.echo)
     except (MissionError, RuntimeError, ValueError) as e:
         _fail(str(e))
     typer.echo(f"flown robustness {r.rho_flown:+.4f} ({'satisfied' if r.satisfied else 'VIOLATED'}), "

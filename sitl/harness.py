@@ -30,9 +30,10 @@ from pathlib import Path
 
 import numpy as np
 
-from groundstation.mission import load_mission
+from groundstation.mission import Mission, load_mission
 from groundstation.plan_file import write_plan
-from groundstation.planner import FleetPlanner
+from groundstation.planner import FleetPlan, FleetPlanner
+from groundstation.stl.sets import Box
 from groundstation.stl.trace import write_csv
 from onboard.control.config import ControllerConfig
 from sitl.faults import parse_faults
@@ -52,6 +53,58 @@ time times this (an assumption about the hardware, not a measurement)."""
 # (onboard.control.model.identify_lag on its step responses, both axes), so the controller
 # models it; the weights are tuned on the vehicle's closed loop (tests/benchmarks use defaults).
 SITL_CONTROL = {"lag_s": 0.06, "r_input": 0.3, "q_velocity": 2.0}
+
+VO_MIN_ALTITUDE_M = 0.4
+"""Lowest altitude a VO flight is planned at (the waypoints' workspace floor). The rendered
+downward camera (f = 380 px over a 160 px/m texture) sees a 17 cm patch at 0.1 m, and at
+0.75 m/s per axis the image moves f·v/(z·20 Hz) px per frame: measured on straight flights at
+that speed (setting 200), 25 of 60 frames lost at 0.10 m, 9 at 0.15 m, 6 cm median error at
+0.20 m, under 1 cm from 0.25 m up. 0.4 m leaves room for tracking error and the gust fault."""
+
+FLIGHT_TARGET_RHO_M = 0.1
+"""The planned robustness a flight asks for (``FleetPlanner.target_rho``): the flown
+trajectory deviates from the plan by several centimetres (the demo: 0.08 m at most), so a
+plan with a thinner margin is flown only if no start of the planner finds a wider one."""
+
+FLIGHT_MAX_STARTS = 8
+"""Planner starts for a flight (the 2-drone map0 start set of seed 12 reaches ρ ≥ 0.1 at
+the fifth; planning stays under a second for 2 drones, 3 s for 4)."""
+
+
+def flight_mission(mission: Mission, min_altitude_m: float) -> Mission:
+    """The mission as planned for flight: the workspace floor raised to ``min_altitude_m``
+    (the spec, and so the score of the flown trajectory, is the mission's own).
+
+    Raises:
+        ValueError: a drone starts below the floor, or the floor is above the workspace.
+    """
+    lo, hi = mission.workspace.lo.copy(), mission.workspace.hi
+    if min_altitude_m <= lo[2]:
+        return mission
+    if min_altitude_m >= hi[2]:
+        raise ValueError(f"{mission.source}: the estimator's minimum altitude {min_altitude_m:g} m is not "
+                         f"below the workspace's top z = {hi[2]:g} m")
+    for d in mission.drones:
+        if d.start[2] < min_altitude_m:
+            raise ValueError(f"{mission.source}: drone {d.id} starts at z = {d.start[2]:g} m, below the "
+                             f"estimator's minimum altitude {min_altitude_m:g} m")
+    lo[2] = min_altitude_m
+    return mission.model_copy(update={"workspace": Box(lo, hi)})
+
+
+def plan_flight(mission: Mission, estimator: str = "vo", min_altitude_m: float | None = None) -> FleetPlan:
+    """Plan a mission for a SITL flight: within the estimator's altitude envelope
+    (``min_altitude_m``, default :data:`VO_MIN_ALTITUDE_M` for VO, none otherwise), asking for
+    :data:`FLIGHT_TARGET_RHO_M`. Raises RuntimeError if the plan does not satisfy."""
+    if min_altitude_m is None:
+        min_altitude_m = VO_MIN_ALTITUDE_M if estimator == "vo" else 0.0
+    planner = FleetPlanner(flight_mission(mission, min_altitude_m), target_rho=FLIGHT_TARGET_RHO_M,
+                           max_starts=FLIGHT_MAX_STARTS)
+    result = planner.plan()
+    if not result.satisfied:
+        raise RuntimeError(f"{mission.source}: the plan does not satisfy (robustness {result.rho:+.4f}"
+                           f"{f', workspace floor {min_altitude_m:g} m' if min_altitude_m > 0 else ''}); not flying it")
+    return result
 
 
 @dataclass
@@ -105,15 +158,14 @@ def _kill(proc: subprocess.Popen) -> int | None:
 def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: str = "rampc",
                 contracts: str = "published", estimator: str = "vo", start_in_s: float = 18.0,
                 timeout_s: float = 150.0, fleet: str = "fleet", faults: str | None = None,
-                drones: int | None = None, progress=print) -> FlightReport:
-    """Plan and fly a mission (``drones`` = N: only its first N drones); see the module."""
+                drones: int | None = None, min_altitude_m: float | None = None, progress=print) -> FlightReport:
+    """Plan and fly a mission (``drones`` = N: only its first N drones; ``min_altitude_m``:
+    see :func:`plan_flight`); see the module."""
     started = time.monotonic()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     mission = load_mission(mission_path, drones)
-    result = FleetPlanner(mission).plan()
-    if not result.satisfied:
-        raise RuntimeError(f"{mission_path}: the plan does not satisfy (robustness {result.rho:+.4f}); not flying it")
+    result = plan_flight(mission, estimator, min_altitude_m)
     write_plan(result, out / "plan.json")
     progress(f"planned {mission.name}: {len(mission.drones)} drones, robustness {result.rho:+.4f}")
     keys = out / "keys"

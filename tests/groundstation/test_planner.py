@@ -5,8 +5,9 @@ import json
 
 import numpy as np
 import pytest
+import yaml
 
-from groundstation.examples import builtin_mission
+from groundstation.examples import builtin_mission, reach_avoid_mission
 from groundstation.mission import mission_from_dict
 from groundstation.plan_file import PlanFileError, read_plan, trajectories, write_plan, write_reference_csv
 from groundstation.planner import DENSE_FACTOR, FleetPlanner
@@ -177,3 +178,19 @@ def test_deviations_within_the_tubes_keep_the_spec(plan_r, which):
         flown = {d.id: d.trajectory.sample(t)[0] + widths[d.id][:, None] * rng.choice([-1.0, 1.0], (t.size, 3))
                  for d in plan.drones}
         assert spec.robustness(flown) > 0
+
+
+def test_target_rho_tries_further_starts_for_a_wider_margin():
+    # map0, 2 drones, start set 4 as the SITL benchmark writes it (YAML: sets sorted by name,
+    # which orders the initial guesses): the first start ends in a local optimum at ρ = 0.0375
+    m = mission_from_dict(yaml.safe_load(yaml.safe_dump(reach_avoid_mission(2, seed=4))))
+    first = FleetPlanner(m).plan()
+    assert first.satisfied and first.rho < 0.1 and first.starts == 1
+    wider = FleetPlanner(m, target_rho=0.1).plan()
+    assert wider.rho >= 0.1 and wider.starts > 1
+
+
+@pytest.mark.parametrize("bad", [-0.1, float("nan"), float("inf")])
+def test_bad_target_rho_is_named(mission, bad):
+    with pytest.raises(ValueError, match="target_rho"):
+        FleetPlanner(mission, target_rho=bad)

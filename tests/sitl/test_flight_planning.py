@@ -1,0 +1,40 @@
+"""How the SITL harness plans a flight: within the estimator's altitude envelope, asking
+for a margin wider than the tracking error."""
+
+import numpy as np
+import pytest
+import yaml
+
+from groundstation.examples import reach_avoid_mission
+from groundstation.mission import mission_from_dict
+from sitl.harness import FLIGHT_TARGET_RHO_M, VO_MIN_ALTITUDE_M, flight_mission, plan_flight
+
+
+def test_vo_flight_keeps_above_the_minimum_altitude():
+    # map0, 2 drones, start set 9: planned on the mission's own workspace, d2 skims the
+    # ground (z ≈ 0.1 m) where the downward camera's VO loses track
+    mission = mission_from_dict(yaml.safe_load(yaml.safe_dump(reach_avoid_mission(2, seed=9))))
+    plan = plan_flight(mission, "vo")
+    assert plan.satisfied and plan.rho >= FLIGHT_TARGET_RHO_M
+    for d in plan.drones:
+        assert d.p[:, 2].min() >= VO_MIN_ALTITUDE_M
+        assert d.trajectory.sample(np.linspace(0, mission.horizon, 601))[0][:, 2].min() >= VO_MIN_ALTITUDE_M
+    # scored against the mission itself: the plan satisfies its spec too
+    dense = {d.id: d.p for d in plan.drones}
+    assert mission.spec.robustness(dense) > 0
+
+
+def test_other_estimators_plan_on_the_whole_workspace():
+    mission = mission_from_dict(yaml.safe_load(yaml.safe_dump(reach_avoid_mission(2, seed=9))))
+    assert flight_mission(mission, 0.0) is mission
+    plan = plan_flight(mission, "autopilot")
+    assert plan.satisfied and min(d.p[:, 2].min() for d in plan.drones) < VO_MIN_ALTITUDE_M
+
+
+def test_floor_above_a_start_or_the_workspace_is_named():
+    doc = reach_avoid_mission(2, seed=0)
+    doc["drones"][0]["start"] = [-1.6, -1.6, 0.3]
+    with pytest.raises(ValueError, match=r"drone d1 starts at z = 0\.3 m, below .* 0\.4 m"):
+        flight_mission(mission_from_dict(doc), 0.4)
+    with pytest.raises(ValueError, match="not below the workspace's top"):
+        flight_mission(mission_from_dict(reach_avoid_mission(2, seed=0)), 2.5)
