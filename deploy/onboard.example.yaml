@@ -22,5 +22,7 @@ failsafe:
   link_loss: continue
   estimator_loss: hold
   estimator_timeout_s: 0.5
+  estimator_gate_m: 0.5        # an estimate this far from the autopilot's is rejected
+  estimator_reanchor_s: 0.2    # after a lost track or a gated estimate, restart the VO from the autopilot's pose (null: never)
   plan_wait_s: 30
 log_path: /var/log/logicflight/onboard.jsonl

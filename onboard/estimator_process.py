@@ -5,9 +5,10 @@ control loop, Zenoh's and MAVSDK's callbacks, and they behind it (measured in SI
 frame of 6.5 ms CPU took 25–55 ms of wall time as a thread of the service). So the VO
 runs in a child process that subscribes to the camera on the drone's bus itself and
 sends back only each frame's estimate (a ``PoseEstimate``: pose, validity, setting, delay,
-CPU time) over a pipe; the service sends it the setting to use and, once, the pose to
-restart from. The newest frame always wins: a frame that arrives while one is being
-processed replaces any older one still waiting.
+CPU time) over a pipe; the service sends it the setting to use and the poses to restart
+from (an anchor: before t0, and when the VO has lost track). The newest frame always wins:
+a frame that arrives while one is being processed replaces any older one still waiting.
+The frame the VO restarts on only repeats the anchor, so its estimate is not reported.
 
 The child ends when the service says so, when the pipe closes, or when its parent dies.
 """
@@ -25,6 +26,17 @@ import numpy as np
 from onboard.estimation.base import PoseEstimate
 
 READY_TIMEOUT_S = 10.0  # start-up (imports, Zenoh session) plus the first camera frame
+ANCHOR_CARRY_MAX_S = 0.5  # an anchor is carried to the restart frame's time by at most this
+
+
+def carried_pose(T_world_cam: np.ndarray, t_s: float | None, velocity_mps: np.ndarray | None,
+                 to_s: float) -> np.ndarray:
+    """The pose (4×4) moved by velocity × (to_s − t_s), the time difference clipped to
+    ±ANCHOR_CARRY_MAX_S; unchanged when the time or the velocity is unknown (or not finite)."""
+    T = np.array(T_world_cam, float)
+    if t_s is not None and velocity_mps is not None and np.all(np.isfinite(velocity_mps)):
+        T[:3, 3] += velocity_mps * float(np.clip(to_s - t_s, -ANCHOR_CARRY_MAX_S, ANCHOR_CARRY_MAX_S))
+    return T
 
 
 class EstimatorError(RuntimeError):
@@ -92,10 +104,14 @@ class EstimatorProcess:
             self._setting = name
             self._send(("setting", name))
 
-    def reanchor(self, T_world_cam: np.ndarray) -> None:
-        """Restart the VO from this camera pose (4×4, mission ENU) at its next frame; the
-        estimates made before it are dropped."""
-        self._send(("anchor", np.asarray(T_world_cam, float)))
+    def reanchor(self, T_world_cam: np.ndarray, t_s: float | None = None,
+                 velocity_mps: np.ndarray | None = None) -> None:
+        """Restart the VO at its next frame from this camera pose (4×4, mission ENU), known at
+        UNIX time ``t_s`` while moving at ``velocity_mps`` (ENU, m/s): the pose is carried to
+        that frame's time (by at most ANCHOR_CARRY_MAX_S). The estimates made before it, and
+        the restart frame's own (the anchor itself), are dropped."""
+        velocity = None if velocity_mps is None else np.asarray(velocity_mps, float)
+        self._send(("anchor", np.asarray(T_world_cam, float), t_s, velocity))
         self.latest = None
         self._anchors_pending += 1
 
@@ -173,6 +189,7 @@ def _child(conn: Connection, connect: list[str], key: str, settings: list[str], 
         conn.send(("failed", f"camera bus {connect}: {exc}"))
         return
     vo, anchors, cpu_s, frames, stop = None, 0, 0.0, 0, False
+    anchor = (pose, None, None)  # (T_world_cam, t_s, velocity): the VO restarts there at the next frame
     try:
         while not stop and os.getppid() == parent_pid:
             while conn.poll():
@@ -183,10 +200,7 @@ def _child(conn: Connection, connect: list[str], key: str, settings: list[str], 
                     setting = arg[0]
                 elif kind == "anchor":
                     anchors += 1
-                    if vo is not None:
-                        vo.reset(arg[0])
-                    else:
-                        pose = arg[0]
+                    anchor = tuple(arg)
             with arrived:
                 if "frame" not in newest:
                     arrived.wait(0.1)
@@ -195,17 +209,20 @@ def _child(conn: Connection, connect: list[str], key: str, settings: list[str], 
                 continue
             if vo is None:
                 vo = VisualOdometry(frame.camera, "ground", settings)
-                vo.reset(pose)
+            if anchor is not None:
+                vo.reset(carried_pose(*anchor, frame.t_s))
             try:
                 est = vo.estimate(frame, setting)
             except Exception as exc:  # noqa: BLE001 — a garbage frame must not kill estimation
                 conn.send(("error", f"{type(exc).__name__}: {exc}"))
-                continue
+                continue  # an anchor still pending restarts the VO at the next frame
+            restart, anchor = anchor is not None, None
             cpu_s += est.cpu_s
             frames += 1
             if frames == 1:
                 conn.send(("ready",))
-            conn.send(("estimate", est, cpu_s, frames, anchors))
+            if not restart:  # the restart frame's estimate is the anchor itself, not a measurement
+                conn.send(("estimate", est, cpu_s, frames, anchors))
     except (EOFError, BrokenPipeError, OSError):
         pass  # the service is gone
     finally:

@@ -17,7 +17,9 @@
 
 Failsafes (``FailsafePolicy``): plan loss (none arrives in time) → land or hold; ground
 station loss → continue within the tube (the plan is on board) or hold; estimator loss
-(no valid estimate for ``estimator_timeout_s``) → hold or land; controller fallback
+(no valid estimate for ``estimator_timeout_s``) → hold or land, and before that, after an
+invalid or gated estimate, the VO restarts from the autopilot's pose (at most every
+``estimator_reanchor_s``; each restart is an event); controller fallback
 (soft/brake) is reported in Health and flying continues. The autopilot link's watchdog
 brakes, holds and lands on its own if this loop dies.
 """
@@ -26,6 +28,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import math
 import threading
 import time
 from pathlib import Path
@@ -64,6 +67,10 @@ class FailsafePolicy(BaseModel):
     estimator_loss: Literal["hold", "land"] = "hold"
     estimator_timeout_s: float = Field(0.5, gt=0)
     estimator_gate_m: float = Field(0.5, gt=0, description="reject an estimate this far from the autopilot's")
+    # s: after an invalid or gated estimate, restart the VO from the autopilot's pose, at most
+    # this often (a VIO reset against EKF2); None: never (the VO restarts from its own last
+    # valid pose, which after a loss is behind the drone)
+    estimator_reanchor_s: float | None = Field(0.2, gt=0)
     plan_wait_s: float = Field(30.0, gt=0)
 
 
@@ -128,6 +135,11 @@ def _camera_pose_of(tel) -> np.ndarray:
     """The camera pose T_world_cam (4×4, mission ENU) that the autopilot's telemetry implies."""
     R = rotation_ned_frd_to_enu_flu(rotation_from_wxyz(tel.attitude_wxyz_ned))
     return camera_pose(tel.position_m, R)
+
+
+def _unix_stamp(tel) -> float:
+    """UNIX time (s) of the telemetry's position (its stamp is time.monotonic())."""
+    return time.time() - (time.monotonic() - tel.stamp)
 
 
 def _error_note(worker: EstimatorProcess | None) -> str:
@@ -232,6 +244,8 @@ class OnboardService:
         odometry_lost = 0  # ODOMETRY is best effort: a refused one never stops the flight
         cfg, h = self.cfg, self.cfg.control.period_s
         k, misses, last_valid, rejected = 0, 0, time.monotonic(), 0
+        reanchors, last_reanchor = 0, -math.inf  # VO restarts from the autopilot's pose (monotonic s)
+        restarted_after = ""  # why the VO was last restarted, until its next estimate
         fallback_count = 0
         end_t = plan.t0 + ref.duration_s
         stalls = list(cfg.stall_faults)
@@ -257,8 +271,10 @@ class OnboardService:
                 p_est = tel.position_m
                 last_valid = time.monotonic()
             elif (est := None if worker is None else worker.poll()) is None:
-                missing = "no estimate yet" + _error_note(worker)
+                missing = (f"restarting after {restarted_after}" if restarted_after else "no estimate yet") \
+                    + _error_note(worker)
             else:
+                restarted_after = ""
                 est_age_s, est_compute_s = now - est.t_s, est.compute_s
                 if not est.valid:
                     missing = f"invalid: {est.reason}"
@@ -279,6 +295,11 @@ class OnboardService:
                                 if not odometry_lost:
                                     self._event(f"ODOMETRY not forwarded ({exc}); flying on")
                                 odometry_lost += 1
+            if (missing.startswith(("invalid", "rejected")) and cfg.failsafe.estimator_reanchor_s is not None
+                    and time.monotonic() - last_reanchor >= cfg.failsafe.estimator_reanchor_s):
+                worker.reanchor(_camera_pose_of(tel), _unix_stamp(tel), tel.velocity_mps)
+                reanchors, last_reanchor, restarted_after = reanchors + 1, time.monotonic(), missing
+                self._event(f"estimator restarted from the autopilot's pose ({missing})")
             if time.monotonic() - last_valid > cfg.failsafe.estimator_timeout_s:
                 self._event(f"estimator lost for {cfg.failsafe.estimator_timeout_s} s ({missing}): "
                             f"{cfg.failsafe.estimator_loss}")
@@ -304,6 +325,7 @@ class OnboardService:
             k += 1
         self._event(f"plan flown: {k} periods, {misses} late, {fallback_count} fallback decisions, "
                     f"{ctl.misses} estimates missed, {rejected} rejected by the gate, "
+                    f"{reanchors} estimator restarts, "
                     f"{odometry_lost} ODOMETRY not forwarded")
         return 0
 

@@ -19,7 +19,8 @@ def _fly(tmp_path, faults):
 
 @pytest.mark.parametrize("fault, expect", [  # expect: a regular expression on d1's log
     ("d1:camera-blackout@1+4", r"estimator lost for 0\.5 s \(stale: frame \d+ ms old\): hold"),
-    ("d1:garbage-frames@1+4", r"estimator lost for 0\.5 s \((invalid: .+|rejected by the gate)\): hold"),
+    ("d1:garbage-frames@1+4",  # the VO restarts from the autopilot's pose, and loses track again
+     r"estimator lost for 0\.5 s \(((restarting after )?(invalid: .+|rejected by the gate))\): hold"),
     ("d1:stall@2+2", r"the autopilot link's watchdog commanded"),
 ])
 def test_fault_triggers_its_action(tmp_path, fault, expect):
@@ -33,3 +34,13 @@ def test_drone_flies_through_fault(tmp_path, fault):
     r, logs = _fly(tmp_path, fault)
     assert "plan flown" in logs["d1"] and "landed" in logs["d1"], logs["d1"][-2000:]
     assert "flown robustness" in r.stdout
+
+
+def test_vo_restarts_from_the_autopilot_after_a_short_loss(tmp_path):
+    # 0.15 s of noise frames: the VO loses track, the service restarts it from the autopilot's
+    # pose (not from its own last valid pose, behind the drone) and flies on
+    r, logs = _fly(tmp_path, "d1:garbage-frames@2+0.15")
+    assert re.search(r"estimator restarted from the autopilot's pose \((invalid: .+|rejected by the gate)\)",
+                     logs["d1"]), logs["d1"][-2000:]
+    assert "plan flown" in logs["d1"] and "landed" in logs["d1"], logs["d1"][-2000:]
+    assert re.search(r"[1-9]\d* estimator restarts", logs["d1"])

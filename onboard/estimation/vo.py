@@ -14,7 +14,8 @@ number of pyramid levels of the tracker. Metric scale comes from a depth source:
 Metric modes track 2-D features against the 3-D points of the last keyframe and solve
 PnP with RANSAC each frame; a new keyframe is made when too few tracks remain. After a
 loss (too few features, PnP failure) the next frame starts a new keyframe from the last
-valid pose (recovery). A planar scene is degenerate for the essential matrix, so a
+valid pose (recovery; that frame's estimate is invalid, "recovering": its pose is the old
+one, not a measurement). A planar scene is degenerate for the essential matrix, so a
 downward camera should use ``"ground"``. Frames: see :mod:`onboard.estimation.base`.
 """
 
@@ -240,9 +241,13 @@ class VisualOdometry:
     def _metric_step(self, frame: SensorFrame, s: VOSetting) -> tuple[bool, str]:
         self._cap(s)
         if self.prev_image is None or self.need_keyframe or len(self.pts2d) == 0:
+            recovering = self.prev_image is not None  # after a loss, not a (re)start
             self.pts2d = np.zeros((0, 2), np.float32)
             self.pts3d = np.zeros((0, 3))
-            return self._keyframe(frame, s)
+            valid, reason = self._keyframe(frame, s)
+            if valid and recovering:  # the pose is the last valid one, not a measurement of this frame
+                return False, "recovering: new keyframe at the last valid pose"
+            return valid, reason
         tracked, ok = self._track(self.prev_image, frame.image, self.pts2d, s.pyramid_levels)
         pts2d, pts3d = tracked[ok], self.pts3d[ok]
         if len(pts2d) < self.config.min_features:

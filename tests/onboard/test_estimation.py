@@ -103,3 +103,24 @@ def test_garbage_in_is_reported_not_raised():
         LidarOdometry(["fast"])
     with pytest.raises(ValueError, match="stereo VO needs right_camera"):
         VisualOdometry(d.camera, "stereo")
+
+
+def test_vo_after_a_loss_reports_its_recovery_keyframe_invalid():
+    from sitl.sensors.camera import DownwardCamera, camera_pose
+
+    cam, rng = DownwardCamera(), np.random.default_rng(0)
+    vo = VisualOdometry(cam.camera, "ground", ["200"])
+
+    def frame(i, image=None):
+        T = camera_pose(np.array([0.05 * i, 0.0, 1.0]), np.eye(3))
+        return SensorFrame(t_s=0.05 * i, image=cam.render(T, rng) if image is None else image,
+                           range_m=cam.range_to_ground(T), camera=cam.camera)
+
+    vo.reset(camera_pose(np.array([0.0, 0.0, 1.0]), np.eye(3)))
+    assert all(vo.estimate(frame(i), "200").valid for i in range(3))  # the start pose, then tracked
+    lost = vo.estimate(frame(3, np.zeros((480, 640), np.uint8)), "200")
+    assert not lost.valid and "too few features tracked" in lost.reason
+    again = vo.estimate(frame(4), "200")  # a new keyframe at the last valid pose: no measurement
+    assert not again.valid and again.reason.startswith("recovering")
+    tracked = vo.estimate(frame(5), "200")
+    assert tracked.valid and abs(tracked.position_m[0] - (0.05 * 5 - 0.05 * 2)) < 0.05  # offset by the lost frames

@@ -51,7 +51,7 @@ def test_estimates_arrive_follow_the_setting_and_restart_at_a_new_pose(camera_bu
         assert est.setting == "50"
         moved = T.copy()
         moved[:3, 3] += [1.0, 0.0, 0.0]  # restart one metre east: later estimates are there
-        worker.reanchor(moved)
+        worker.reanchor(moved, time.time(), np.zeros(3))
         assert worker.latest is None  # the estimates from before are dropped
         est = _next_estimate(worker, 0.0)
         assert np.abs(est.position_m - moved[:3, 3]).max() < 0.02
@@ -92,3 +92,13 @@ def test_a_dead_estimator_process_is_reported_not_raised(camera_bus):
     assert "ended" in worker.error or "gone" in worker.error
     worker.setting = "100"  # sending to a dead child is no exception either
     worker.stop()
+
+
+def test_an_anchor_is_carried_to_the_restart_frame_time():
+    T = camera_pose(np.array([1.0, 2.0, 1.5]), np.eye(3))
+    v = np.array([0.5, -0.25, 0.0])
+    np.testing.assert_allclose(ep.carried_pose(T, 10.0, v, 10.2)[:3, 3], [1.1, 1.95, 1.5])
+    np.testing.assert_allclose(ep.carried_pose(T, 10.0, v, 12.0)[:3, 3], [1.25, 1.875, 1.5])  # clipped to 0.5 s
+    for t_s, vel in ((None, v), (10.0, None), (10.0, np.full(3, np.nan))):  # unknown: not moved
+        np.testing.assert_allclose(ep.carried_pose(T, t_s, vel, 10.2), T)
+    np.testing.assert_allclose(ep.carried_pose(T, 10.0, v, 10.2)[:3, :3], T[:3, :3])
