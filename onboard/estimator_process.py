@@ -53,13 +53,15 @@ class EstimatorProcess:
         setting: the setting for the first frames.
         initial_pose: (4, 4) T_world_cam at start (mission ENU), until ``reanchor``.
         opencv_threads: threads OpenCV may use in the child (None: its default).
+        vo_tuning: ``VOConfig`` fields to override (e.g. ``{"window_px": 15}``).
 
     ``latest`` is the newest estimate (or None); ``cpu_s`` the CPU time (s) the VO has used,
     ``frames`` how many frames it processed, ``error`` its last exception ("" if none).
     """
 
     def __init__(self, connect: list[str], key: str, settings: list[str], setting: str,
-                 initial_pose: np.ndarray, opencv_threads: int | None = None) -> None:
+                 initial_pose: np.ndarray, opencv_threads: int | None = None,
+                 vo_tuning: dict[str, float] | None = None) -> None:
         ctx = mp.get_context("spawn")
         self._conn, child_conn = ctx.Pipe()
         self._setting = setting
@@ -68,7 +70,8 @@ class EstimatorProcess:
         self.cpu_s, self.frames, self.error = 0.0, 0, ""
         self._process = ctx.Process(target=_child, name=f"estimator-{key}", daemon=True,
                                     args=(child_conn, list(connect), key, list(settings), setting,
-                                          np.asarray(initial_pose, float), opencv_threads, os.getpid()))
+                                          np.asarray(initial_pose, float), opencv_threads, dict(vo_tuning or {}),
+                                          os.getpid()))
         self.ready, self._failure = False, ""  # the first frame processed; why the child failed
         self._process.start()
         child_conn.close()
@@ -158,13 +161,13 @@ class EstimatorProcess:
 
 
 def _child(conn: Connection, connect: list[str], key: str, settings: list[str], setting: str,
-           pose: np.ndarray, opencv_threads: int | None, parent_pid: int) -> None:
+           pose: np.ndarray, opencv_threads: int | None, vo_tuning: dict, parent_pid: int) -> None:
     import signal
 
     import cv2
 
     from onboard.estimation.camera_frames import sensor_frame
-    from onboard.estimation.vo import VisualOdometry
+    from onboard.estimation.vo import VOConfig, VisualOdometry
     from wire.messages import CameraFrame, decode
     from wire.session import SessionConfig, open_session
 
@@ -208,7 +211,7 @@ def _child(conn: Connection, connect: list[str], key: str, settings: list[str], 
             if frame is None or stop:
                 continue
             if vo is None:
-                vo = VisualOdometry(frame.camera, "ground", settings)
+                vo = VisualOdometry(frame.camera, "ground", settings, config=VOConfig.with_overrides(vo_tuning))
             if anchor is not None:
                 vo.reset(carried_pose(*anchor, frame.t_s))
             try:

@@ -40,6 +40,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from onboard.control.config import ControllerConfig
 from onboard.control.rampc import ContractMPC
+from onboard.estimation.vo import VOConfig
 from onboard.estimator_process import EstimatorError, EstimatorProcess
 from onboard.reference import Reference
 from onboard.vehicle.frames import camera_pose, rotation_from_wxyz, rotation_ned_frd_to_enu_flu
@@ -100,6 +101,17 @@ class OnboardConfig(BaseModel):
     # threads OpenCV may use in the VO's process (None: its default, one per core); services
     # that share a computer (SITL) take 1: on a busy machine a second thread costs ~50 % more CPU
     opencv_threads: int | None = Field(None, ge=1)
+    # VO tuning that is not a knob (``onboard.estimation.vo.VOConfig`` fields, e.g. window_px,
+    # detect_scale); empty: its defaults
+    vo_tuning: dict[str, float] = {}
+
+    @model_validator(mode="after")
+    def _known_vo_tuning(self) -> "OnboardConfig":
+        try:
+            VOConfig.with_overrides(self.vo_tuning)
+        except ValueError as exc:
+            raise ValueError(f"vo_tuning: {exc}") from None
+        return self
 
     @model_validator(mode="after")
     def _offset_within_period(self) -> "OnboardConfig":
@@ -237,7 +249,7 @@ class OnboardService:
         cfg = self.cfg
         return EstimatorProcess(cfg.camera_connect or cfg.connect, vehicle_key(cfg.fleet, cfg.vehicle, "camera"),
                                 [g.name for g in ctl.ings], ctl.ings[ctl.accurate].name, _camera_pose_of(ap.latest),
-                                cfg.opencv_threads)
+                                cfg.opencv_threads, cfg.vo_tuning)
 
     async def _fly(self, ap, ctl: ContractMPC, ref: Reference, plan: Plan, fleet_link, gate, worker) -> int:
         sigma = {s.setting: np.array(s.sigma_m) for s in ctl.table.settings}  # for ODOMETRY

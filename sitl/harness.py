@@ -54,6 +54,13 @@ time times this (an assumption about the hardware, not a measurement)."""
 # models it; the weights are tuned on the vehicle's closed loop (tests/benchmarks use defaults).
 SITL_CONTROL = {"lag_s": 0.06, "r_input": 0.3, "q_velocity": 2.0}
 
+SITL_VO_TUNING = {"window_px": 15, "detect_scale": 2}
+"""The VO's tuning for the rendered downward camera (``OnboardConfig.vo_tuning``): a 15 px
+LK window (21 by default) and corners detected at half size. On rendered flights at 0.4,
+1.0 and 1.75 m and two survey flights, at setting 200: 3.6–6.0 ms CPU per frame instead of
+4.7–9.1 ms, p90 error 0.6–5.8 mm instead of 0.5–6.0 mm, no frame lost (the defaults stay
+as they are: KITTI's large monocular motion needs the 21 px window)."""
+
 VO_MIN_ALTITUDE_M = 0.4
 """Lowest altitude a VO flight is planned at (the waypoints' workspace floor). The rendered
 downward camera (f = 380 px over a 160 px/m texture) sees a 17 cm patch at 0.1 m, and at
@@ -219,6 +226,7 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
                 "forward_odometry": estimator == "vo",
                 # one machine hosts every drone: ticks staggered, one OpenCV thread each
                 "tick_offset_s": i * ControllerConfig(**SITL_CONTROL).period_s / len(ids), "opencv_threads": 1,
+                "vo_tuning": SITL_VO_TUNING,
                 "control": SITL_CONTROL,
                 "log_path": str(out / f"onboard_{vid}.jsonl")}))
             log = open(out / f"onboard_{vid}.log", "w")

@@ -68,9 +68,26 @@ class VOConfig:
     min_distance_px: float = 8.0
     quality: float = 0.01
     window_px: int = 21
+    detect_scale: int = 1  # corners are detected on the image shrunk by this factor, then refined at full size
     min_depth_m: float = 0.1
     max_depth_m: float = 40.0
     min_parallax_px: float = 0.5  # mono: below this median flow the step is degenerate
+
+    @classmethod
+    def with_overrides(cls, overrides: dict[str, float]) -> "VOConfig":
+        """The defaults with some fields replaced; ValueError naming an unknown field or a
+        value of the wrong kind (a fraction for a whole-number field)."""
+        base = cls()
+        values = {}
+        for name, value in overrides.items():
+            if not hasattr(base, name):
+                raise ValueError(f"unknown VO parameter {name!r}; known: {sorted(vars(base))}")
+            kind = type(getattr(base, name))
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or (kind is int and value != int(value)):
+                raise ValueError(f"VO parameter {name}: expected {'a whole number' if kind is int else 'a number'}, "
+                                 f"got {value!r}")
+            values[name] = kind(value)
+        return cls(**values)
 
 
 class VisualOdometry:
@@ -120,13 +137,17 @@ class VisualOdometry:
         """Up to ``count`` new corners away from the ``keep`` points."""
         if count <= 0:
             return np.zeros((0, 2), np.float32)
-        mask = np.full(image.shape[:2], 255, np.uint8)
+        f = self.config.detect_scale
+        small = image if f == 1 else cv2.resize(image, None, fx=1 / f, fy=1 / f, interpolation=cv2.INTER_AREA)
+        mask = np.full(small.shape[:2], 255, np.uint8)
         for x, y in keep:
-            cv2.circle(mask, (int(x), int(y)), int(self.config.min_distance_px), 0, -1)
-        corners = cv2.goodFeaturesToTrack(image, maxCorners=int(count), qualityLevel=self.config.quality,
-                                          minDistance=self.config.min_distance_px, mask=mask, blockSize=7)
+            cv2.circle(mask, (int(x / f), int(y / f)), max(1, int(self.config.min_distance_px / f)), 0, -1)
+        corners = cv2.goodFeaturesToTrack(small, maxCorners=int(count), qualityLevel=self.config.quality,
+                                          minDistance=self.config.min_distance_px / f, mask=mask,
+                                          blockSize=max(3, 7 // f | 1))
         if corners is None:
             return np.zeros((0, 2), np.float32)
+        corners = corners * f
         criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 20, 0.03)
         cv2.cornerSubPix(image, corners, (5, 5), (-1, -1), criteria)
         return corners.reshape(-1, 2)

@@ -36,6 +36,20 @@ def test_bad_configs_name_the_field(tmp_path):
     path.write_text("vehicle: d1\npublic_key: /nope.pub\nopencv_threads: 0\n")
     r = run("onboard", "--config", str(path))
     assert r.returncode == 2 and "opencv_threads" in r.stderr
+    path.write_text("vehicle: d1\npublic_key: /nope.pub\nvo_tuning: {window: 15}\n")
+    r = run("onboard", "--config", str(path))
+    assert r.returncode == 2 and "vo_tuning: unknown VO parameter 'window'" in r.stderr and "window_px" in r.stderr
+    path.write_text("vehicle: d1\npublic_key: /nope.pub\nvo_tuning: {window_px: 15.5}\n")
+    r = run("onboard", "--config", str(path))
+    assert r.returncode == 2 and "VO parameter window_px: expected a whole number, got 15.5" in r.stderr
+
+
+def test_vo_tuning_overrides_only_what_it_names():
+    from onboard.estimation.vo import VOConfig
+
+    cfg = VOConfig.with_overrides({"window_px": 15.0, "quality": 0.02})
+    assert cfg.window_px == 15 and isinstance(cfg.window_px, int) and cfg.quality == 0.02
+    assert cfg.detect_scale == VOConfig().detect_scale
 
 
 def test_check_reports_a_dead_autopilot_link(tmp_path):
