@@ -176,7 +176,7 @@ class FleetPlanner:
             are tried while the best plan's ρ is below it (0: stop at the first satisfying
             plan). A flight needs a margin at least as wide as its tracking error; the SITL
             harness asks for 0.1 m (map0 2-drone start sets where the first start ends at
-            ρ = 0.0375 have plans of 0.14–0.22 at the next ones). The best plan found is
+            ρ = 0.0375 have plans of 0.13–0.24 at later ones). The best plan found is
             returned either way.
         time_limit_s: wall-clock limit of one start (None: no limit).
         progress: optional ``progress(iteration, objective, best exact sampled ρ so far)``

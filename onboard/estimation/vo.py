@@ -73,6 +73,11 @@ class VOConfig:
     max_depth_m: float = 40.0
     min_parallax_px: float = 0.5  # mono: below this median flow the step is degenerate
 
+    def __post_init__(self) -> None:
+        if self.detect_scale < 1 or self.window_px < 3:
+            raise ValueError(f"VO parameters detect_scale (≥ 1) and window_px (≥ 3): got "
+                             f"{self.detect_scale} and {self.window_px}")
+
     @classmethod
     def with_overrides(cls, overrides: dict[str, float]) -> "VOConfig":
         """The defaults with some fields replaced; ValueError naming an unknown field or a

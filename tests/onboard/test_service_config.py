@@ -1,5 +1,6 @@
 """The onboard service's configuration and its --check / --dump paths (no flight)."""
 
+import pytest
 import yaml
 
 from onboard.service import OnboardConfig
@@ -50,6 +51,8 @@ def test_vo_tuning_overrides_only_what_it_names():
     cfg = VOConfig.with_overrides({"window_px": 15.0, "quality": 0.02})
     assert cfg.window_px == 15 and isinstance(cfg.window_px, int) and cfg.quality == 0.02
     assert cfg.detect_scale == VOConfig().detect_scale
+    with pytest.raises(ValueError, match=r"detect_scale \(≥ 1\)"):
+        VOConfig.with_overrides({"detect_scale": 0})
 
 
 def test_check_reports_a_dead_autopilot_link(tmp_path):
