@@ -297,7 +297,7 @@ def demo(
         ok = _plan_and_report(m, mode=mode, out=out / "plan.json", csv=out / "reference.csv",
                               allow_violating=False, live=False, plot=out / "plan.png")
         raise typer.Exit(0 if ok else 1)
-    _fly(MISSIONS_DIR / "reach-avoid-2.yaml", out, controller, "vo", "published", 18.0, 150.0)
+    _fly(MISSIONS_DIR / "reach-avoid-2.yaml", out, controller, "vo", "published", 18.0, 150.0, mode=mode)
 
 
 def _wide_console():
@@ -600,14 +600,14 @@ def sitl(
 
 def _fly(mission: Path, out: Path, controller: str, estimator: str, contracts: str, start_in: float,
          timeout: float, faults: Optional[str] = None, drones: Optional[int] = None,
-         min_altitude: Optional[float] = None) -> None:
+         min_altitude: Optional[float] = None, mode: str = "R") -> None:
     from groundstation.mission import MissionError
     from sitl.harness import fly_mission
 
     try:
         r = fly_mission(mission, out, controller=controller, estimator=estimator, contracts=contracts,
                         start_in_s=start_in, timeout_s=timeout, faults=faults, drones=drones,
-                        min_altitude_m=min_altitude, progress=typer.echo)
+                        min_altitude_m=min_altitude, mode=mode, progress=typer.echo)
     except (MissionError, RuntimeError, ValueError) as e:
         _fail(str(e))
     typer.echo(f"flown robustness {r.rho_flown:+.4f} ({'satisfied' if r.satisfied else 'VIOLATED'}), "

@@ -99,14 +99,16 @@ def flight_mission(mission: Mission, min_altitude_m: float) -> Mission:
     return mission.model_copy(update={"workspace": Box(lo, hi)})
 
 
-def plan_flight(mission: Mission, estimator: str = "vo", min_altitude_m: float | None = None) -> FleetPlan:
+def plan_flight(mission: Mission, estimator: str = "vo", min_altitude_m: float | None = None,
+                mode: str = "R") -> FleetPlan:
     """Plan a mission for a SITL flight: within the estimator's altitude envelope
-    (``min_altitude_m``, default :data:`VO_MIN_ALTITUDE_M` for VO, none otherwise), asking for
-    :data:`FLIGHT_TARGET_RHO_M`. Raises RuntimeError if the plan does not satisfy."""
+    (``min_altitude_m``, default :data:`VO_MIN_ALTITUDE_M` for VO, none otherwise), in the
+    planner's ``mode``, asking in mode R for :data:`FLIGHT_TARGET_RHO_M` (mode B stops at the
+    first verified plan). Raises RuntimeError if the plan does not satisfy."""
     if min_altitude_m is None:
         min_altitude_m = VO_MIN_ALTITUDE_M if estimator == "vo" else 0.0
-    planner = FleetPlanner(flight_mission(mission, min_altitude_m), target_rho=FLIGHT_TARGET_RHO_M,
-                           max_starts=FLIGHT_MAX_STARTS)
+    planner = FleetPlanner(flight_mission(mission, min_altitude_m), mode=mode, max_starts=FLIGHT_MAX_STARTS,
+                           target_rho=FLIGHT_TARGET_RHO_M if mode == "R" else 0.0)
     result = planner.plan()
     if not result.satisfied:
         raise RuntimeError(f"{mission.source}: the plan does not satisfy (robustness {result.rho:+.4f}"
@@ -165,14 +167,15 @@ def _kill(proc: subprocess.Popen) -> int | None:
 def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: str = "rampc",
                 contracts: str = "published", estimator: str = "vo", start_in_s: float = 18.0,
                 timeout_s: float = 150.0, fleet: str = "fleet", faults: str | None = None,
-                drones: int | None = None, min_altitude_m: float | None = None, progress=print) -> FlightReport:
-    """Plan and fly a mission (``drones`` = N: only its first N drones; ``min_altitude_m``:
-    see :func:`plan_flight`); see the module."""
+                drones: int | None = None, min_altitude_m: float | None = None, mode: str = "R",
+                progress=print) -> FlightReport:
+    """Plan and fly a mission (``drones`` = N: only its first N drones; ``min_altitude_m`` and
+    the planner's ``mode``: see :func:`plan_flight`); see the module."""
     started = time.monotonic()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     mission = load_mission(mission_path, drones)
-    result = plan_flight(mission, estimator, min_altitude_m)
+    result = plan_flight(mission, estimator, min_altitude_m, mode)
     write_plan(result, out / "plan.json")
     progress(f"planned {mission.name}: {len(mission.drones)} drones, robustness {result.rho:+.4f}")
     keys = out / "keys"

@@ -38,3 +38,10 @@ def test_floor_above_a_start_or_the_workspace_is_named():
         flight_mission(mission_from_dict(doc), 0.4)
     with pytest.raises(ValueError, match="not below the workspace's top"):
         flight_mission(mission_from_dict(reach_avoid_mission(2, seed=0)), 2.5)
+
+
+def test_mode_b_flight_plans_stop_at_the_first_verified_plan():
+    mission = mission_from_dict(yaml.safe_load(yaml.safe_dump(reach_avoid_mission(2, seed=9))))
+    plan = plan_flight(mission, "vo", mode="B")
+    assert plan.mode == "B" and plan.satisfied and plan.starts == 1
+    assert min(d.p[:, 2].min() for d in plan.drones) >= VO_MIN_ALTITUDE_M
