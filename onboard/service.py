@@ -149,9 +149,10 @@ def _camera_pose_of(tel) -> np.ndarray:
     return camera_pose(tel.position_m, R)
 
 
-def _unix_stamp(tel) -> float:
-    """UNIX time (s) of the telemetry's position (its stamp is time.monotonic())."""
-    return time.time() - (time.monotonic() - tel.stamp)
+def _reanchor(worker: EstimatorProcess, tel) -> None:
+    """Restart the VO from the autopilot's camera pose, at the UNIX time of that position
+    (the telemetry's stamp is time.monotonic()) and with its velocity."""
+    worker.reanchor(_camera_pose_of(tel), time.time() - (time.monotonic() - tel.stamp), tel.velocity_mps)
 
 
 def _error_note(worker: EstimatorProcess | None) -> str:
@@ -213,12 +214,12 @@ class OnboardService:
                         except EstimatorError as exc:
                             raise ServiceError(f"{vehicle_key(cfg.fleet, cfg.vehicle, 'camera')}: {exc}") from None
                     if not anchored and time.time() >= plan.t0 - VO_ANCHOR_LEAD_S:
-                        worker.reanchor(_camera_pose_of(ap.latest))
+                        _reanchor(worker, ap.latest)
                         anchored = True
                     await ap.setpoint(SetpointENU(position_m=start))
                     await asyncio.sleep(min(cfg.control.period_s, max(0.0, plan.t0 - cfg.control.period_s - time.time())))
                 if not anchored:
-                    worker.reanchor(_camera_pose_of(ap.latest))
+                    _reanchor(worker, ap.latest)
                 tel = ap.latest
                 notes = ctl.start(ref, tel.position_m, tel.velocity_mps)
                 for n in notes:
@@ -278,6 +279,7 @@ class OnboardService:
                 misses += 1  # this loop itself was late
             tel = ap.latest
             p_est, missing = None, ""  # missing: why there is no estimate this period
+            lost_track = False  # an invalid or gated estimate: the VO restarts from the autopilot's pose
             est_age_s = est_compute_s = None  # s: the estimate's frame age at the tick, its compute time
             if cfg.estimator == "autopilot":
                 p_est = tel.position_m
@@ -289,14 +291,14 @@ class OnboardService:
                 restarted_after = ""
                 est_age_s, est_compute_s = now - est.t_s, est.compute_s
                 if not est.valid:
-                    missing = f"invalid: {est.reason}"
+                    missing, lost_track = f"invalid: {est.reason}", True
                 elif now - est.t_s >= 3 * h:
                     missing = f"stale: frame {1e3 * (now - est.t_s):.0f} ms old" + _error_note(worker)
                 else:
                     p_est = est.position_m + tel.velocity_mps * (tick - est.t_s)  # carried to the tick
                     if np.abs(p_est - tel.position_m).max() > cfg.failsafe.estimator_gate_m:
                         rejected += 1  # garbage: far from what the autopilot believes
-                        p_est, missing = None, "rejected by the gate"
+                        p_est, missing, lost_track = None, "rejected by the gate", True
                     else:
                         last_valid = time.monotonic()
                         if cfg.forward_odometry:
@@ -307,9 +309,9 @@ class OnboardService:
                                 if not odometry_lost:
                                     self._event(f"ODOMETRY not forwarded ({exc}); flying on")
                                 odometry_lost += 1
-            if (missing.startswith(("invalid", "rejected")) and cfg.failsafe.estimator_reanchor_s is not None
+            if (lost_track and cfg.failsafe.estimator_reanchor_s is not None
                     and time.monotonic() - last_reanchor >= cfg.failsafe.estimator_reanchor_s):
-                worker.reanchor(_camera_pose_of(tel), _unix_stamp(tel), tel.velocity_mps)
+                _reanchor(worker, tel)
                 reanchors, last_reanchor, restarted_after = reanchors + 1, time.monotonic(), missing
                 self._event(f"estimator restarted from the autopilot's pose ({missing})")
             if time.monotonic() - last_valid > cfg.failsafe.estimator_timeout_s:

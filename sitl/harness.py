@@ -74,8 +74,9 @@ trajectory deviates from the plan by several centimetres (the demo: 0.08 m at mo
 plan with a thinner margin is flown only if no start of the planner finds a wider one."""
 
 FLIGHT_MAX_STARTS = 8
-"""Planner starts for a flight (the 2-drone map0 start set of seed 12 reaches ρ ≥ 0.1 at
-the fifth; planning stays under a second for 2 drones, 3 s for 4)."""
+"""Planner starts for a flight. On the whole workspace the 2-drone map0 start set of seed
+12 reaches ρ ≥ 0.1 only at the fifth; with the VO floor, on the 20 benchmark start sets:
+0.16–0.50 s for 2 drones, 0.55–3.7 s for 4, at most 4 starts used."""
 
 
 def flight_mission(mission: Mission, min_altitude_m: float) -> Mission:
