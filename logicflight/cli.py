@@ -546,7 +546,12 @@ def sitl(
     target: str = typer.Argument(..., help="'vehicles' (start emulated PX4s) or a mission YAML (fly it end to end)."),
     out: Path = typer.Option(Path("out/sitl"), "--out", help="Mission: where the logs, flight.csv and report go."),
     controller: str = typer.Option("rampc", "--controller", help="Mission: rampc, sampc or fixed:SETTING."),
-    estimator: str = typer.Option("vo", "--estimator", help="Mission: vo (rendered camera) or autopilot."),
+    estimator: str = typer.Option("vo", "--estimator", help="Mission: vo (downward camera) or autopilot."),
+    camera_source: str = typer.Option("render", "--camera", help="Mission: 'render' (the downward camera "
+                                      "rendered at each vehicle's pose) or 'replay:DIR' (the frames of a flight "
+                                      "recorded with --record-camera, at the same times from t0)."),
+    record_camera: bool = typer.Option(False, "--record-camera", help="Mission: write every camera frame with "
+                                       "the true state to OUT/camera/<id> (EuRoC layout, replayable)."),
     contracts: str = typer.Option("published", "--contracts", help="Mission: 'published' or a contract table."),
     faults: Optional[str] = typer.Option(None, "--faults", help="Mission: DRONE:KIND@START+DURATION[:VALUE],... "
                                          "(link, camera-blackout, garbage-frames, mavlink-loss, gust, stall)."),
@@ -563,7 +568,7 @@ def sitl(
     wind: float = typer.Option(0.0, "--wind", help="Steady wind from the west, m/s."),
     gust: float = typer.Option(0.0, "--gust", help="Gust σ, m/s."),
     log_dir: Optional[Path] = typer.Option(None, "--log-dir", help="Write each vehicle's true state (CSV) here."),
-    camera: Optional[int] = typer.Option(None, "--camera-port", help="Publish each vehicle's rendered downward "
+    camera_port: Optional[int] = typer.Option(None, "--camera-port", help="Publish each vehicle's rendered downward "
                                          "camera on <fleet>/v/d<i>/camera from a Zenoh peer listening on "
                                          "tcp/127.0.0.1:(PORT+i-1)."),
     fleet_name: str = typer.Option("fleet", "--fleet", help="Fleet id for the camera topics."),
@@ -574,7 +579,8 @@ def sitl(
     the ground station, one emulated vehicle and one onboard service per drone, all on
     loopback; write flight.csv and a report to --out."""
     if target != "vehicles":
-        _fly(Path(target), out, controller, estimator, contracts, start_in, timeout, faults, drones, min_altitude)
+        _fly(Path(target), out, controller, estimator, contracts, start_in, timeout, faults, drones, min_altitude,
+             camera=camera_source, record_camera=record_camera)
         return
     import time
 
@@ -584,8 +590,8 @@ def sitl(
     template = VehicleConfig(gps=not no_gps, wind_mps=(wind, 0.0, 0.0), gust_sigma_mps=gust)
     fleet = Fleet(count, base_port=base_port, template=template, duration_s=duration,
                   log_dir=None if log_dir is None else str(log_dir),
-                  camera=None if camera is None else
-                  (fleet_name, [f"tcp/127.0.0.1:{camera + i}" for i in range(count)]))
+                  camera=None if camera_port is None else
+                  (fleet_name, [f"tcp/127.0.0.1:{camera_port + i}" for i in range(count)]))
     with fleet:
         for c in fleet.configs:
             typer.echo(f"vehicle {c.instance}: sysid {c.instance}, sends to {c.companion_host}:{c.companion_port} "
@@ -600,14 +606,16 @@ def sitl(
 
 def _fly(mission: Path, out: Path, controller: str, estimator: str, contracts: str, start_in: float,
          timeout: float, faults: Optional[str] = None, drones: Optional[int] = None,
-         min_altitude: Optional[float] = None, mode: str = "R") -> None:
+         min_altitude: Optional[float] = None, mode: str = "R", camera: str = "render",
+         record_camera: bool = False) -> None:
     from groundstation.mission import MissionError
     from sitl.harness import fly_mission
 
     try:
         r = fly_mission(mission, out, controller=controller, estimator=estimator, contracts=contracts,
                         start_in_s=start_in, timeout_s=timeout, faults=faults, drones=drones,
-                        min_altitude_m=min_altitude, mode=mode, progress=typer.echo)
+                        min_altitude_m=min_altitude, mode=mode, camera=camera, record_camera=record_camera,
+                        progress=typer.echo)
     except (MissionError, RuntimeError, ValueError) as e:
         _fail(str(e))
     typer.echo(f"flown robustness {r.rho_flown:+.4f} ({'satisfied' if r.satisfied else 'VIOLATED'}), "

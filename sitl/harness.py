@@ -5,7 +5,9 @@ Zenoh and real MAVLink/UDP:
 
 * the ground station (``logicflight groundstation plan.json``: the Zenoh router, signed plans);
 * one emulated PX4 per drone (``sitl.vehicle.fleet``) on the ground under its start
-  point, publishing its rendered downward camera at 20 Hz over Zenoh;
+  point, publishing its rendered downward camera at 20 Hz over Zenoh (or replaying a
+  recorded flight's frames, ``camera="replay:DIR"``; ``record_camera`` records them:
+  :mod:`sitl.recordings`);
 * one onboard service per drone (``logicflight onboard``: MAVSDK, VO, contract MPC).
 
 It waits for the onboard services to land (or a timeout), stops everything — also on
@@ -40,6 +42,7 @@ from sitl.faults import parse_faults
 from sitl.flight_log import write_flight_mcap
 from sitl.link_proxy import LinkProxy
 from sitl.ports import free_port, free_tcp_endpoint
+from sitl.recordings import parse_camera, replay_sources, write_recording_index
 from sitl.vehicle.fleet import Fleet
 from sitl.vehicle.px4 import VehicleConfig
 from wire.signing import generate_keys
@@ -169,13 +172,22 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
                 contracts: str = "published", estimator: str = "vo", start_in_s: float = 18.0,
                 timeout_s: float = 150.0, fleet: str = "fleet", faults: str | None = None,
                 drones: int | None = None, min_altitude_m: float | None = None, mode: str = "R",
-                progress=print) -> FlightReport:
+                camera: str = "render", record_camera: bool = False, progress=print) -> FlightReport:
     """Plan and fly a mission (``drones`` = N: only its first N drones; ``min_altitude_m`` and
-    the planner's ``mode``: see :func:`plan_flight`); see the module."""
+    the planner's ``mode``: see :func:`plan_flight`; ``camera`` ``render`` or ``replay:DIR``,
+    ``record_camera``: see :mod:`sitl.recordings`); see the module.
+
+    Raises:
+        RecordingError: ``camera`` is neither, or DIR is not a recording of these drones.
+    """
     started = time.monotonic()
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    replay_dir = parse_camera(camera)
     mission = load_mission(mission_path, drones)
+    ids = [d.id for d in mission.drones]
+    if replay_dir is not None:
+        replay_sources(replay_dir, ids, 0.0)  # fails here, before anything starts, if it cannot be played
+    out.mkdir(parents=True, exist_ok=True)
     result = plan_flight(mission, estimator, min_altitude_m, mode)
     write_plan(result, out / "plan.json")
     progress(f"planned {mission.name}: {len(mission.drones)} drones, robustness {result.rho:+.4f}")
@@ -184,7 +196,6 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
         generate_keys(keys, "groundstation")
     router_port = free_port(socket.SOCK_STREAM)
     endpoint = f"tcp/127.0.0.1:{router_port}"
-    ids = [d.id for d in mission.drones]
     injected = parse_faults(faults, ids)
     t0 = time.time() + start_in_s
 
@@ -207,9 +218,15 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
     logs = []
     starts = [tuple(float(x) for x in d.start) for d in mission.drones]
     template = VehicleConfig()
+    recording = None
+    if record_camera:
+        recording = [str(out / "camera" / vid) for vid in ids]
+        write_recording_index(out / "camera", t0, ids, mission.name)
     fleet_runner = Fleet(len(ids), base_port=base, vehicle_port=base + len(ids), template=template,
                          log_dir=str(out / "vehicles"), camera=(fleet, cameras),
-                         starts=[(s[0], s[1], 0.0) for s in starts], names=ids, faults=vehicle_faults)
+                         starts=[(s[0], s[1], 0.0) for s in starts], names=ids, faults=vehicle_faults,
+                         camera_replay=None if replay_dir is None else replay_sources(replay_dir, ids, t0),
+                         camera_record=recording)
     try:
         gs_log = open(out / "groundstation.log", "w")
         logs.append(gs_log)

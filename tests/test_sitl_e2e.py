@@ -45,3 +45,32 @@ def test_demo_flies_the_mission_end_to_end(tmp_path):
     left = subprocess.run(["pgrep", "-f", str(tmp_path)], capture_output=True, text=True).stdout.split()
     assert left == [], left
     assert wall < 120, wall  # the demo's budget: 2 minutes
+
+
+def test_a_recorded_flight_replays_into_a_new_one(tmp_path):
+    import json
+
+    import numpy as np
+
+    from groundstation.examples import MISSIONS_DIR
+    from profiling.datasets import read_euroc
+
+    mission = str(MISSIONS_DIR / "reach-avoid-2.yaml")
+    a, b = tmp_path / "a", tmp_path / "b"
+    r = run("sitl", mission, "--drones", "1", "--out", str(a), "--record-camera", timeout=240)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    # b replays a's frames (and records what its camera published, to compare)
+    r = run("sitl", mission, "--drones", "1", "--out", str(b), "--camera", f"replay:{a}", "--record-camera",
+            timeout=240)
+    assert r.returncode == 0 and "(satisfied)" in r.stdout, r.stdout[-3000:] + r.stderr[-3000:]
+    log = (b / "onboard_d1.log").read_text()
+    assert "plan flown" in log and "0 rejected by the gate" in log and "landed" in log, log[-2000:]
+    ra, rb = read_euroc(a / "camera" / "d1"), read_euroc(b / "camera" / "d1")
+    t0a, t0b = (json.loads((x / "camera" / "recording.json").read_text())["t0_unix_s"] for x in (a, b))
+    rel_a, rel_b = ra.timestamps - t0a, rb.timestamps - t0b
+    flown = np.flatnonzero((rel_b >= 0) & (rel_b <= 6.0))
+    assert len(flown) > 100  # the plan's 6 s at 20 Hz, less what a busy machine drops
+    for i in flown[::20]:  # the same images at the same times from t0
+        j = int(np.argmin(np.abs(rel_a - rel_b[i])))
+        assert abs(rel_a[j] - rel_b[i]) < 1e-6
+        assert np.array_equal(ra.load(j).image, rb.load(i).image)

@@ -1,4 +1,7 @@
-"""Record a rendered flight as a EuRoC (ASL) dataset with ground truth, for profiling.
+"""Record camera frames as a EuRoC (ASL) dataset with ground truth, for profiling and replay.
+
+:class:`FrameRecorder` writes frames as they come (a SITL flight's camera, ``logicflight sitl
+--record-camera``); :func:`record_rendered_flight` renders a survey flight with it.
 
 Layout written (readable by ``profiling.datasets.read_euroc``)::
 
@@ -58,42 +61,81 @@ def survey_flight(frames: int = 240, rate_hz: float = 20.0, altitude_m: float = 
     return t, p, v, R
 
 
+GROUND_TRUTH_HEADER = (
+    "#timestamp, p_RS_R_x [m], p_RS_R_y [m], p_RS_R_z [m], q_RS_w [], q_RS_x [], q_RS_y [], q_RS_z [], "
+    "v_RS_R_x [m s^-1], v_RS_R_y [m s^-1], v_RS_R_z [m s^-1], b_w_RS_S_x [rad s^-1], b_w_RS_S_y [rad s^-1], "
+    "b_w_RS_S_z [rad s^-1], b_a_RS_S_x [m s^-2], b_a_RS_S_y [m s^-2], b_a_RS_S_z [m s^-2]")
+
+
+class FrameRecorder:
+    """Writes downward-camera frames with the body's true state in EuRoC layout, frame by
+    frame: every row is on disk (flushed) once ``add`` returns, so a crash loses nothing
+    but the frame in flight. ``close()`` when done.
+
+    Args:
+        folder: the dataset folder (``mav0/`` is made under it).
+        camera: the camera the images come from (intrinsics for ``sensor.yaml``).
+        rate_hz: the nominal frame rate (for ``sensor.yaml``).
+    """
+
+    def __init__(self, folder: str | Path, camera, rate_hz: float = 20.0) -> None:
+        self.folder = Path(folder)
+        mav0 = self.folder / "mav0"
+        self._images = mav0 / "cam0" / "data"
+        self._images.mkdir(parents=True, exist_ok=True)
+        for sub in ("state_groundtruth_estimate0", "range0"):
+            (mav0 / sub).mkdir(parents=True, exist_ok=True)
+        T_BS = np.eye(4)
+        T_BS[:3, :3] = R_BODY_CAM
+        (mav0 / "cam0" / "sensor.yaml").write_text(SENSOR_YAML.format(
+            tbs=", ".join(f"{x:.12g}" for x in T_BS.ravel()), rate=rate_hz, w=camera.width, h=camera.height,
+            fx=camera.fx, fy=camera.fy, cx=camera.cx, cy=camera.cy))
+        self._cam = open(mav0 / "cam0" / "data.csv", "w")
+        self._gt = open(mav0 / "state_groundtruth_estimate0" / "data.csv", "w")
+        self._range = open(mav0 / "range0" / "data.csv", "w")
+        self._write(self._cam, "#timestamp [ns],filename")
+        self._write(self._gt, GROUND_TRUTH_HEADER)
+        self._write(self._range, "#timestamp [ns],range [m]")
+        self.frames = 0
+
+    @staticmethod
+    def _write(f, line: str) -> None:
+        f.write(line + "\n")
+        f.flush()
+
+    def add(self, t_s: float, image: np.ndarray, range_m: float | None, p: np.ndarray, v: np.ndarray,
+            R_world_body: np.ndarray) -> None:
+        """One frame: time t_s (s, the dataset's clock), the (H, W) uint8 image, the range along
+        the optical axis (m, or None), the body's position p and velocity v (m, m/s, world)
+        and attitude R (3×3 body FLU → world)."""
+        stamp = int(round(t_s * 1e9))
+        cv2.imwrite(str(self._images / f"{stamp}.png"), image, [cv2.IMWRITE_PNG_COMPRESSION, 1])
+        self._write(self._cam, f"{stamp},{stamp}.png")
+        x, y, z, w = Rotation.from_matrix(R_world_body).as_quat()
+        self._write(self._gt, ",".join([str(stamp)] + [f"{q:.9f}" for q in (*p, w, x, y, z, *v)] + ["0"] * 6))
+        if range_m is not None and np.isfinite(range_m):
+            self._write(self._range, f"{stamp},{range_m:.6f}")
+        self.frames += 1
+
+    def close(self) -> None:
+        for f in (self._cam, self._gt, self._range):
+            f.close()
+
+
 def record_rendered_flight(folder: str | Path, frames: int = 240, rate_hz: float = 20.0, seed: int = 0,
                            renderer: DownwardCamera | None = None, t0_s: float = 1.0e9) -> Path:
     """Render :func:`survey_flight` and write it in EuRoC layout; returns the folder."""
-    folder = Path(folder)
     renderer = renderer or DownwardCamera(seed=seed)
     t, p, v, R = survey_flight(frames, rate_hz, seed=seed)
-    cam_dir = folder / "mav0" / "cam0"
-    (cam_dir / "data").mkdir(parents=True, exist_ok=True)
-    gt_dir = folder / "mav0" / "state_groundtruth_estimate0"
-    gt_dir.mkdir(parents=True, exist_ok=True)
-    rng_dir = folder / "mav0" / "range0"
-    rng_dir.mkdir(parents=True, exist_ok=True)
-    T_BS = np.eye(4)
-    T_BS[:3, :3] = R_BODY_CAM
-    c = renderer.camera
-    (cam_dir / "sensor.yaml").write_text(SENSOR_YAML.format(
-        tbs=", ".join(f"{x:.12g}" for x in T_BS.ravel()), rate=rate_hz, w=c.width, h=c.height,
-        fx=c.fx, fy=c.fy, cx=c.cx, cy=c.cy))
+    recorder = FrameRecorder(folder, renderer.camera, rate_hz)
     noise = np.random.default_rng(seed + 1)
-    cam_rows, gt_rows, range_rows = ["#timestamp [ns],filename"], [
-        "#timestamp, p_RS_R_x [m], p_RS_R_y [m], p_RS_R_z [m], q_RS_w [], q_RS_x [], q_RS_y [], q_RS_z [], "
-        "v_RS_R_x [m s^-1], v_RS_R_y [m s^-1], v_RS_R_z [m s^-1], b_w_RS_S_x [rad s^-1], b_w_RS_S_y [rad s^-1], "
-        "b_w_RS_S_z [rad s^-1], b_a_RS_S_x [m s^-2], b_a_RS_S_y [m s^-2], b_a_RS_S_z [m s^-2]"], [
-        "#timestamp [ns],range [m]"]
-    for i in range(frames):
-        stamp = int(round((t0_s + t[i]) * 1e9))
-        T_wc = camera_pose(p[i], R[i])
-        cv2.imwrite(str(cam_dir / "data" / f"{stamp}.png"), renderer.render(T_wc, noise))
-        cam_rows.append(f"{stamp},{stamp}.png")
-        x, y, z, w = Rotation.from_matrix(R[i]).as_quat()
-        gt_rows.append(",".join([str(stamp)] + [f"{q:.9f}" for q in (*p[i], w, x, y, z, *v[i])] + ["0"] * 6))
-        range_rows.append(f"{stamp},{renderer.range_to_ground(T_wc):.6f}")
-    (cam_dir / "data.csv").write_text("\n".join(cam_rows) + "\n")
-    (gt_dir / "data.csv").write_text("\n".join(gt_rows) + "\n")
-    (rng_dir / "data.csv").write_text("\n".join(range_rows) + "\n")
-    return folder
+    try:
+        for i in range(frames):
+            T_wc = camera_pose(p[i], R[i])
+            recorder.add(t0_s + t[i], renderer.render(T_wc, noise), renderer.range_to_ground(T_wc), p[i], v[i], R[i])
+    finally:
+        recorder.close()
+    return Path(folder)
 
 
 RENDERED_FLIGHTS = 5

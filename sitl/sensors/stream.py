@@ -1,10 +1,11 @@
 """Camera frames leave the simulator as a camera driver's would: over Zenoh, time-triggered.
 
-``CameraPublisher`` publishes ``wire.CameraFrame`` on ``<fleet>/v/<id>/camera`` at a fixed
-rate from a *source*: :class:`RenderedSource` renders the downward camera at the vehicle's
-true pose (taken from the emulator at the frame's time), :class:`ReplaySource` plays a
-logged dataset (EuRoC / TUM / KITTI via the profiling readers) at its own timestamps.
-Congestion control DROP: a late frame is worth less than the next one.
+``CameraPublisher`` publishes ``wire.CameraFrame`` on ``<fleet>/v/<id>/camera`` from a
+*source*: :class:`RenderedSource` renders the downward camera at the vehicle's true pose
+(taken from the emulator at the frame's time) at a fixed rate, :class:`ReplaySource` plays a
+logged dataset (EuRoC / TUM / KITTI via the profiling readers) at its own timestamps, shifted
+by an offset (a recorded flight replayed into a new one). Congestion control DROP: a late
+frame is worth less than the next one. Camera faults (blackout, garbage) act on both.
 """
 
 from __future__ import annotations
@@ -53,9 +54,9 @@ class RenderedSource:
                  seed: int = 0) -> None:
         self.pose, self.renderer = pose, renderer or DownwardCamera(seed=seed)
         self.rng = np.random.default_rng(seed)
-        self.rate_hz: float | None = None  # the publisher's rate
 
     def frame(self, t: float):
+        """(image, camera, range m) at the vehicle's pose now, or None (camera not facing down)."""
         p, R = self.pose()
         if p[2] <= 0.05:  # on the ground: the camera sees nothing useful
             p = np.array([p[0], p[1], 0.05])
@@ -65,22 +66,43 @@ class RenderedSource:
         return self.renderer.render(T, self.rng), self.renderer.camera, self.renderer.range_to_ground(T)
 
 
+REPLAY_MAX_LATE_S = 0.25
+"""A replayed frame this much behind its send time is skipped, as a camera drops frames (a
+replay joined late, or a publisher held up)."""
+
+
 class ReplaySource:
-    """A logged sequence at its own timestamps (``t`` of the messages = the logged times)."""
+    """A logged sequence at its own timestamps: frame i is sent at UNIX time
+    ``timestamps[i] + offset_s`` with that time in the message. ``offset_s`` None: played
+    from the publisher's start at the logged pace, the messages keeping the logged times."""
 
-    def __init__(self, dataset: Dataset) -> None:
-        self.dataset = dataset
-        self.index = 0
-        self.rate_hz = None
+    def __init__(self, dataset: Dataset, offset_s: float | None = None) -> None:
+        self.dataset, self.offset_s = dataset, offset_s
+        self.index, self.skipped = 0, 0
+        self._pace = 0.0 if offset_s is None else float(offset_s)  # send time = timestamp + pace
 
-    def due(self, elapsed_s: float) -> bool:
-        return self.index < len(self.dataset) and \
-            self.dataset.timestamps[self.index] - self.dataset.timestamps[0] <= elapsed_s
+    @property
+    def done(self) -> bool:
+        return self.index >= len(self.dataset)
 
-    def next(self):
-        f = self.dataset.load(self.index)
-        self.index += 1
-        return f.t_s, f.image, f.camera or self.dataset.camera, f.range_m
+    def begin(self, now: float) -> None:
+        if self.offset_s is None:
+            self._pace = now - float(self.dataset.timestamps[0])
+
+    def due(self, now: float) -> list:
+        """The frames due by UNIX time ``now``: [(t, image, camera, range_m)]; those more than
+        REPLAY_MAX_LATE_S late are skipped unread."""
+        out = []
+        ts = self.dataset.timestamps
+        while not self.done and ts[self.index] + self._pace <= now:
+            if ts[self.index] + self._pace < now - REPLAY_MAX_LATE_S:
+                self.skipped += 1
+            else:
+                f = self.dataset.load(self.index)
+                t = f.t_s + (0.0 if self.offset_s is None else self.offset_s)
+                out.append((t, f.image, f.camera or self.dataset.camera, f.range_m))
+            self.index += 1
+        return out
 
 
 class CameraPublisher:
@@ -88,15 +110,19 @@ class CameraPublisher:
 
     ``encoding``: ``mono8`` (raw, the default: the drone's own bus has the bandwidth, and
     neither side spends 1–2 ms per frame on a codec) or ``jpeg`` / ``png`` for thin links.
+    ``fault(kind)``: the value of an injected camera fault now, or None (:mod:`sitl.faults`).
+    ``on_published(t, image, range_m)``: called with every frame sent (a recorder).
     """
 
     def __init__(self, session: zenoh.Session, fleet: str, vehicle: str, source, rate_hz: float = 20.0,
-                 encoding: str = "mono8", fault: Callable[[str], float | None] | None = None) -> None:
+                 encoding: str = "mono8", fault: Callable[[str], float | None] | None = None,
+                 on_published: Callable[[float, np.ndarray, float | None], None] | None = None) -> None:
         self.key = vehicle_key(fleet, vehicle, "camera")
         self.pub = session.declare_publisher(self.key, congestion_control=zenoh.CongestionControl.DROP, express=True)
         self.fleet, self.vehicle, self.source, self.rate_hz, self.encoding = fleet, vehicle, source, rate_hz, encoding
         self.sent = 0
-        self.fault = fault or (lambda kind: None)  # injected camera faults (sitl.faults)
+        self.fault = fault or (lambda kind: None)
+        self.on_published = on_published
         self.render_s: list[float] = []
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -113,27 +139,33 @@ class CameraPublisher:
         self.pub.undeclare()
 
     def _publish(self, t: float, image, camera, range_m) -> None:
+        """Send one frame, as the injected camera faults leave it."""
+        if self.fault("camera-blackout") is not None:
+            return
+        if self.fault("garbage-frames") is not None:
+            image = np.random.default_rng().integers(0, 256, image.shape, dtype=np.uint8)
         msg = frame_message(self.fleet, self.vehicle, t, self.sent, image, camera, range_m, self.encoding)
         self.pub.put(encode(msg))
         self.sent += 1
+        if self.on_published is not None:
+            self.on_published(t, image, range_m)
 
     def _run(self) -> None:
-        start = time.monotonic()
-        next_t = start
+        if isinstance(self.source, ReplaySource):
+            return self._replay()
+        next_t = time.monotonic()
         while not self._stop.is_set():
-            if isinstance(self.source, ReplaySource):
-                if self.source.index >= len(self.source.dataset):
-                    return
-                while self.source.due(time.monotonic() - start):
-                    self._publish(*self.source.next())
-                time.sleep(0.002)
-                continue
             t0 = time.perf_counter()
             out = self.source.frame(time.time())
             self.render_s.append(time.perf_counter() - t0)
-            if out is not None and self.fault("camera-blackout") is None:
-                if self.fault("garbage-frames") is not None:
-                    out = (np.random.default_rng().integers(0, 256, out[0].shape, dtype=np.uint8),) + out[1:]
+            if out is not None:
                 self._publish(time.time(), *out)
             next_t += 1.0 / self.rate_hz
             time.sleep(max(0.0, next_t - time.monotonic()))
+
+    def _replay(self) -> None:
+        self.source.begin(time.time())
+        while not self._stop.is_set() and not self.source.done:
+            for frame in self.source.due(time.time()):
+                self._publish(*frame)
+            time.sleep(0.002)

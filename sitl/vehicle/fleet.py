@@ -5,7 +5,10 @@ Instance i (1-based) has system id i, sends to the companion port ``base_port + 
 parent asks, when the parent dies (it watches its parent's pid), or after ``duration_s``. With ``camera = (fleet,
 [endpoint per vehicle])`` each vehicle also publishes its rendered downward camera at 20 Hz
 on ``<fleet>/v/<name>/camera`` from a Zenoh peer listening on its own endpoint (the
-drone's local bus; names default to d1, d2, …).
+drone's local bus; names default to d1, d2, …); ``camera_replay`` plays a recorded dataset
+per vehicle instead (``(folder, offset_s)``: :class:`sitl.sensors.stream.ReplaySource`), and
+``camera_record`` writes what each camera publishes, with the vehicle's true state, as a
+EuRoC dataset per vehicle (:class:`sitl.sensors.recorder.FrameRecorder`).
 """
 
 from __future__ import annotations
@@ -22,19 +25,36 @@ from sitl.vehicle.px4 import EmulatedPX4, VehicleConfig
 
 
 def _child(config: VehicleConfig, stop, parent_pid: int, duration_s: float | None,
-           camera: tuple[str, str] | None, name: str) -> None:
+           camera: tuple[str, str] | None, name: str, replay: tuple[str, float] | None = None,
+           record: str | None = None) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops us
     cv2.setNumThreads(1)  # one emulator of many on this machine: rendering keeps to its own core
     vehicle = EmulatedPX4(config).start()
-    publisher = session = None
-    if camera is not None:  # (fleet, endpoint): the rendered downward camera at 20 Hz
-        from sitl.sensors.stream import CameraPublisher, RenderedSource
+    publisher = session = recorder = None
+    if camera is not None:  # (fleet, endpoint): the downward camera, rendered at 20 Hz or replayed
+        from sitl.sensors.stream import CameraPublisher, RenderedSource, ReplaySource
         from wire.session import SessionConfig, open_session
 
         fleet, endpoint = camera  # a local bus, as on the drone: the camera listens, the service connects
         session = open_session(SessionConfig(mode="peer", listen=[endpoint]))
-        source = RenderedSource(lambda: (vehicle.quad.p.copy(), vehicle.quad.R.copy()), seed=config.seed)
-        publisher = CameraPublisher(session, fleet, name, source, fault=vehicle.fault).start()
+        if replay is not None:
+            from profiling.datasets import open_dataset
+
+            source = ReplaySource(open_dataset(replay[0]), offset_s=replay[1])
+            cam = source.dataset.camera
+        else:
+            source = RenderedSource(lambda: (vehicle.quad.p.copy(), vehicle.quad.R.copy()), seed=config.seed)
+            cam = source.renderer.camera
+        on_published = None
+        if record is not None:
+            from sitl.sensors.recorder import FrameRecorder
+
+            recorder = FrameRecorder(record, cam)
+            quad = vehicle.quad
+            on_published = lambda t, image, range_m: recorder.add(  # noqa: E731
+                t, image, range_m, quad.p.copy(), quad.v.copy(), quad.R.copy())
+        publisher = CameraPublisher(session, fleet, name, source, fault=vehicle.fault,
+                                    on_published=on_published).start()
     end = None if duration_s is None else time.monotonic() + duration_s
     try:
         while not stop.is_set() and os.getppid() == parent_pid and (end is None or time.monotonic() < end):
@@ -43,6 +63,8 @@ def _child(config: VehicleConfig, stop, parent_pid: int, duration_s: float | Non
         if publisher is not None:
             publisher.stop()
             session.close()
+        if recorder is not None:
+            recorder.close()
         vehicle.stop()
 
 
@@ -53,7 +75,9 @@ class Fleet:
                  template: VehicleConfig | None = None, spacing_m: float = 2.0,
                  duration_s: float | None = None, log_dir: str | None = None,
                  camera: tuple[str, list[str]] | None = None, starts: list[tuple[float, float, float]] | None = None,
-                 names: list[str] | None = None, faults: dict[str, tuple] | None = None) -> None:
+                 names: list[str] | None = None, faults: dict[str, tuple] | None = None,
+                 camera_replay: list[tuple[str, float]] | None = None,
+                 camera_record: list[str] | None = None) -> None:
         if count < 1:
             raise ValueError("count must be at least 1")
         template = template or VehicleConfig()
@@ -67,8 +91,13 @@ class Fleet:
                         for i in range(1, count + 1)]
         ctx = mp.get_context("spawn")
         self._stop = ctx.Event()
+        for what, per_vehicle in (("camera_replay", camera_replay), ("camera_record", camera_record)):
+            if per_vehicle is not None and (camera is None or len(per_vehicle) != count):
+                raise ValueError(f"{what} needs the camera and one entry per vehicle ({count})")
         self.processes = [ctx.Process(target=_child, args=(c, self._stop, os.getpid(), duration_s,
-                                                                  None if camera is None else (camera[0], camera[1][i]), name),
+                                                           None if camera is None else (camera[0], camera[1][i]), name,
+                                                           None if camera_replay is None else camera_replay[i],
+                                                           None if camera_record is None else camera_record[i]),
                                       name=f"px4-sitl-{c.instance}", daemon=True)
                           for i, (c, name) in enumerate(zip(self.configs, self.names))]
 
