@@ -475,7 +475,8 @@ RENDERED = "rendered"
 @app.command()
 def profile(
     datasets: list[str] = typer.Argument(..., help="Dataset folders (EuRoC mav0/, TUM, KITTI), pooled; "
-                                         "'rendered' for the built-in rendered survey flights."),
+                                         "'rendered' for the built-in rendered survey flights (with --estimator "
+                                         "lidar: simulated LiDAR survey flights in the SITL arena)."),
     estimator: str = typer.Option("vo", "--estimator", help="vo or lidar."),
     knobs: Optional[str] = typer.Option(None, "--knobs", help="Settings, cheapest first: VO max features "
                                         "(50,100,200,400; N/Lk for k pyramid levels), LiDAR voxel sizes (v2,v1,v0.5)."),
@@ -494,11 +495,12 @@ def profile(
     from profiling.datasets import DatasetError, open_dataset
     from onboard.estimation.base import SettingError
     from profiling.profile import contract_table, knobs_of, profile as run_profile, trade_off_notes
-    from sitl.sensors.recorder import rendered_datasets
+    from sitl.sensors.recorder import rendered_datasets, rendered_lidar_datasets
 
+    built_in = rendered_lidar_datasets if estimator == "lidar" else rendered_datasets
     paths: list[Path] = []
     for d in datasets:
-        paths += rendered_datasets(Path("out") / "rendered") if d == RENDERED else [Path(d)]
+        paths += built_in(Path("out") / "rendered") if d == RENDERED else [Path(d)]
     sensor = "lidar" if estimator == "lidar" else "camera"
     try:
         loaded = [open_dataset(p, sensor=sensor) for p in paths]
@@ -546,13 +548,15 @@ def sitl(
     target: str = typer.Argument(..., help="'vehicles' (start emulated PX4s) or a mission YAML (fly it end to end)."),
     out: Path = typer.Option(Path("out/sitl"), "--out", help="Mission: where the logs, flight.csv and report go."),
     controller: str = typer.Option("rampc", "--controller", help="Mission: rampc, sampc or fixed:SETTING."),
-    estimator: str = typer.Option("vo", "--estimator", help="Mission: vo (downward camera) or autopilot."),
+    estimator: str = typer.Option("vo", "--estimator", help="Mission: vo (downward camera), lidar (kiss-icp on "
+                                  "a simulated LiDAR in an arena around the workspace) or autopilot."),
     camera_source: str = typer.Option("render", "--camera", help="Mission: 'render' (the downward camera "
                                       "rendered at each vehicle's pose) or 'replay:DIR' (the frames of a flight "
                                       "recorded with --record-camera, at the same times from t0)."),
     record_camera: bool = typer.Option(False, "--record-camera", help="Mission: write every camera frame with "
                                        "the true state to OUT/camera/<id> (EuRoC layout, replayable)."),
-    contracts: str = typer.Option("published", "--contracts", help="Mission: 'published' or a contract table."),
+    contracts: Optional[str] = typer.Option(None, "--contracts", help="Mission: 'published' (VO) or a contract "
+                                            "table (default: published for vo, the arena's table for lidar)."),
     faults: Optional[str] = typer.Option(None, "--faults", help="Mission: DRONE:KIND@START+DURATION[:VALUE],... "
                                          "(link, camera-blackout, garbage-frames, mavlink-loss, gust, stall)."),
     start_in: float = typer.Option(18.0, "--start-in", help="Mission: seconds from launch to the plan's t0."),
@@ -604,7 +608,7 @@ def sitl(
     typer.echo("all vehicles stopped")
 
 
-def _fly(mission: Path, out: Path, controller: str, estimator: str, contracts: str, start_in: float,
+def _fly(mission: Path, out: Path, controller: str, estimator: str, contracts: Optional[str], start_in: float,
          timeout: float, faults: Optional[str] = None, drones: Optional[int] = None,
          min_altitude: Optional[float] = None, mode: str = "R", camera: str = "render",
          record_camera: bool = False) -> None:

@@ -1,9 +1,11 @@
-"""The anytime VO in its own process: it never shares an interpreter lock with the control loop.
+"""The anytime estimator (VO or LiDAR odometry) in its own process: it never shares an
+interpreter lock with the control loop.
 
 On a busy computer a thread of the service would wait for Python's lock behind the
 control loop, Zenoh's and MAVSDK's callbacks, and they behind it (measured in SITL: a VO
-frame of 6.5 ms CPU took 25–55 ms of wall time as a thread of the service). So the VO
-runs in a child process that subscribes to the camera on the drone's bus itself and
+frame of 6.5 ms CPU took 25–55 ms of wall time as a thread of the service). So the
+estimator runs in a child process that subscribes to its sensor (the camera's
+``CameraFrame`` or the LiDAR's ``LidarScan``) on the drone's bus itself and
 sends back only each frame's estimate (a ``PoseEstimate``: pose, validity, setting, delay,
 CPU time) over a pipe; the service sends it the setting to use and the poses to restart
 from (an anchor: before t0, and when the VO has lost track). The newest frame always wins:
@@ -43,17 +45,23 @@ class EstimatorError(RuntimeError):
     """The estimator process did not start or see a camera frame; the message says why."""
 
 
+ESTIMATORS = ("vo", "lidar")
+SENSOR_NAMES = {"vo": ("camera", "camera frame"), "lidar": ("LiDAR", "LiDAR sweep")}
+
+
 class EstimatorProcess:
-    """The VO of one drone in a child process.
+    """The estimator of one drone in a child process.
 
     Args:
-        connect: Zenoh endpoints of the bus that carries the camera (client mode).
-        key: the camera's key (``<fleet>/v/<id>/camera``).
-        settings: the VO's knob settings, cheapest first (the contract table's names).
+        connect: Zenoh endpoints of the bus that carries the sensor (client mode).
+        key: the sensor's key (``<fleet>/v/<id>/camera`` or ``.../lidar``).
+        settings: the estimator's knob settings, cheapest first (the contract table's names).
         setting: the setting for the first frames.
-        initial_pose: (4, 4) T_world_cam at start (mission ENU), until ``reanchor``.
-        opencv_threads: threads OpenCV may use in the child (None: its default).
+        initial_pose: (4, 4) T_world_sensor at start (mission ENU), until ``reanchor``.
+        opencv_threads: threads the estimator's library may use in the child (OpenCV, kiss-icp's
+            registration; None: its default, one per core).
         vo_tuning: ``VOConfig`` fields to override (e.g. ``{"window_px": 15}``).
+        kind: ``vo`` (downward camera, ground depth) or ``lidar`` (kiss-icp).
 
     ``latest`` is the newest estimate (or None); ``cpu_s`` the CPU time (s) the VO has used,
     ``frames`` how many frames it processed, ``error`` its last exception ("" if none).
@@ -61,7 +69,10 @@ class EstimatorProcess:
 
     def __init__(self, connect: list[str], key: str, settings: list[str], setting: str,
                  initial_pose: np.ndarray, opencv_threads: int | None = None,
-                 vo_tuning: dict[str, float] | None = None) -> None:
+                 vo_tuning: dict[str, float] | None = None, kind: str = "vo") -> None:
+        if kind not in ESTIMATORS:
+            raise ValueError(f"estimator must be one of {ESTIMATORS}, got {kind!r}")
+        self.kind = kind
         ctx = mp.get_context("spawn")
         self._conn, child_conn = ctx.Pipe()
         self._setting = setting
@@ -71,14 +82,14 @@ class EstimatorProcess:
         self._process = ctx.Process(target=_child, name=f"estimator-{key}", daemon=True,
                                     args=(child_conn, list(connect), key, list(settings), setting,
                                           np.asarray(initial_pose, float), opencv_threads, dict(vo_tuning or {}),
-                                          os.getpid()))
+                                          os.getpid(), kind))
         self.ready, self._failure = False, ""  # the first frame processed; why the child failed
         self._process.start()
         child_conn.close()
         self._started = time.monotonic()
 
     def check_ready(self) -> bool:
-        """Whether the child has processed its first camera frame (non-blocking);
+        """Whether the child has processed its first sensor frame (non-blocking);
         EstimatorError if it failed, ended, or saw no frame within READY_TIMEOUT_S."""
         self.poll()
         if self.ready:
@@ -88,7 +99,7 @@ class EstimatorProcess:
         if not self._process.is_alive():
             raise EstimatorError(f"the estimator process ended (exit code {self._process.exitcode})")
         if time.monotonic() - self._started > READY_TIMEOUT_S:
-            raise EstimatorError(f"no camera frame reached the estimator within {READY_TIMEOUT_S:g} s"
+            raise EstimatorError(f"no {SENSOR_NAMES[self.kind][1]} reached the estimator within {READY_TIMEOUT_S:g} s"
                                  + (f" (last error: {self.error})" if self.error else ""))
         return False
 
@@ -109,7 +120,7 @@ class EstimatorProcess:
 
     def reanchor(self, T_world_cam: np.ndarray, t_s: float | None = None,
                  velocity_mps: np.ndarray | None = None) -> None:
-        """Restart the VO at its next frame from this camera pose (4×4, mission ENU), known at
+        """Restart the estimator at its next frame from this sensor pose (4×4, mission ENU), known at
         UNIX time ``t_s`` while moving at ``velocity_mps`` (ENU, m/s): the pose is carried to
         that frame's time (by at most ANCHOR_CARRY_MAX_S). The estimates made before it, and
         the restart frame's own (the anchor itself), are dropped."""
@@ -161,14 +172,13 @@ class EstimatorProcess:
 
 
 def _child(conn: Connection, connect: list[str], key: str, settings: list[str], setting: str,
-           pose: np.ndarray, opencv_threads: int | None, vo_tuning: dict, parent_pid: int) -> None:
+           pose: np.ndarray, opencv_threads: int | None, vo_tuning: dict, parent_pid: int, kind: str = "vo") -> None:
     import signal
 
     import cv2
 
-    from onboard.estimation.camera_frames import sensor_frame
-    from onboard.estimation.vo import VOConfig, VisualOdometry
-    from wire.messages import CameraFrame, decode
+    from onboard.estimation.wire_frames import scan_frame, sensor_frame
+    from wire.messages import CameraFrame, LidarScan, decode
     from wire.session import SessionConfig, open_session
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the service stops us
@@ -176,10 +186,11 @@ def _child(conn: Connection, connect: list[str], key: str, settings: list[str], 
         cv2.setNumThreads(opencv_threads)
     newest: dict = {}
     arrived = threading.Condition()
+    message, to_frame = (CameraFrame, sensor_frame) if kind == "vo" else (LidarScan, scan_frame)
 
     def on_frame(sample) -> None:
-        msg, _ = decode(sample.payload.to_bytes(), CameraFrame)
-        frame = sensor_frame(msg) if msg is not None else None
+        msg, _ = decode(sample.payload.to_bytes(), message)
+        frame = to_frame(msg) if msg is not None else None
         if frame is not None:  # an undecodable frame is skipped: the newest good one counts
             with arrived:
                 newest["frame"] = frame
@@ -189,9 +200,9 @@ def _child(conn: Connection, connect: list[str], key: str, settings: list[str], 
         session = open_session(SessionConfig(mode="client", connect=connect))
         sub = session.declare_subscriber(key, on_frame)
     except Exception as exc:  # noqa: BLE001 — reported to the service, which stops
-        conn.send(("failed", f"camera bus {connect}: {exc}"))
+        conn.send(("failed", f"{SENSOR_NAMES[kind][0]} bus {connect}: {exc}"))
         return
-    vo, anchors, cpu_s, frames, stop = None, 0, 0.0, 0, False
+    estimator, anchors, cpu_s, frames, stop = None, 0, 0.0, 0, False
     anchor = (pose, None, None)  # (T_world_cam, t_s, velocity): the VO restarts there at the next frame
     try:
         while not stop and os.getppid() == parent_pid:
@@ -210,12 +221,12 @@ def _child(conn: Connection, connect: list[str], key: str, settings: list[str], 
                 frame = newest.pop("frame", None)
             if frame is None or stop:
                 continue
-            if vo is None:
-                vo = VisualOdometry(frame.camera, "ground", settings, config=VOConfig.with_overrides(vo_tuning))
+            if estimator is None:
+                estimator = _estimator(kind, frame, settings, vo_tuning, opencv_threads)
             if anchor is not None:
-                vo.reset(carried_pose(*anchor, frame.t_s))
+                estimator.reset(carried_pose(*anchor, frame.t_s))
             try:
-                est = vo.estimate(frame, setting)
+                est = estimator.estimate(frame, setting)
             except Exception as exc:  # noqa: BLE001 — a garbage frame must not kill estimation
                 conn.send(("error", f"{type(exc).__name__}: {exc}"))
                 continue  # an anchor still pending restarts the VO at the next frame
@@ -231,3 +242,14 @@ def _child(conn: Connection, connect: list[str], key: str, settings: list[str], 
     finally:
         sub.undeclare()
         session.close()
+
+
+def _estimator(kind: str, frame, settings: list[str], vo_tuning: dict, threads: int | None):
+    """The anytime estimator of ``kind`` for this sensor (the VO takes the frame's camera)."""
+    if kind == "lidar":
+        from onboard.estimation.lidar import LidarOdometry
+
+        return LidarOdometry(settings, threads=threads or 0)
+    from onboard.estimation.vo import VOConfig, VisualOdometry
+
+    return VisualOdometry(frame.camera, "ground", settings, config=VOConfig.with_overrides(vo_tuning))

@@ -6,10 +6,11 @@
    autopilot (MAVSDK, readiness gates); ask for the plan and verify it (the drone's Gate:
    signed by the configured key, addressed to this vehicle, newer, unexpired);
 2. arm, take off to the plan's first altitude, fly to its first point; build the controller
-   and start the VO while hovering (restarted from the autopilot's pose just before t0),
+   and start the estimator while hovering (restarted from the autopilot's pose just before t0),
    so that the first period is on time;
 3. from t0 on, time-triggered at the control period h (plus ``tick_offset_s``): the latest
-   camera estimate (an anytime VO in its own process, :mod:`onboard.estimator_process`,
+   estimate (an anytime VO on the downward camera, or kiss-icp on the LiDAR, in its own
+   process, :mod:`onboard.estimator_process`,
    run at the setting the controller chose last period, carried forward to the tick with
    the autopilot's velocity) → the contract-driven MPC → an acceleration setpoint through
    the autopilot link (ENU → NED there);
@@ -18,7 +19,7 @@
 Failsafes (``FailsafePolicy``): plan loss (none arrives in time) → land or hold; ground
 station loss → continue within the tube (the plan is on board) or hold; estimator loss
 (no valid estimate for ``estimator_timeout_s``) → hold or land, and before that, after an
-invalid or gated estimate, the VO restarts from the autopilot's pose (at most every
+invalid or gated estimate, the estimator restarts from the autopilot's pose (at most every
 ``estimator_reanchor_s``; each restart is an event); controller fallback
 (soft/brake) is reported in Health and flying continues. The autopilot link's watchdog
 brakes, holds and lands on its own if this loop dies.
@@ -83,12 +84,15 @@ class OnboardConfig(BaseModel):
     fleet: str = "fleet"
     public_key: Path
     connect: list[str] = ["tcp/127.0.0.1:7447"]  # the ground station's router
-    camera_connect: list[str] = []  # the drone's local bus with the camera (empty: the fleet session)
+    sensor_connect: list[str] = []  # the drone's local bus with the camera or LiDAR (empty: the fleet session)
     mavlink_url: str = "udpin://0.0.0.0:14540"
     home_enu_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    estimator: Literal["vo", "autopilot"] = "vo"
+    # vo: downward camera frames on <fleet>/v/<id>/camera; lidar: LiDAR sweeps on .../lidar
+    # (kiss-icp); autopilot: the autopilot's own position (no estimator in the loop)
+    estimator: Literal["vo", "lidar", "autopilot"] = "vo"
     vo_settings: list[str] = ["50", "100", "200", "400"]
-    contracts: str = "published"  # "published" (the SVO table) or a contract-table path
+    # "published" (the SVO paper's VO table) or a contract-table path (logicflight profile)
+    contracts: str = "published"
     controller: str = "rampc"  # rampc | sampc | fixed:SETTING
     control: ControllerConfig = Field(default_factory=ControllerConfig)
     failsafe: FailsafePolicy = Field(default_factory=FailsafePolicy)
@@ -98,8 +102,9 @@ class OnboardConfig(BaseModel):
     # s after t0 + k·h at which period k runs (0 ≤ offset < h): services sharing a computer
     # (SITL) are staggered so that they do not all wake at once; the reference is continuous
     tick_offset_s: float = Field(0.0, ge=0)
-    # threads OpenCV may use in the VO's process (None: its default, one per core); services
-    # that share a computer (SITL) take 1: on a busy machine a second thread costs ~50 % more CPU
+    # threads the estimator's library may use in its process (OpenCV, kiss-icp; None: its
+    # default, one per core); services that share a computer (SITL) take 1: on a busy machine
+    # a second thread costs ~50 % more CPU
     opencv_threads: int | None = Field(None, ge=1)
     # VO tuning that is not a knob (``onboard.estimation.vo.VOConfig`` fields, e.g. window_px,
     # detect_scale); empty: its defaults
@@ -111,6 +116,13 @@ class OnboardConfig(BaseModel):
             VOConfig.with_overrides(self.vo_tuning)
         except ValueError as exc:
             raise ValueError(f"vo_tuning: {exc}") from None
+        return self
+
+    @model_validator(mode="after")
+    def _contracts_for_the_estimator(self) -> "OnboardConfig":
+        if self.estimator == "lidar" and self.contracts == "published":
+            raise ValueError("contracts: there is no published LiDAR contract table; give the path of one "
+                             "measured with logicflight profile ... --estimator lidar")
         return self
 
     @model_validator(mode="after")
@@ -139,20 +151,31 @@ def load_config(path: str | Path) -> OnboardConfig:
 
 
 def contract_table(cfg: OnboardConfig):
+    """The configured contract table; ValueError if it is not the estimator's."""
     table = published_svo_table(cfg.control.period_s) if cfg.contracts == "published" else read_contracts(cfg.contracts)
+    if cfg.estimator != "autopilot" and (cfg.estimator == "lidar") != (table.estimator == "lidar"):
+        raise ValueError(f"{cfg.contracts}: a contract table of the {table.estimator} estimator, "
+                         f"but this service flies {cfg.estimator}")
     return table
 
 
-def _camera_pose_of(tel) -> np.ndarray:
-    """The camera pose T_world_cam (4×4, mission ENU) that the autopilot's telemetry implies."""
+def _sensor_pose_of(tel, estimator: str) -> np.ndarray:
+    """The estimator's sensor pose T_world_sensor (4×4, mission ENU) that the autopilot's
+    telemetry implies: the downward camera's (vo), or the body's (lidar: the LiDAR sits at
+    the body origin, axes FLU)."""
     R = rotation_ned_frd_to_enu_flu(rotation_from_wxyz(tel.attitude_wxyz_ned))
+    if estimator == "lidar":
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = R, tel.position_m
+        return T
     return camera_pose(tel.position_m, R)
 
 
-def _reanchor(worker: EstimatorProcess, tel) -> None:
-    """Restart the VO from the autopilot's camera pose, at the UNIX time of that position
+def _reanchor(worker: EstimatorProcess, tel, estimator: str) -> None:
+    """Restart the estimator from the autopilot's sensor pose, at the UNIX time of that position
     (the telemetry's stamp is time.monotonic()) and with its velocity."""
-    worker.reanchor(_camera_pose_of(tel), time.time() - (time.monotonic() - tel.stamp), tel.velocity_mps)
+    worker.reanchor(_sensor_pose_of(tel, estimator), time.time() - (time.monotonic() - tel.stamp),
+                    tel.velocity_mps)
 
 
 def _error_note(worker: EstimatorProcess | None) -> str:
@@ -204,22 +227,22 @@ class OnboardService:
                 only = cfg.controller.split(":", 1)[1] if cfg.controller.startswith("fixed:") else None
                 control_cfg = cfg.control.model_copy(update={"policy": "chance" if cfg.controller == "sampc" else "robust"})
                 ctl = self.ctl = ContractMPC(table, control_cfg, only=only)
-                if cfg.estimator == "vo":  # its process starts while the hover setpoints stream on
-                    worker = self._start_vo(ctl, ap)
+                if cfg.estimator != "autopilot":  # its process starts while the hover setpoints stream on
+                    worker = self._start_estimator(ctl, ap)
                 anchored = worker is None  # the VO ran while hovering; it restarts from the autopilot's pose
                 while time.time() < plan.t0 - cfg.control.period_s:
                     if worker is not None and not worker.ready:
                         try:
                             worker.check_ready()
                         except EstimatorError as exc:
-                            raise ServiceError(f"{vehicle_key(cfg.fleet, cfg.vehicle, 'camera')}: {exc}") from None
+                            raise ServiceError(f"{self._sensor_key}: {exc}") from None
                     if not anchored and time.time() >= plan.t0 - VO_ANCHOR_LEAD_S:
-                        _reanchor(worker, ap.latest)
+                        _reanchor(worker, ap.latest, cfg.estimator)
                         anchored = True
                     await ap.setpoint(SetpointENU(position_m=start))
                     await asyncio.sleep(min(cfg.control.period_s, max(0.0, plan.t0 - cfg.control.period_s - time.time())))
                 if not anchored:
-                    _reanchor(worker, ap.latest)
+                    _reanchor(worker, ap.latest, cfg.estimator)
                 tel = ap.latest
                 notes = ctl.start(ref, tel.position_m, tel.velocity_mps)
                 for n in notes:
@@ -245,12 +268,17 @@ class OnboardService:
             if self._log:
                 self._log.close()
 
-    def _start_vo(self, ctl: ContractMPC, ap: AutopilotLink) -> EstimatorProcess:
-        """The VO in its own process on the camera's bus, from the autopilot's pose."""
+    @property
+    def _sensor_key(self) -> str:
+        return vehicle_key(self.cfg.fleet, self.cfg.vehicle, "lidar" if self.cfg.estimator == "lidar" else "camera")
+
+    def _start_estimator(self, ctl: ContractMPC, ap: AutopilotLink) -> EstimatorProcess:
+        """The estimator in its own process on the sensor's bus, from the autopilot's pose."""
         cfg = self.cfg
-        return EstimatorProcess(cfg.camera_connect or cfg.connect, vehicle_key(cfg.fleet, cfg.vehicle, "camera"),
-                                [g.name for g in ctl.ings], ctl.ings[ctl.accurate].name, _camera_pose_of(ap.latest),
-                                cfg.opencv_threads, cfg.vo_tuning)
+        return EstimatorProcess(cfg.sensor_connect or cfg.connect, self._sensor_key,
+                                [g.name for g in ctl.ings], ctl.ings[ctl.accurate].name,
+                                _sensor_pose_of(ap.latest, cfg.estimator), cfg.opencv_threads, cfg.vo_tuning,
+                                kind=cfg.estimator)
 
     async def _fly(self, ap, ctl: ContractMPC, ref: Reference, plan: Plan, fleet_link, gate, worker) -> int:
         sigma = {s.setting: np.array(s.sigma_m) for s in ctl.table.settings}  # for ODOMETRY
@@ -311,7 +339,7 @@ class OnboardService:
                                 odometry_lost += 1
             if (lost_track and cfg.failsafe.estimator_reanchor_s is not None
                     and time.monotonic() - last_reanchor >= cfg.failsafe.estimator_reanchor_s):
-                _reanchor(worker, tel)
+                _reanchor(worker, tel, cfg.estimator)
                 reanchors, last_reanchor, restarted_after = reanchors + 1, time.monotonic(), missing
                 self._event(f"estimator restarted from the autopilot's pose ({missing})")
             if time.monotonic() - last_valid > cfg.failsafe.estimator_timeout_s:

@@ -43,6 +43,7 @@ from sitl.flight_log import write_flight_mcap
 from sitl.link_proxy import LinkProxy
 from sitl.ports import free_port, free_tcp_endpoint
 from sitl.recordings import parse_camera, replay_sources, write_recording_index
+from sitl.sensors.lidar import arena_boxes
 from sitl.vehicle.fleet import Fleet
 from sitl.vehicle.px4 import VehicleConfig
 from wire.signing import generate_keys
@@ -80,6 +81,12 @@ FLIGHT_MAX_STARTS = 8
 """Planner starts for a flight. On the whole workspace the 2-drone map0 start set of seed
 12 reaches ρ ≥ 0.1 only at the fifth; with the VO floor, on the 20 benchmark start sets:
 0.16–0.50 s for 2 drones, 0.55–3.7 s for 4, at most 4 starts used."""
+
+
+LIDAR_CONTRACTS = Path(__file__).resolve().parent / "contracts" / "lidar-arena.json"
+"""The LiDAR contract table a SITL flight flies with (kiss-icp on the SITL drone's LiDAR in
+its arena), measured by ``logicflight profile rendered --estimator lidar --knobs
+v1.0/r20,v0.5/r20,v0.4/r20 --repeat 3 -o sitl/contracts/lidar-arena.json``."""
 
 
 def flight_mission(mission: Mission, min_altitude_m: float) -> Mission:
@@ -169,20 +176,31 @@ def _kill(proc: subprocess.Popen) -> int | None:
 
 
 def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: str = "rampc",
-                contracts: str = "published", estimator: str = "vo", start_in_s: float = 18.0,
+                contracts: str | None = None, estimator: str = "vo", start_in_s: float = 18.0,
                 timeout_s: float = 150.0, fleet: str = "fleet", faults: str | None = None,
                 drones: int | None = None, min_altitude_m: float | None = None, mode: str = "R",
                 camera: str = "render", record_camera: bool = False, progress=print) -> FlightReport:
     """Plan and fly a mission (``drones`` = N: only its first N drones; ``min_altitude_m`` and
     the planner's ``mode``: see :func:`plan_flight`; ``camera`` ``render`` or ``replay:DIR``,
-    ``record_camera``: see :mod:`sitl.recordings`); see the module.
+    ``record_camera``: see :mod:`sitl.recordings`); see the module. ``estimator``: ``vo``
+    (the downward camera), ``lidar`` (kiss-icp; the vehicles publish LiDAR sweeps of the
+    arena around the workspace, :func:`sitl.sensors.lidar.arena_boxes`) or ``autopilot``;
+    ``contracts``: a contract table's path, or ``published`` (VO); default: published for
+    VO, :data:`LIDAR_CONTRACTS` for LiDAR.
 
     Raises:
         RecordingError: ``camera`` is neither, or DIR is not a recording of these drones.
+        ValueError: an unknown estimator, or camera options with the LiDAR.
     """
     started = time.monotonic()
     out = Path(out_dir)
+    if estimator not in ("vo", "lidar", "autopilot"):
+        raise ValueError(f"estimator must be vo, lidar or autopilot, got {estimator!r}")
     replay_dir = parse_camera(camera)
+    if estimator == "lidar" and (replay_dir is not None or record_camera):
+        raise ValueError("--camera replay and --record-camera are for the camera; a LiDAR flight renders its sweeps")
+    if contracts is None:
+        contracts = str(LIDAR_CONTRACTS) if estimator == "lidar" else "published"
     mission = load_mission(mission_path, drones)
     ids = [d.id for d in mission.drones]
     if replay_dir is not None:
@@ -226,7 +244,9 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
                          log_dir=str(out / "vehicles"), camera=(fleet, cameras),
                          starts=[(s[0], s[1], 0.0) for s in starts], names=ids, faults=vehicle_faults,
                          camera_replay=None if replay_dir is None else replay_sources(replay_dir, ids, t0),
-                         camera_record=recording)
+                         camera_record=recording,
+                         lidar_scene=arena_boxes(mission.workspace.lo, mission.workspace.hi)
+                         if estimator == "lidar" else None)
     try:
         gs_log = open(out / "groundstation.log", "w")
         logs.append(gs_log)
@@ -240,11 +260,11 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
             cfg = out / f"onboard_{vid}.yaml"
             cfg.write_text(json.dumps({
                 "vehicle": vid, "fleet": fleet, "public_key": str(keys / "groundstation.pub"),
-                "connect": [proxies[vid].endpoint], "camera_connect": [cameras[i]],
+                "connect": [proxies[vid].endpoint], "sensor_connect": [cameras[i]],
                 "stall_faults": [[f.start_s, f.duration_s] for f in injected if f.drone == vid and f.kind == "stall"],
                 "mavlink_url": f"udpin://127.0.0.1:{base + i}", "home_enu_m": [s[0], s[1], 0.0],
                 "estimator": estimator, "contracts": contracts, "controller": controller,
-                "forward_odometry": estimator == "vo",
+                "forward_odometry": estimator != "autopilot",
                 # one machine hosts every drone: ticks staggered, one OpenCV thread each
                 "tick_offset_s": i * ControllerConfig(**SITL_CONTROL).period_s / len(ids), "opencv_threads": 1,
                 "vo_tuning": SITL_VO_TUNING,

@@ -74,3 +74,24 @@ def test_a_recorded_flight_replays_into_a_new_one(tmp_path):
         j = int(np.argmin(np.abs(rel_a - rel_b[i])))
         assert abs(rel_a[j] - rel_b[i]) < 1e-6
         assert np.array_equal(ra.load(j).image, rb.load(i).image)
+
+
+def test_lidar_flight_flies_on_kiss_icp(tmp_path):
+    import json
+
+    import numpy as np
+
+    from groundstation.examples import MISSIONS_DIR
+
+    r = run("sitl", str(MISSIONS_DIR / "reach-avoid-2.yaml"), "--estimator", "lidar", "--out", str(tmp_path),
+            timeout=240)
+    assert r.returncode == 0 and "(satisfied)" in r.stdout, r.stdout[-3000:] + r.stderr[-3000:]
+    for d in ("d1", "d2"):
+        log = (tmp_path / f"onboard_{d}.log").read_text()
+        assert "plan flown" in log and "0 rejected by the gate" in log and "landed" in log, log[-2000:]
+        rows = [json.loads(line) for line in (tmp_path / f"onboard_{d}.jsonl").read_text().splitlines()]
+        assert {row["setting"] for row in rows} <= {"v1/r20", "v0.5/r20", "v0.4/r20"}  # the arena's table
+        estimated = [row for row in rows if row["p_est"] is not None]
+        assert len(estimated) > 0.9 * len(rows)
+        error = [np.abs(np.array(row["p_est"]) - row["p_ap"]).max() for row in estimated]
+        assert np.percentile(error, 90) < 0.1  # kiss-icp against the autopilot's position

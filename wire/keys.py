@@ -7,6 +7,7 @@
     <fleet>/v/<id>/health     Health, drone -> all
     <fleet>/v/<id>/alive      liveliness token of the drone's onboard service
     <fleet>/v/<id>/camera     CameraFrame, the camera (driver or simulator) -> the onboard service
+    <fleet>/v/<id>/lidar      LidarScan, the LiDAR (driver or simulator) -> the onboard service
     <fleet>/gcs/<topic>       the ground station's own topics
 """
 
@@ -14,7 +15,7 @@ from __future__ import annotations
 
 from wire.messages import NAME
 
-VEHICLE_TOPICS = ("plan", "cmd", "state", "contract", "health", "alive", "camera")
+VEHICLE_TOPICS = ("plan", "cmd", "state", "contract", "health", "alive", "camera", "lidar")
 
 
 def _checked(kind: str, name: str) -> str:

@@ -293,6 +293,32 @@ class CameraFrame(Message):
 
 
 @dataclass
+class LidarScan(Message):
+    """One LiDAR sweep as a driver would publish it: ``points`` are float32 little-endian
+    (x, y, z) triples, metres in the sensor frame (x forward, y left, z up), ``count`` of them;
+    ``t`` the sweep's time (UNIX s, or the logged time for a replay)."""
+
+    fleet: str
+    vehicle: str
+    t: float
+    seq: int
+    count: int
+    points: bytes
+    KINDS: ClassVar[dict] = {
+        "fleet": _name, "vehicle": _name, "t": _real, "seq": _count, "count": _count,
+        "points": _blob(MAX_MESSAGE_BYTES - 4096),
+    }
+
+    def check(self) -> None:
+        if len(self.points) != 12 * self.count:
+            raise ValueError(f"field points: {self.count} points need {12 * self.count} bytes, got {len(self.points)}")
+
+    def array(self) -> np.ndarray:
+        """The points, (count, 3) float64."""
+        return np.frombuffer(self.points, "<f4").reshape(self.count, 3).astype(np.float64)
+
+
+@dataclass
 class Command(Message):
     """An operator command to one vehicle; ``command_id`` increases (replay protection)."""
 

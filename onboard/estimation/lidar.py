@@ -58,10 +58,11 @@ class LidarSetting:
 class LidarOdometry:
     """kiss-icp at several settings (see the module docstring)."""
 
-    def __init__(self, settings: list[str] | None = None, deskew: bool = False) -> None:
+    def __init__(self, settings: list[str] | None = None, deskew: bool = False, threads: int = 0) -> None:
+        """``threads``: kiss-icp's registration threads (0: one per core)."""
         parsed = [LidarSetting.parse(s) for s in (settings or ["v2.0", "v1.0", "v0.5"])]
         self._settings = {s.name: s for s in parsed}
-        self.deskew = deskew
+        self.deskew, self.threads = deskew, threads
         self.reset()
 
     @property
@@ -86,6 +87,7 @@ class LidarOdometry:
             cfg.mapping.max_points_per_voxel = s.points_per_voxel
             cfg.data.max_range = s.max_range_m
             cfg.data.deskew = self.deskew
+            cfg.registration.max_num_threads = self.threads
             odom = self._odoms[s.name] = KissICP(cfg)
         if self._active != s.name:  # take over pose, motion prior and the map's points
             previous = self._odoms.get(self._active) if self._active else None

@@ -7,7 +7,8 @@ starting at a random azimuth as a spinning sensor does; range noise σ; returns 
 ``ground_roughness_m``): on a perfect plane the rings of ground returns move with the
 sensor and pull ICP towards zero motion. Frames: the sensor's pose T_world_lidar
 (ENU, x forward, z up); points come back in the sensor frame, metres, as kiss-icp wants.
-Boxes: (min (3,), max (3,)) in the world, e.g. a mission's keep-out sets.
+Boxes: (min (3,), max (3,)) in the world: :func:`arena_boxes` builds the flight arena the
+SITL flights fly in, and :func:`drone_lidar` the sensor a SITL drone carries.
 """
 
 from __future__ import annotations
@@ -50,17 +51,56 @@ class SimulatedLidar:
         for _ in range(3):
             hit = o + t[down, None] * d[down]
             t[down] = (self.ground_height(hit[:, 0], hit[:, 1]) - o[2]) / d[down, 2]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            inv = 1.0 / d
-            for lo, hi in self.boxes:  # slab method, all rays at once
-                t1, t2 = (np.asarray(lo) - o) * inv, (np.asarray(hi) - o) * inv
-                near = np.nanmax(np.minimum(t1, t2), axis=1)
-                far = np.nanmin(np.maximum(t1, t2), axis=1)
-                hit = (far >= np.maximum(near, 0.0)) & np.isfinite(near)
-                entry = np.where(near > 0, near, far)
-                t = np.where(hit & (entry > 0) & (entry < t), entry, t)
+        if self.boxes:  # slab method, all rays and boxes at once: entry = max over axes of the near planes
+            lo = np.array([b[0] for b in self.boxes], float)  # (B, 3)
+            hi = np.array([b[1] for b in self.boxes], float)
+            safe = np.where(np.abs(d) < 1e-12, 1e-12, d)  # no 0 × inf at an axis-parallel ray
+            near = np.full((len(d), len(lo)), -np.inf)
+            far = np.full((len(d), len(lo)), np.inf)
+            for k in range(3):
+                inv = 1.0 / safe[:, k, None]
+                a, b = (lo[:, k] - o[k]) * inv, (hi[:, k] - o[k]) * inv
+                np.maximum(near, np.minimum(a, b), out=near)
+                np.minimum(far, np.maximum(a, b), out=far)
+            entry = np.where(near > 0, near, far)
+            entry = np.where((far >= np.maximum(near, 0.0)) & (entry > 0), entry, np.inf).min(axis=1)
+            t = np.minimum(t, entry)
         keep = np.isfinite(t) & (t < self.max_range_m) & (t > 0.3)
         r = t[keep]
         if rng is not None and self.noise_m > 0:
             r = r + rng.normal(0.0, self.noise_m, len(r))
         return dirs[keep] * r[:, None]
+
+
+def arena_boxes(lo: np.ndarray, hi: np.ndarray, margin_m: float = 1.5, clutter: int = 16,
+                seed: int = 0) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The indoor flight arena around a workspace [lo, hi] (m, ENU): four walls ``margin_m``
+    outside it, a ceiling (at the workspace top plus ``margin_m``, at least 3 m), and
+    ``clutter`` seeded crates and shelves (0.3–1 m wide, 0.3–2.5 m tall) between the
+    workspace and the walls, none within 0.6 m of it. LiDAR odometry needs this structure:
+    over a bare floor only height, roll and pitch are observable."""
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    (x0, y0), (x1, y1) = lo[:2] - margin_m, hi[:2] + margin_m
+    top, w = max(float(hi[2]) + margin_m, 3.0), 0.2
+    z0 = -0.5  # below the rough floor's lowest point: no ray passes under a wall
+    boxes = [((x0 - w, y0 - w, z0), (x1 + w, y0, top)), ((x0 - w, y1, z0), (x1 + w, y1 + w, top)),
+             ((x0 - w, y0, z0), (x0, y1, top)), ((x1, y0, z0), (x1 + w, y1, top)),
+             ((x0 - w, y0 - w, top), (x1 + w, y1 + w, top + w))]
+    rng = np.random.default_rng(seed)
+    placed = 0
+    for _ in range(100 * clutter):
+        if placed == clutter:
+            break
+        c = rng.uniform([x0 + 0.3, y0 + 0.3], [x1 - 0.3, y1 - 0.3])
+        half, height = rng.uniform(0.15, 0.5, 2), rng.uniform(0.3, 2.5)
+        if np.all(c + half > lo[:2] - 0.6) and np.all(c - half < hi[:2] + 0.6):
+            continue  # keep the workspace and 0.6 m around it free
+        boxes.append(((c[0] - half[0], c[1] - half[1], z0), (c[0] + half[0], c[1] + half[1], height)))
+        placed += 1
+    return [(np.array(a, float), np.array(b, float)) for a, b in boxes]
+
+
+def drone_lidar(boxes: list[tuple[np.ndarray, np.ndarray]]) -> SimulatedLidar:
+    """The LiDAR of a SITL drone (a 32-beam sensor with a 60° vertical field of view, 2° in
+    azimuth, 20 m: 5760 rays a sweep) in a scene of ``boxes``."""
+    return SimulatedLidar(beams=32, fov_deg=60.0, azimuth_step_deg=2.0, max_range_m=20.0, boxes=list(boxes))

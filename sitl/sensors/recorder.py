@@ -2,6 +2,7 @@
 
 :class:`FrameRecorder` writes frames as they come (a SITL flight's camera, ``logicflight sitl
 --record-camera``); :func:`record_rendered_flight` renders a survey flight with it.
+:func:`record_lidar_flight` simulates the SITL drone's LiDAR on a survey flight in KITTI layout.
 
 Layout written (readable by ``profiling.datasets.read_euroc``)::
 
@@ -24,6 +25,7 @@ from scipy.spatial.transform import Rotation
 from groundstation.trajectory import Trajectory
 from onboard.vehicle.frames import R_BODY_CAM
 from sitl.sensors.camera import DownwardCamera, attitude_from_acceleration, camera_pose
+from sitl.sensors.lidar import SimulatedLidar, arena_boxes, drone_lidar
 
 SENSOR_YAML = """%YAML:1.0
 sensor_type: camera
@@ -138,8 +140,37 @@ def record_rendered_flight(folder: str | Path, frames: int = 240, rate_hz: float
     return Path(folder)
 
 
+def record_lidar_flight(folder: str | Path, scans: int = 120, rate_hz: float = 10.0, seed: int = 0,
+                        lidar: SimulatedLidar | None = None) -> Path:
+    """Simulate :func:`survey_flight` (1 m up, centred in map0's workspace) with the SITL
+    drone's LiDAR in its arena (:func:`sitl.sensors.lidar.drone_lidar`, :func:`arena_boxes`)
+    and write it in KITTI layout: ``velodyne/%06d.bin`` (float32 x, y, z, 0), ``poses.txt``
+    (T_world_lidar, 3×4 rows), ``times.txt`` (s) and ``calib.txt`` (Tr = identity: the
+    LiDAR frame is the pose frame; P0 a placeholder). Returns the folder."""
+    folder = Path(folder)
+    lidar = lidar or drone_lidar(arena_boxes(np.array([-2.0, -2.0, 0.0]), np.array([2.0, 2.0, 2.0])))
+    t, p, _, R = survey_flight(scans * 2, 2 * rate_hz, altitude_m=1.0, seed=seed)
+    t, p, R = t[::2], p[::2].copy(), R[::2]
+    p[:, 0] -= 0.5 * (p[:, 0].min() + p[:, 0].max())  # centred in x, as it is in y
+    (folder / "velodyne").mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(seed + 1)
+    poses = []
+    for i in range(len(t)):
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = R[i], p[i]
+        points = lidar.scan(T, rng)
+        np.column_stack([points, np.zeros(len(points))]).astype(np.float32).tofile(folder / "velodyne" / f"{i:06d}.bin")
+        poses.append(" ".join(f"{x:.9f}" for x in T[:3].ravel()))
+    (folder / "poses.txt").write_text("\n".join(poses) + "\n")
+    (folder / "times.txt").write_text("\n".join(f"{x:.6f}" for x in t) + "\n")
+    identity = " ".join(f"{x:g}" for x in np.eye(4)[:3].ravel())
+    (folder / "calib.txt").write_text(f"P0: 1 0 0 0 0 1 0 0 0 0 1 0\nTr: {identity}\n")
+    return folder
+
+
 RENDERED_FLIGHTS = 5
 RENDERED_FRAMES = 240
+RENDERED_SCANS = 120
 
 
 def rendered_datasets(folder: str | Path, flights: int = RENDERED_FLIGHTS, frames: int = RENDERED_FRAMES) -> list[Path]:
@@ -150,5 +181,17 @@ def rendered_datasets(folder: str | Path, flights: int = RENDERED_FLIGHTS, frame
         path = Path(folder) / f"flight{seed}-{frames}"
         if not (path / "mav0" / "cam0" / "data.csv").is_file():
             record_rendered_flight(path, frames=frames, seed=seed)
+        paths.append(path)
+    return paths
+
+
+def rendered_lidar_datasets(folder: str | Path, flights: int = RENDERED_FLIGHTS, scans: int = RENDERED_SCANS) -> list[Path]:
+    """The built-in simulated LiDAR profiling set: ``flights`` seeded survey flights of
+    ``scans`` sweeps (10 Hz) in KITTI layout under ``folder``, recorded once and reused."""
+    paths = []
+    for seed in range(flights):
+        path = Path(folder) / f"lidar{seed}-{scans}"
+        if not (path / "times.txt").is_file():
+            record_lidar_flight(path, scans=scans, seed=seed)
         paths.append(path)
     return paths

@@ -6,6 +6,8 @@
 logged dataset (EuRoC / TUM / KITTI via the profiling readers) at its own timestamps, shifted
 by an offset (a recorded flight replayed into a new one). Congestion control DROP: a late
 frame is worth less than the next one. Camera faults (blackout, garbage) act on both.
+``LidarPublisher`` publishes ``wire.LidarScan`` sweeps of :class:`sitl.sensors.lidar.SimulatedLidar`
+on ``<fleet>/v/<id>/lidar`` the same way.
 """
 
 from __future__ import annotations
@@ -21,8 +23,9 @@ import zenoh
 from onboard.estimation.base import Camera
 from profiling.datasets.base import Dataset
 from sitl.sensors.camera import DownwardCamera, camera_pose
+from sitl.sensors.lidar import SimulatedLidar
 from wire.keys import vehicle_key
-from wire.messages import CameraFrame, encode
+from wire.messages import CameraFrame, LidarScan, encode
 
 
 def frame_message(fleet: str, vehicle: str, t: float, seq: int, image: np.ndarray, camera: Camera,
@@ -105,30 +108,26 @@ class ReplaySource:
         return out
 
 
-class CameraPublisher:
-    """Publishes a source's frames; ``start()`` / ``stop()``; counts what it sent.
+class SensorPublisher:
+    """A thread that publishes one sensor's messages on ``<fleet>/v/<id>/<topic>`` at
+    ``rate_hz`` (``start()`` / ``stop()``; ``sent`` counts them); subclasses make each
+    message in ``_tick()``. ``fault(kind)``: the value of an injected sensor fault now, or
+    None (:mod:`sitl.faults`)."""
 
-    ``encoding``: ``mono8`` (raw, the default: the drone's own bus has the bandwidth, and
-    neither side spends 1–2 ms per frame on a codec) or ``jpeg`` / ``png`` for thin links.
-    ``fault(kind)``: the value of an injected camera fault now, or None (:mod:`sitl.faults`).
-    ``on_published(t, image, range_m)``: called with every frame sent (a recorder).
-    """
+    topic = ""
 
-    def __init__(self, session: zenoh.Session, fleet: str, vehicle: str, source, rate_hz: float = 20.0,
-                 encoding: str = "mono8", fault: Callable[[str], float | None] | None = None,
-                 on_published: Callable[[float, np.ndarray, float | None], None] | None = None) -> None:
-        self.key = vehicle_key(fleet, vehicle, "camera")
+    def __init__(self, session: zenoh.Session, fleet: str, vehicle: str, rate_hz: float,
+                 fault: Callable[[str], float | None] | None = None) -> None:
+        self.key = vehicle_key(fleet, vehicle, self.topic)
         self.pub = session.declare_publisher(self.key, congestion_control=zenoh.CongestionControl.DROP, express=True)
-        self.fleet, self.vehicle, self.source, self.rate_hz, self.encoding = fleet, vehicle, source, rate_hz, encoding
+        self.fleet, self.vehicle, self.rate_hz = fleet, vehicle, rate_hz
         self.sent = 0
         self.fault = fault or (lambda kind: None)
-        self.on_published = on_published
-        self.render_s: list[float] = []
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
 
-    def start(self) -> "CameraPublisher":
-        self._thread = threading.Thread(target=self._run, name=f"camera-{self.vehicle}", daemon=True)
+    def start(self) -> "SensorPublisher":
+        self._thread = threading.Thread(target=self._run, name=f"{self.topic}-{self.vehicle}", daemon=True)
         self._thread.start()
         return self
 
@@ -138,34 +137,93 @@ class CameraPublisher:
             self._thread.join(timeout=5)
         self.pub.undeclare()
 
+    def _put(self, message) -> None:
+        self.pub.put(encode(message))
+        self.sent += 1
+
+    def _tick(self) -> None:
+        raise NotImplementedError
+
+    def _run(self) -> None:
+        next_t = time.monotonic()
+        while not self._stop.is_set():
+            self._tick()
+            next_t += 1.0 / self.rate_hz
+            time.sleep(max(0.0, next_t - time.monotonic()))
+
+
+class CameraPublisher(SensorPublisher):
+    """Publishes a camera source's frames (rendered at ``rate_hz``, or replayed at their times).
+
+    ``encoding``: ``mono8`` (raw, the default: the drone's own bus has the bandwidth, and
+    neither side spends 1–2 ms per frame on a codec) or ``jpeg`` / ``png`` for thin links.
+    ``on_published(t, image, range_m)``: called with every frame sent (a recorder).
+    """
+
+    topic = "camera"
+
+    def __init__(self, session: zenoh.Session, fleet: str, vehicle: str, source, rate_hz: float = 20.0,
+                 encoding: str = "mono8", fault: Callable[[str], float | None] | None = None,
+                 on_published: Callable[[float, np.ndarray, float | None], None] | None = None) -> None:
+        super().__init__(session, fleet, vehicle, rate_hz, fault)
+        self.source, self.encoding, self.on_published = source, encoding, on_published
+
     def _publish(self, t: float, image, camera, range_m) -> None:
         """Send one frame, as the injected camera faults leave it."""
         if self.fault("camera-blackout") is not None:
             return
         if self.fault("garbage-frames") is not None:
             image = np.random.default_rng().integers(0, 256, image.shape, dtype=np.uint8)
-        msg = frame_message(self.fleet, self.vehicle, t, self.sent, image, camera, range_m, self.encoding)
-        self.pub.put(encode(msg))
-        self.sent += 1
+        self._put(frame_message(self.fleet, self.vehicle, t, self.sent, image, camera, range_m, self.encoding))
         if self.on_published is not None:
             self.on_published(t, image, range_m)
 
-    def _run(self) -> None:
-        if isinstance(self.source, ReplaySource):
-            return self._replay()
-        next_t = time.monotonic()
-        while not self._stop.is_set():
-            t0 = time.perf_counter()
-            out = self.source.frame(time.time())
-            self.render_s.append(time.perf_counter() - t0)
-            if out is not None:
-                self._publish(time.time(), *out)
-            next_t += 1.0 / self.rate_hz
-            time.sleep(max(0.0, next_t - time.monotonic()))
+    def _tick(self) -> None:
+        out = self.source.frame(time.time())
+        if out is not None:
+            self._publish(time.time(), *out)
 
-    def _replay(self) -> None:
+    def _run(self) -> None:
+        if not isinstance(self.source, ReplaySource):
+            return super()._run()
         self.source.begin(time.time())
         while not self._stop.is_set() and not self.source.done:
             for frame in self.source.due(time.time()):
                 self._publish(*frame)
             time.sleep(0.002)
+
+
+def scan_message(fleet: str, vehicle: str, t: float, seq: int, points: np.ndarray) -> LidarScan:
+    """(N, 3) points (m, sensor frame) as a LidarScan (float32)."""
+    pts = np.ascontiguousarray(points, dtype="<f4")
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise ValueError(f"expected (N, 3) points, got shape {pts.shape}")
+    return LidarScan(fleet=fleet, vehicle=vehicle, t=float(t), seq=seq, count=len(pts), points=pts.tobytes())
+
+
+class LidarPublisher(SensorPublisher):
+    """Publishes a simulated LiDAR's sweeps at the vehicle's true pose (``pose()`` gives p ENU
+    and R body → world; the sensor sits at the body origin, axes FLU) at ``rate_hz``. The
+    camera faults act on it too: ``camera-blackout`` sends nothing, ``garbage-frames``
+    sends points scattered at random."""
+
+    topic = "lidar"
+
+    def __init__(self, session: zenoh.Session, fleet: str, vehicle: str,
+                 pose: Callable[[], tuple[np.ndarray, np.ndarray]], lidar: SimulatedLidar, rate_hz: float = 10.0,
+                 fault: Callable[[str], float | None] | None = None, seed: int = 0) -> None:
+        super().__init__(session, fleet, vehicle, rate_hz, fault)
+        self.pose, self.lidar = pose, lidar
+        self.rng = np.random.default_rng(seed)
+
+    def _tick(self) -> None:
+        if self.fault("camera-blackout") is not None:
+            return
+        t = time.time()
+        p, R = self.pose()
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = R, p
+        points = self.lidar.scan(T, self.rng)
+        if self.fault("garbage-frames") is not None:
+            points = self.rng.uniform(-self.lidar.max_range_m, self.lidar.max_range_m, points.shape)
+        self._put(scan_message(self.fleet, self.vehicle, t, self.sent, points))

@@ -8,7 +8,9 @@ on ``<fleet>/v/<name>/camera`` from a Zenoh peer listening on its own endpoint (
 drone's local bus; names default to d1, d2, …); ``camera_replay`` plays a recorded dataset
 per vehicle instead (``(folder, offset_s)``: :class:`sitl.sensors.stream.ReplaySource`), and
 ``camera_record`` writes what each camera publishes, with the vehicle's true state, as a
-EuRoC dataset per vehicle (:class:`sitl.sensors.recorder.FrameRecorder`).
+EuRoC dataset per vehicle (:class:`sitl.sensors.recorder.FrameRecorder`). With
+``lidar_scene`` (boxes, :func:`sitl.sensors.lidar.arena_boxes`) each vehicle publishes its
+LiDAR's sweeps at 10 Hz on ``<fleet>/v/<name>/lidar`` instead of camera frames.
 """
 
 from __future__ import annotations
@@ -24,37 +26,51 @@ import cv2
 from sitl.vehicle.px4 import EmulatedPX4, VehicleConfig
 
 
+def _sensor_publisher(session, fleet: str, name: str, vehicle: EmulatedPX4, seed: int,
+                      replay: tuple[str, float] | None, record: str | None, lidar_scene: list | None):
+    """The vehicle's sensor on its bus, started: (publisher, recorder or None)."""
+    from sitl.sensors.stream import CameraPublisher, LidarPublisher, RenderedSource, ReplaySource
+
+    quad = vehicle.quad
+    pose = lambda: (quad.p.copy(), quad.R.copy())  # noqa: E731
+    if lidar_scene is not None:
+        from sitl.sensors.lidar import drone_lidar
+
+        return LidarPublisher(session, fleet, name, pose, drone_lidar(lidar_scene), fault=vehicle.fault,
+                              seed=seed).start(), None
+    if replay is not None:
+        from profiling.datasets import open_dataset
+
+        source = ReplaySource(open_dataset(replay[0]), offset_s=replay[1])
+        camera = source.dataset.camera
+    else:
+        source = RenderedSource(pose, seed=seed)
+        camera = source.renderer.camera
+    recorder = on_published = None
+    if record is not None:
+        from sitl.sensors.recorder import FrameRecorder
+
+        recorder = FrameRecorder(record, camera)
+        on_published = lambda t, image, range_m: recorder.add(  # noqa: E731
+            t, image, range_m, quad.p.copy(), quad.v.copy(), quad.R.copy())
+    return CameraPublisher(session, fleet, name, source, fault=vehicle.fault, on_published=on_published).start(), \
+        recorder
+
+
 def _child(config: VehicleConfig, stop, parent_pid: int, duration_s: float | None,
            camera: tuple[str, str] | None, name: str, replay: tuple[str, float] | None = None,
-           record: str | None = None) -> None:
+           record: str | None = None, lidar_scene: list | None = None) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops us
     cv2.setNumThreads(1)  # one emulator of many on this machine: rendering keeps to its own core
     vehicle = EmulatedPX4(config).start()
     publisher = session = recorder = None
-    if camera is not None:  # (fleet, endpoint): the downward camera, rendered at 20 Hz or replayed
-        from sitl.sensors.stream import CameraPublisher, RenderedSource, ReplaySource
+    if camera is not None:  # (fleet, endpoint): the camera (rendered at 20 Hz or replayed) or the LiDAR
         from wire.session import SessionConfig, open_session
 
-        fleet, endpoint = camera  # a local bus, as on the drone: the camera listens, the service connects
+        fleet, endpoint = camera  # a local bus, as on the drone: the sensor listens, the service connects
         session = open_session(SessionConfig(mode="peer", listen=[endpoint]))
-        if replay is not None:
-            from profiling.datasets import open_dataset
-
-            source = ReplaySource(open_dataset(replay[0]), offset_s=replay[1])
-            cam = source.dataset.camera
-        else:
-            source = RenderedSource(lambda: (vehicle.quad.p.copy(), vehicle.quad.R.copy()), seed=config.seed)
-            cam = source.renderer.camera
-        on_published = None
-        if record is not None:
-            from sitl.sensors.recorder import FrameRecorder
-
-            recorder = FrameRecorder(record, cam)
-            quad = vehicle.quad
-            on_published = lambda t, image, range_m: recorder.add(  # noqa: E731
-                t, image, range_m, quad.p.copy(), quad.v.copy(), quad.R.copy())
-        publisher = CameraPublisher(session, fleet, name, source, fault=vehicle.fault,
-                                    on_published=on_published).start()
+        publisher, recorder = _sensor_publisher(session, fleet, name, vehicle, config.seed, replay, record,
+                                                lidar_scene)
     end = None if duration_s is None else time.monotonic() + duration_s
     try:
         while not stop.is_set() and os.getppid() == parent_pid and (end is None or time.monotonic() < end):
@@ -77,7 +93,7 @@ class Fleet:
                  camera: tuple[str, list[str]] | None = None, starts: list[tuple[float, float, float]] | None = None,
                  names: list[str] | None = None, faults: dict[str, tuple] | None = None,
                  camera_replay: list[tuple[str, float]] | None = None,
-                 camera_record: list[str] | None = None) -> None:
+                 camera_record: list[str] | None = None, lidar_scene: list | None = None) -> None:
         if count < 1:
             raise ValueError("count must be at least 1")
         template = template or VehicleConfig()
@@ -92,12 +108,15 @@ class Fleet:
         ctx = mp.get_context("spawn")
         self._stop = ctx.Event()
         for what, per_vehicle in (("camera_replay", camera_replay), ("camera_record", camera_record)):
-            if per_vehicle is not None and (camera is None or len(per_vehicle) != count):
-                raise ValueError(f"{what} needs the camera and one entry per vehicle ({count})")
+            if per_vehicle is not None and (camera is None or lidar_scene is not None or len(per_vehicle) != count):
+                raise ValueError(f"{what} needs the camera (no lidar_scene) and one entry per vehicle ({count})")
+        if lidar_scene is not None and camera is None:
+            raise ValueError("lidar_scene needs the sensor bus endpoints (camera=(fleet, endpoints))")
         self.processes = [ctx.Process(target=_child, args=(c, self._stop, os.getpid(), duration_s,
                                                            None if camera is None else (camera[0], camera[1][i]), name,
                                                            None if camera_replay is None else camera_replay[i],
-                                                           None if camera_record is None else camera_record[i]),
+                                                           None if camera_record is None else camera_record[i],
+                                                           lidar_scene),
                                       name=f"px4-sitl-{c.instance}", daemon=True)
                           for i, (c, name) in enumerate(zip(self.configs, self.names))]
 

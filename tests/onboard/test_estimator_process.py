@@ -103,3 +103,32 @@ def test_an_anchor_is_carried_to_the_restart_frame_time():
     for t_s, vel in ((None, v), (10.0, None), (10.0, np.full(3, np.nan))):  # unknown: not moved
         np.testing.assert_allclose(ep.carried_pose(T, t_s, vel, 10.2), T)
     np.testing.assert_allclose(ep.carried_pose(T, 10.0, v, 10.2)[:3, :3], T[:3, :3])
+
+
+def test_lidar_odometry_runs_in_the_process_on_published_sweeps():
+    from sitl.sensors.lidar import arena_boxes, drone_lidar
+    from sitl.sensors.stream import LidarPublisher
+
+    endpoint = free_tcp_endpoint()
+    router = open_session(SessionConfig(mode="router", listen=[endpoint]))
+    p, R = np.array([0.5, -0.3, 1.2]), np.eye(3)
+    lidar = drone_lidar(arena_boxes(np.array([-2.0, -2.0, 0.0]), np.array([2.0, 2.0, 2.0])))
+    pub = LidarPublisher(router, "f", "d1", lambda: (p.copy(), R.copy()), lidar).start()
+    T = np.eye(4)
+    T[:3, 3] = p
+    worker = EstimatorProcess([endpoint], vehicle_key("f", "d1", "lidar"), ["v1/r20", "v0.4/r20"], "v0.4/r20", T,
+                              opencv_threads=1, kind="lidar")
+    try:
+        worker.wait_ready()
+        est = _next_estimate(worker, 0.0)
+        assert est.valid and est.setting == "v0.4/r20" and est.features > 100
+        assert np.abs(est.position_m - p).max() < 0.05  # hovering: stays at the start pose
+        worker.setting = "v1/r20"
+        est = _next_estimate(worker, est.t_s + 0.3)
+        assert est.valid and est.setting == "v1/r20"
+    finally:
+        worker.stop()
+        pub.stop()
+        router.close()
+    with pytest.raises(ValueError, match="estimator must be one of"):
+        EstimatorProcess([endpoint], KEY, ["50"], "50", np.eye(4), kind="sonar")

@@ -62,3 +62,16 @@ def test_check_reports_a_dead_autopilot_link(tmp_path):
                                     "mavlink_url": "udpin://127.0.0.1:14999"}))
     r = run("onboard", "--config", str(path), "--check", timeout=60)
     assert r.returncode == 2 and "gate 'connected'" in r.stderr
+
+
+def test_the_contract_table_must_be_the_estimators(tmp_path):
+    from onboard.service import contract_table
+    from sitl.harness import LIDAR_CONTRACTS
+
+    with pytest.raises(ValueError, match="no published LiDAR contract table"):
+        OnboardConfig(vehicle="d1", public_key="/k.pub", estimator="lidar")
+    lidar = OnboardConfig(vehicle="d1", public_key="/k.pub", estimator="lidar", contracts=str(LIDAR_CONTRACTS))
+    assert [s.setting for s in contract_table(lidar).settings] == ["v1/r20", "v0.5/r20", "v0.4/r20"]
+    vo = OnboardConfig(vehicle="d1", public_key="/k.pub", estimator="vo", contracts=str(LIDAR_CONTRACTS))
+    with pytest.raises(ValueError, match="a contract table of the lidar estimator, but this service flies vo"):
+        contract_table(vo)

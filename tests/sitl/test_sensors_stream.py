@@ -8,7 +8,7 @@ import pytest
 
 from onboard.estimation import LidarOdometry, SensorFrame
 from onboard.estimation.base import Camera
-from onboard.estimation.camera_frames import sensor_frame
+from onboard.estimation.wire_frames import sensor_frame
 from profiling.datasets import open_dataset
 from sitl.sensors.lidar import SimulatedLidar
 from sitl.ports import free_tcp_endpoint
@@ -135,3 +135,63 @@ def test_mono8_frame_of_the_wrong_size_is_refused():
     assert back is None and "field image" in error and "3072 bytes, got 3071" in error
     with pytest.raises(ValueError, match="uint8 grey image"):
         frame_message("f", "d1", 0.0, 0, np.zeros((48, 64, 3), np.uint8), Camera(50.0, 50.0, 31.5, 23.5, 64, 48))
+
+
+def test_lidar_sweeps_at_10_hz_over_zenoh_and_the_camera_faults_act_on_them(sessions):
+    from sitl.sensors.lidar import arena_boxes, drone_lidar
+    from sitl.sensors.stream import LidarPublisher
+    from wire.messages import LidarScan
+
+    router, client = sessions
+    lidar = drone_lidar(arena_boxes(np.array([-2.0, -2.0, 0.0]), np.array([2.0, 2.0, 2.0])))
+    faults = {"now": None}
+    got, sub = _collect(router, vehicle_key("f", "d1", "lidar"))
+    pub = LidarPublisher(client, "f", "d1", lambda: (np.array([0.0, 0.0, 1.0]), np.eye(3)), lidar,
+                         fault=lambda kind: 1.0 if kind == faults["now"] else None).start()
+    time.sleep(1.25)
+    faults["now"] = "camera-blackout"
+    time.sleep(0.5)
+    n_clean = len(got)
+    faults["now"] = "garbage-frames"
+    time.sleep(0.35)
+    pub.stop()
+    sub.undeclare()
+    scans = [decode(b, LidarScan)[0] for _, b in got]
+    assert all(s is not None for s in scans)
+    arrivals = np.array([t for t, _ in got[:n_clean]])
+    assert 9.0 < (len(arrivals) - 1) / (arrivals[-1] - arrivals[0]) < 11.0  # 10 Hz, nothing in the blackout
+    assert arrivals[-1] - arrivals[0] < 1.3
+    clean, garbage = scans[n_clean - 1].array(), scans[-1].array()
+    assert clean.shape == (5760, 3) and np.abs(clean).max() < 20.0
+    world = clean + [0.0, 0.0, 1.0]
+    assert np.all(world[:, 2] > -0.2) and np.all(np.abs(world[:, :2]) <= 3.5 + 0.2 + 1e-6)  # inside the arena
+    assert np.abs(garbage).max() > 10.0  # scattered at random, not the arena
+
+
+def test_the_arena_keeps_the_workspace_free_and_is_closed():
+    from sitl.sensors.lidar import arena_boxes, drone_lidar
+
+    lo, hi = np.array([-2.0, -2.0, 0.0]), np.array([2.0, 2.0, 2.0])
+    boxes = arena_boxes(lo, hi)
+    assert len(boxes) == 5 + 16
+    for a, b in boxes[5:]:  # the clutter: nowhere within 0.6 m of the workspace's footprint
+        assert np.any(b[:2] <= lo[:2] - 0.6) or np.any(a[:2] >= hi[:2] + 0.6)
+    T = np.eye(4)
+    T[:3, 3] = [0.0, 0.0, 1.0]
+    assert len(drone_lidar(boxes).scan(T)) == 5760  # walls, floor and ceiling: every ray returns
+
+
+def test_a_simulated_lidar_flight_reads_back_as_kitti(tmp_path):
+    from profiling.datasets import open_dataset
+    from sitl.sensors.recorder import record_lidar_flight
+
+    d = open_dataset(record_lidar_flight(tmp_path / "l", scans=12, seed=2), sensor="lidar")
+    assert len(d) == 12 and d.sensor == "lidar"
+    assert np.allclose(np.diff(d.timestamps), 0.1)
+    assert d.load(4).points_m.shape == (5760, 3)
+    assert np.all(np.abs(d.ground_truth.positions[:, :2]) < 2.0)  # within the workspace
+    odom = LidarOdometry(["v0.4/r20"])
+    odom.reset(d.ground_truth.T[0])
+    est = [odom.estimate(f, "v0.4/r20") for f in d.frames()]
+    assert all(e.valid for e in est)
+    assert np.abs(est[-1].position_m - d.ground_truth.T[-1][:3, 3]).max() < 0.1

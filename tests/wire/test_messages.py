@@ -175,3 +175,19 @@ def test_structured_garbage_is_rejected():
         raw = msgpack.packb({"schema": 1, "type": "Plan", "body": body}, use_bin_type=True)
         assert decode(raw)[0] is None
     assert decode(msgpack.packb({"schema": 1, "type": "Nope", "body": {}}))[1] == "unknown message type"
+
+
+def test_lidar_scans_round_trip_and_forged_sizes_are_refused():
+    from sitl.sensors.stream import scan_message
+    from wire.messages import LidarScan
+
+    points = np.random.default_rng(0).normal(size=(500, 3))
+    back, error = decode(encode(scan_message("f", "d1", 3.5, 7, points)), LidarScan)
+    assert error is None and back.count == 500 and back.t == 3.5
+    assert np.allclose(back.array(), points, atol=1e-6)  # float32 on the wire
+    doc = msgpack.unpackb(encode(scan_message("f", "d1", 0.0, 0, points)))
+    doc["body"]["count"] = 501  # forged: one point more than the bytes hold
+    back, error = decode(msgpack.packb(doc, use_bin_type=True), LidarScan)
+    assert back is None and "field points: 501 points need 6012 bytes, got 6000" in error
+    with pytest.raises(ValueError, match=r"expected \(N, 3\) points"):
+        scan_message("f", "d1", 0.0, 0, np.zeros((5, 4)))

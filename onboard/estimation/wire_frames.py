@@ -1,4 +1,5 @@
-"""Camera frames off the wire: a ``wire.CameraFrame`` → a :class:`SensorFrame` for the estimators."""
+"""Sensor messages off the wire: a ``wire.CameraFrame`` or ``wire.LidarScan`` → a
+:class:`SensorFrame` for the estimators."""
 
 from __future__ import annotations
 
@@ -6,7 +7,7 @@ import cv2
 import numpy as np
 
 from onboard.estimation.base import Camera, SensorFrame
-from wire.messages import CameraFrame
+from wire.messages import CameraFrame, LidarScan
 
 
 def sensor_frame(msg: CameraFrame) -> SensorFrame | None:
@@ -21,3 +22,8 @@ def sensor_frame(msg: CameraFrame) -> SensorFrame | None:
     camera = Camera(fx, fy, cx, cy, msg.width, msg.height, tuple(float(d) for d in msg.distortion))
     range_m = float(msg.range_m[0]) if len(msg.range_m) else None
     return SensorFrame(t_s=msg.t, image=image, range_m=range_m, camera=camera)
+
+
+def scan_frame(msg: LidarScan) -> SensorFrame:
+    """The sweep's points (N, 3), m, sensor frame (LidarScan.check has matched the size)."""
+    return SensorFrame(t_s=msg.t, points_m=msg.array())
