@@ -5,12 +5,12 @@ public_key: /etc/logicflight/groundstation.pub   # the ground station's key (log
 connect: ["tcp/192.168.1.10:7447"]               # the ground station's Zenoh router
 mavlink_url: serial:///dev/ttyAMA0:921600        # PX4 TELEM2; SITL: udpin://0.0.0.0:14540
 home_enu_m: [-1.5, -1.5, 0.0]     # where this drone stands, in the mission's ENU frame
-estimator: vo                     # vo (downward camera frames on <fleet>/v/<id>/camera) or autopilot
-contracts: /etc/logicflight/contracts.json       # from logicflight profile; or "published"
+estimator: vo                     # vo (downward camera frames on <fleet>/v/<id>/camera), lidar (sweeps on .../lidar) or autopilot
+contracts: /etc/logicflight/contracts.json       # from logicflight profile; or "published" (VO only)
 controller: rampc                 # rampc | sampc | fixed:200
 forward_odometry: false           # true: also send each accepted VO estimate to PX4 as ODOMETRY (EKF2_EV_CTRL)
 tick_offset_s: 0.0                # s into each period the loop runs (SITL staggers co-hosted drones)
-opencv_threads: null              # the VO process's OpenCV threads (null: one per core)
+opencv_threads: null              # the estimator process's OpenCV / kiss-icp threads (null: one per core)
 control:
   period_s: 0.05
   horizon: 20
