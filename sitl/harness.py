@@ -38,6 +38,7 @@ from groundstation.planner import FleetPlan, FleetPlanner
 from groundstation.stl.sets import Box
 from groundstation.stl.trace import write_csv
 from onboard.control.config import ControllerConfig
+from onboard.estimation.base import Camera
 from sitl.faults import parse_faults
 from sitl.flight_log import write_flight_mcap
 from sitl.link_proxy import LinkProxy
@@ -58,19 +59,27 @@ time times this (an assumption about the hardware, not a measurement)."""
 # models it; the weights are tuned on the vehicle's closed loop (tests/benchmarks use defaults).
 SITL_CONTROL = {"lag_s": 0.06, "r_input": 0.3, "q_velocity": 2.0}
 
-SITL_VO_TUNING = {"window_px": 15, "detect_scale": 2}
-"""The VO's tuning for the rendered downward camera (``OnboardConfig.vo_tuning``): a 15 px
-LK window (21 by default) and corners detected at half size. On rendered flights at 0.4,
-1.0 and 1.75 m and two survey flights, at setting 200: 3.6–6.0 ms CPU per frame instead of
-4.7–9.1 ms, p90 error 0.6–5.8 mm instead of 0.5–6.0 mm, no frame lost (the defaults stay
-as they are: KITTI's large monocular motion needs the 21 px window)."""
+SITL_CAMERA = Camera(fx=190.0, fy=190.0, cx=159.5, cy=119.5, width=320, height=240)
+"""The downward camera a SITL flight renders: 320×240 with the field of view (80° × 65°) of
+the 640×480 profiling camera, as a small downward flow camera. Measured on rendered straight
+flights at 0.4, 1.0 and 1.75 m (0.75 m/s per axis) and two survey flights, setting 200, one
+OpenCV thread, each camera at its tuning: VO CPU 2.0–3.1 ms a frame (640×480: 3.7–5.7 ms),
+rendering 0.34 ms (1.28 ms), a quarter of the bytes on the bus, p90 error 3–10 mm (1–6 mm),
+no frame lost."""
+
+SITL_VO_TUNING = {"window_px": 11, "detect_scale": 1}
+"""The VO's tuning for :data:`SITL_CAMERA` (``OnboardConfig.vo_tuning``): an 11 px LK window
+(21 by default), corners detected at full size (the 640×480 camera used a 15 px window and
+half size: the same ground patch in pixels). The defaults stay as they are: KITTI's large
+monocular motion needs the 21 px window."""
 
 VO_MIN_ALTITUDE_M = 0.4
 """Lowest altitude a VO flight is planned at (the waypoints' workspace floor). The rendered
-downward camera (f = 380 px over a 160 px/m texture) sees a 17 cm patch at 0.1 m, and at
+downward camera (:data:`SITL_CAMERA`) sees a 17 cm wide patch at 0.1 m, and at
 0.75 m/s per axis the image moves f·v/(z·20 Hz) px per frame: measured on straight flights at
-that speed (setting 200), 25 of 60 frames lost at 0.10 m, 9 at 0.15 m, 6 cm median error at
-0.20 m, under 1 cm from 0.25 m up. 0.4 m leaves room for tracking error and the gust fault."""
+that speed (setting 200, 60 frames), 46 frames lost at 0.10 m, 30 at 0.15 m, 2 (and 0.3 m
+median error) at 0.20 m, 15 mm median error at 0.25 m, 2–3 mm from 0.3 m up (640×480: much
+the same). 0.4 m leaves room for tracking error and the gust fault."""
 
 FLIGHT_TARGET_RHO_M = 0.1
 """The planned robustness a flight asks for (``FleetPlanner.target_rho``): the flown
@@ -246,7 +255,7 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
                          camera_replay=None if replay_dir is None else replay_sources(replay_dir, ids, t0),
                          camera_record=recording,
                          lidar_scene=arena_boxes(mission.workspace.lo, mission.workspace.hi)
-                         if estimator == "lidar" else None)
+                         if estimator == "lidar" else None, camera_model=SITL_CAMERA)
     try:
         gs_log = open(out / "groundstation.log", "w")
         logs.append(gs_log)

@@ -10,7 +10,9 @@ per vehicle instead (``(folder, offset_s)``: :class:`sitl.sensors.stream.ReplayS
 ``camera_record`` writes what each camera publishes, with the vehicle's true state, as a
 EuRoC dataset per vehicle (:class:`sitl.sensors.recorder.FrameRecorder`). With
 ``lidar_scene`` (boxes, :func:`sitl.sensors.lidar.arena_boxes`) each vehicle publishes its
-LiDAR's sweeps at 10 Hz on ``<fleet>/v/<name>/lidar`` instead of camera frames.
+LiDAR's sweeps at 10 Hz on ``<fleet>/v/<name>/lidar`` instead of camera frames;
+``camera_model`` (an ``onboard.estimation.base.Camera``) sets the rendered camera's
+intrinsics and size (default: :data:`sitl.sensors.camera.DEFAULT_CAMERA`).
 """
 
 from __future__ import annotations
@@ -27,7 +29,8 @@ from sitl.vehicle.px4 import EmulatedPX4, VehicleConfig
 
 
 def _sensor_publisher(session, fleet: str, name: str, vehicle: EmulatedPX4, seed: int,
-                      replay: tuple[str, float] | None, record: str | None, lidar_scene: list | None):
+                      replay: tuple[str, float] | None, record: str | None, lidar_scene: list | None,
+                      camera_model=None):
     """The vehicle's sensor on its bus, started: (publisher, recorder or None)."""
     from sitl.sensors.stream import CameraPublisher, LidarPublisher, RenderedSource, ReplaySource
 
@@ -44,8 +47,11 @@ def _sensor_publisher(session, fleet: str, name: str, vehicle: EmulatedPX4, seed
         source = ReplaySource(open_dataset(replay[0]), offset_s=replay[1])
         camera = source.dataset.camera
     else:
-        source = RenderedSource(pose, seed=seed)
-        camera = source.renderer.camera
+        from sitl.sensors.camera import DownwardCamera
+
+        renderer = DownwardCamera(seed=seed) if camera_model is None else DownwardCamera(camera=camera_model, seed=seed)
+        source = RenderedSource(pose, renderer)
+        camera = renderer.camera
     recorder = on_published = None
     if record is not None:
         from sitl.sensors.recorder import FrameRecorder
@@ -59,7 +65,7 @@ def _sensor_publisher(session, fleet: str, name: str, vehicle: EmulatedPX4, seed
 
 def _child(config: VehicleConfig, stop, parent_pid: int, duration_s: float | None,
            camera: tuple[str, str] | None, name: str, replay: tuple[str, float] | None = None,
-           record: str | None = None, lidar_scene: list | None = None) -> None:
+           record: str | None = None, lidar_scene: list | None = None, camera_model=None) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops us
     cv2.setNumThreads(1)  # one emulator of many on this machine: rendering keeps to its own core
     vehicle = EmulatedPX4(config).start()
@@ -70,7 +76,7 @@ def _child(config: VehicleConfig, stop, parent_pid: int, duration_s: float | Non
         fleet, endpoint = camera  # a local bus, as on the drone: the sensor listens, the service connects
         session = open_session(SessionConfig(mode="peer", listen=[endpoint]))
         publisher, recorder = _sensor_publisher(session, fleet, name, vehicle, config.seed, replay, record,
-                                                lidar_scene)
+                                                lidar_scene, camera_model)
     end = None if duration_s is None else time.monotonic() + duration_s
     try:
         while not stop.is_set() and os.getppid() == parent_pid and (end is None or time.monotonic() < end):
@@ -93,7 +99,8 @@ class Fleet:
                  camera: tuple[str, list[str]] | None = None, starts: list[tuple[float, float, float]] | None = None,
                  names: list[str] | None = None, faults: dict[str, tuple] | None = None,
                  camera_replay: list[tuple[str, float]] | None = None,
-                 camera_record: list[str] | None = None, lidar_scene: list | None = None) -> None:
+                 camera_record: list[str] | None = None, lidar_scene: list | None = None,
+                 camera_model=None) -> None:
         if count < 1:
             raise ValueError("count must be at least 1")
         template = template or VehicleConfig()
@@ -116,7 +123,7 @@ class Fleet:
                                                            None if camera is None else (camera[0], camera[1][i]), name,
                                                            None if camera_replay is None else camera_replay[i],
                                                            None if camera_record is None else camera_record[i],
-                                                           lidar_scene),
+                                                           lidar_scene, camera_model),
                                       name=f"px4-sitl-{c.instance}", daemon=True)
                           for i, (c, name) in enumerate(zip(self.configs, self.names))]
 

@@ -41,7 +41,7 @@ def _next_estimate(worker, after_t, timeout_s=5.0):
 def test_estimates_arrive_follow_the_setting_and_restart_at_a_new_pose(camera_bus):
     endpoint, T = camera_bus
     worker = EstimatorProcess([endpoint], KEY, ["50", "200"], "200", T, opencv_threads=1,
-                              vo_tuning={"window_px": 15, "detect_scale": 2})  # the SITL harness's
+                              vo_tuning={"window_px": 15, "detect_scale": 2})  # a non-default tuning
     try:
         worker.wait_ready()
         est = _next_estimate(worker, 0.0)
