@@ -562,6 +562,8 @@ def sitl(
     start_in: float = typer.Option(18.0, "--start-in", help="Mission: seconds from launch to the plan's t0."),
     timeout: float = typer.Option(150.0, "--timeout", help="Mission: stop everything after this many seconds."),
     drones: Optional[int] = typer.Option(None, "--drones", min=1, help="Mission: fly only its first N drones."),
+    mode: str = typer.Option("R", "--mode", help="Mission: planner mode, R (maximise robustness, asking for "
+                             "0.1 m) or B (stop at the first verified plan)."),
     min_altitude: Optional[float] = typer.Option(None, "--min-altitude", min=0.0, help="Mission: plan no waypoint "
                                                  "below this z, m (default: 0.4 with vo, where the rendered "
                                                  "camera's VO keeps track; 0 otherwise)."),
@@ -583,8 +585,10 @@ def sitl(
     the ground station, one emulated vehicle and one onboard service per drone, all on
     loopback; write flight.csv and a report to --out."""
     if target != "vehicles":
+        if mode not in ("R", "B"):
+            _fail(f"--mode must be R or B, got {mode!r}")
         _fly(Path(target), out, controller, estimator, contracts, start_in, timeout, faults, drones, min_altitude,
-             camera=camera_source, record_camera=record_camera)
+             mode=mode, camera=camera_source, record_camera=record_camera)
         return
     import time
 

@@ -159,3 +159,17 @@ def test_sitl_refuses_more_drones_than_the_mission_has():
 
     r = run("sitl", str(MISSIONS_DIR / "reach-avoid-2.yaml"), "--drones", "5")
     assert r.returncode == 2 and "drones: cannot keep the first 5 of 2 drones" in r.stdout + r.stderr
+
+
+def test_sitl_refuses_bad_flight_options_before_starting_anything(tmp_path):
+    from groundstation.examples import MISSIONS_DIR
+
+    mission = str(MISSIONS_DIR / "reach-avoid-2.yaml")
+    for args, words in [(["--mode", "X"], "--mode must be R or B, got 'X'"),
+                        (["--camera", "rendered"], "expected 'render' or 'replay:DIR'"),
+                        (["--camera", f"replay:{tmp_path}"], "no recording.json"),
+                        (["--estimator", "lidar", "--record-camera"], "for the camera; a LiDAR flight"),
+                        (["--estimator", "sonar"], "estimator must be vo, lidar or autopilot")]:
+        r = run("sitl", mission, "--out", str(tmp_path / "out"), *args)
+        assert r.returncode == 2 and words in r.stderr, (args, r.stderr)
+    assert not (tmp_path / "out").exists()  # nothing was planned or started
