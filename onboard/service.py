@@ -229,7 +229,7 @@ class OnboardService:
                 ctl = self.ctl = ContractMPC(table, control_cfg, only=only)
                 if cfg.estimator != "autopilot":  # its process starts while the hover setpoints stream on
                     worker = self._start_estimator(ctl, ap)
-                anchored = worker is None  # the VO ran while hovering; it restarts from the autopilot's pose
+                anchored = worker is None  # the estimator ran while hovering; it restarts from the autopilot's pose
                 while time.time() < plan.t0 - cfg.control.period_s:
                     if worker is not None and not worker.ready:
                         try:
