@@ -27,7 +27,7 @@ import numpy as np
 
 from onboard.estimation.base import PoseEstimate
 
-READY_TIMEOUT_S = 10.0  # start-up (imports, Zenoh session) plus the first camera frame
+READY_TIMEOUT_S = 10.0  # start-up (imports, Zenoh session) plus the first sensor frame
 ANCHOR_CARRY_MAX_S = 0.5  # an anchor is carried to the restart frame's time by at most this
 
 
@@ -42,7 +42,7 @@ def carried_pose(T_world_cam: np.ndarray, t_s: float | None, velocity_mps: np.nd
 
 
 class EstimatorError(RuntimeError):
-    """The estimator process did not start or see a camera frame; the message says why."""
+    """The estimator process did not start or see a sensor frame; the message says why."""
 
 
 ESTIMATORS = ("vo", "lidar")

@@ -1,4 +1,4 @@
-"""Camera frames leave the simulator as a camera driver's would: over Zenoh, time-triggered.
+"""Sensor frames leave the simulator as a driver's would: over Zenoh, time-triggered.
 
 ``CameraPublisher`` publishes ``wire.CameraFrame`` on ``<fleet>/v/<id>/camera`` from a
 *source*: :class:`RenderedSource` renders the downward camera at the vehicle's true pose
