@@ -44,7 +44,7 @@ from onboard.control.rampc import ContractMPC
 from onboard.estimation.vo import VOConfig
 from onboard.estimator_process import EstimatorError, EstimatorProcess
 from onboard.reference import Reference
-from onboard.vehicle.frames import camera_pose, rotation_from_wxyz, rotation_ned_frd_to_enu_flu
+from onboard.vehicle.frames import body_pose, camera_pose, rotation_from_wxyz, rotation_ned_frd_to_enu_flu
 from onboard.vehicle.link import AutopilotLink, LinkConfig, LinkError, SetpointENU
 from wire.contracts import published_svo_table, read_contracts
 from wire.keys import vehicle_key
@@ -164,11 +164,7 @@ def _sensor_pose_of(tel, estimator: str) -> np.ndarray:
     telemetry implies: the downward camera's (vo), or the body's (lidar: the LiDAR sits at
     the body origin, axes FLU)."""
     R = rotation_ned_frd_to_enu_flu(rotation_from_wxyz(tel.attitude_wxyz_ned))
-    if estimator == "lidar":
-        T = np.eye(4)
-        T[:3, :3], T[:3, 3] = R, tel.position_m
-        return T
-    return camera_pose(tel.position_m, R)
+    return (body_pose if estimator == "lidar" else camera_pose)(tel.position_m, R)
 
 
 def _reanchor(worker: EstimatorProcess, tel, estimator: str) -> None:

@@ -53,9 +53,14 @@ yaw_ned_to_enu = yaw_enu_to_ned  # π/2 − yaw both ways
 R_BODY_CAM = np.array([[0.0, -1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 
 
+def body_pose(p_world: np.ndarray, R_world_body: np.ndarray) -> np.ndarray:
+    """T_world_body (4, 4) of a body at p (3,) with attitude R (3, 3), ENU/FLU: also the pose of
+    the SITL drone's LiDAR, which sits at the body origin with the body's axes."""
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R_world_body, p_world
+    return T
+
+
 def camera_pose(p_world: np.ndarray, R_world_body: np.ndarray) -> np.ndarray:
     """T_world_cam (4, 4) of the downward camera for a body at p (3,) with attitude R (3, 3), ENU/FLU."""
-    T = np.eye(4)
-    T[:3, :3] = R_world_body @ R_BODY_CAM
-    T[:3, 3] = p_world
-    return T
+    return body_pose(p_world, R_world_body @ R_BODY_CAM)

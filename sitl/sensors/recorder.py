@@ -23,7 +23,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from groundstation.trajectory import Trajectory
-from onboard.vehicle.frames import R_BODY_CAM
+from onboard.vehicle.frames import R_BODY_CAM, body_pose
 from sitl.sensors.camera import DownwardCamera, attitude_from_acceleration, camera_pose
 from sitl.sensors.lidar import SimulatedLidar, arena_boxes, drone_lidar
 
@@ -156,8 +156,7 @@ def record_lidar_flight(folder: str | Path, scans: int = 120, rate_hz: float = 1
     rng = np.random.default_rng(seed + 1)
     poses = []
     for i in range(len(t)):
-        T = np.eye(4)
-        T[:3, :3], T[:3, 3] = R[i], p[i]
+        T = body_pose(p[i], R[i])
         points = lidar.scan(T, rng)
         np.column_stack([points, np.zeros(len(points))]).astype(np.float32).tofile(folder / "velodyne" / f"{i:06d}.bin")
         poses.append(" ".join(f"{x:.9f}" for x in T[:3].ravel()))

@@ -21,6 +21,7 @@ import numpy as np
 import zenoh
 
 from onboard.estimation.base import Camera
+from onboard.vehicle.frames import body_pose
 from profiling.datasets.base import Dataset
 from sitl.sensors.camera import DownwardCamera, camera_pose
 from sitl.sensors.lidar import SimulatedLidar
@@ -220,10 +221,7 @@ class LidarPublisher(SensorPublisher):
         if self.fault("camera-blackout") is not None:
             return
         t = time.time()
-        p, R = self.pose()
-        T = np.eye(4)
-        T[:3, :3], T[:3, 3] = R, p
-        points = self.lidar.scan(T, self.rng)
+        points = self.lidar.scan(body_pose(*self.pose()), self.rng)
         if self.fault("garbage-frames") is not None:
             points = self.rng.uniform(-self.lidar.max_range_m, self.lidar.max_range_m, points.shape)
         self._put(scan_message(self.fleet, self.vehicle, t, self.sent, points))

@@ -47,9 +47,9 @@ def _sensor_publisher(session, fleet: str, name: str, vehicle: EmulatedPX4, seed
         source = ReplaySource(open_dataset(replay[0]), offset_s=replay[1])
         camera = source.dataset.camera
     else:
-        from sitl.sensors.camera import DownwardCamera
+        from sitl.sensors.camera import DEFAULT_CAMERA, DownwardCamera
 
-        renderer = DownwardCamera(seed=seed) if camera_model is None else DownwardCamera(camera=camera_model, seed=seed)
+        renderer = DownwardCamera(camera=camera_model or DEFAULT_CAMERA, seed=seed)
         source = RenderedSource(pose, renderer)
         camera = renderer.camera
     recorder = on_published = None
