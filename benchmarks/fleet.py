@@ -1,7 +1,8 @@
 """Benchmark: the Fly-by-Logic fleet planner (reach-avoid, multi-mission, scaling).
 
     python benchmarks/fleet.py [--quick] [--json PATH] [--time-limit S] [--max-drones M]
-                               [--sets N] [--solvers slp,ipopt] [--ipopt-max-drones M]
+                               [--sets N] [--solvers slp-joint,slp-blocks,ipopt]
+                               [--ipopt-max-drones M]
                                [--benches reach-avoid,multi-mission,scaling,long]
 
 * reach-avoid (map0, method.md §3) for M = 1, 2, 4, 8, 16, both trajectory variants, modes R
@@ -13,9 +14,11 @@
 * long missions (groundstation.examples.long_mission: 100 m scale, pickup then dropoff):
   2 and 4 drones over 120 s (120 waypoints each), 2 drones over 240 s.
 
-Both solvers of groundstation.planner run side by side on the same start sets: ``slp``
-(sequential LP on the exact robustness, the default) and ``ipopt`` (the smooth NLP; only
-up to --ipopt-max-drones, default 4, and not on the long missions, because its build grows
+The solvers of groundstation.planner run side by side on the same start sets: ``slp-joint``
+(sequential LP on the exact robustness, one LP over the fleet), ``slp-blocks`` (the same
+LPs a few drones at a time: groundstation.block_ascent; the planner's default ``slp``
+runs slp-joint up to 4 drones and slp-blocks above) and ``ipopt`` (the smooth NLP; only up
+to --ipopt-max-drones, default 4, and not on the long missions, because its build grows
 with the number of atoms).
 Success = the continuous-time lower bound of the exact robustness is > 0 (see
 groundstation.planner). Each start is capped at --time-limit seconds (default 60); a
@@ -81,7 +84,7 @@ def cases(quick: bool, max_drones: int, n_sets: int):
 
 
 def print_row(r: dict) -> None:
-    print(f"{r['bench']:>13} {r['variant']:>13} {r['mode']:>4} {r['M']:>3} {r['solver']:>6} {r['runs']:>4} "
+    print(f"{r['bench']:>13} {r['variant']:>13} {r['mode']:>4} {r['M']:>3} {r['solver']:>10} {r['runs']:>4} "
           f"{r['solve_s_median']:>9.2f}s {r['solve_s_p90']:>9.2f}s {r['build_s_median']:>8.2f}s "
           f"{r['success_rate']:>7.0%} {r['rho_median']:>+8.3f} {r['min_separation_m']:>8.3f}", flush=True)
 
@@ -90,17 +93,18 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--json", help="write the rows as JSON here")
-    ap.add_argument("--time-limit", type=float, default=60.0, help="seconds per IPOPT run")
+    ap.add_argument("--time-limit", type=float, default=60.0, help="seconds per start of a solver")
     ap.add_argument("--max-drones", type=int, default=64, help="skip cases with more drones")
     ap.add_argument("--sets", type=int, default=10, help="start sets per case with M >= 2")
-    ap.add_argument("--solvers", default="slp,ipopt", help="comma-separated: slp, ipopt")
+    ap.add_argument("--solvers", default="slp-joint,slp-blocks,ipopt",
+                    help="comma-separated: slp-joint, slp-blocks, ipopt (slp: whichever the planner picks)")
     ap.add_argument("--ipopt-max-drones", type=int, default=4, help="run ipopt only up to this fleet size")
     ap.add_argument("--benches", default="reach-avoid,multi-mission,scaling,long",
                     help="comma-separated: which benchmarks to run")
     args = ap.parse_args()
     solvers = [x.strip() for x in args.solvers.split(",") if x.strip()]
     print(f"Fleet planner — {os.cpu_count()} CPUs, each start capped at {args.time_limit:g} s")
-    print(f"{'bench':>13} {'variant':>13} {'mode':>4} {'M':>3} {'solver':>6} {'runs':>4} {'solve med':>10} "
+    print(f"{'bench':>13} {'variant':>13} {'mode':>4} {'M':>3} {'solver':>10} {'runs':>4} {'solve med':>10} "
           f"{'solve p90':>10} {'build':>9} {'success':>7} {'ρ med':>8} {'min sep':>8}")
     t0, rows = time.perf_counter(), []
     benches = {x.strip() for x in args.benches.split(",")}

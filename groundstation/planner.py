@@ -14,7 +14,12 @@ drone against the ones chosen before):
 * ``slp`` (default): sequential linear programming on the *exact* robustness
   (:mod:`groundstation.sequential_lp`): every LP is a certified lower bound of it, so the
   robustness rises monotonically; pairs that cannot come close inside the trust region
-  cost no rows, so large fleets stay cheap;
+  cost no rows. Two ways to run it: ``slp-joint``, one LP over the whole fleet per
+  iteration, and ``slp-blocks``, block-coordinate ascent (:mod:`groundstation.block_ascent`):
+  one drone at a time with the others fixed, then the bottleneck drone with the drones that
+  decide its robustness, and per-drone restarts — LPs of one drone's size, so the cost
+  grows with the fleet instead of its square. ``slp`` runs the joint LP up to
+  JOINT_MAX_DRONES drones (its LPs are small there and it is the faster) and blocks above;
 * ``ipopt``: the smooth robustness NLP of :mod:`groundstation.robust_nlp` (log-sum-exp,
   exact first and second derivatives through CasADi) — the Fly-by-Logic formulation; its
   build (the Hessian) grows with the number of atoms and is paid once per mission.
@@ -38,41 +43,24 @@ import casadi as ca
 import numpy as np
 from scipy import sparse
 
-from groundstation import sequential_lp
+from groundstation import block_ascent, sequential_lp
 from groundstation.mission import POSITION, Mission
 from groundstation.robust_nlp import RobustnessNLP, RobustnessProblem, SolverStats, bounded_score
-from groundstation.stl import And, Compare, Distance, InSet, Spec
+from groundstation.stl import And, Distance, InSet, Spec
 from groundstation.stl.exact import explain, robustness_signal
 from groundstation.stl.minorant import minorant
 from groundstation.stl.sets import Ball, Box, Complement, Polytope
-from groundstation.stl.syntax import Formula
+from groundstation.stl.syntax import signals_of, top_conjuncts
 from groundstation.trajectory import Trajectory, limit_constants, segment_basis
 
 DENSE_FACTOR = 10  # continuous-time verification samples this many times the sample rate
 TUBE_MAX_M = 1.0  # tube half-width where no atom of the spec constrains a drone
 CANDIDATES = 256  # steered candidate paths per drone for the initial guess
-SOLVERS = ("slp", "ipopt")
+SOLVERS = ("slp", "slp-joint", "slp-blocks", "ipopt")
+JOINT_MAX_DRONES = 4  # solver "slp": one LP over the whole fleet up to this many drones, blocks above
 
 
 # --- structure of the spec ---------------------------------------------------------------
-
-
-def signals_of(f: Formula) -> set[str]:
-    """Signal names that a formula mentions."""
-    out: set[str] = set()
-    for node in f.walk():
-        if isinstance(node, (InSet, Compare)):
-            out.add(node.signal)
-        elif isinstance(node, Distance):
-            out.update((node.a, node.b))
-    return out
-
-
-def top_conjuncts(f: Formula) -> list[Formula]:
-    """The formula as a flat list of top-level conjuncts."""
-    if isinstance(f, And):
-        return [c for a in f.args for c in top_conjuncts(a)]
-    return [f]
 
 
 def lipschitz(spec: Spec) -> float:
@@ -165,7 +153,9 @@ class FleetPlanner:
         mission: a validated mission.
         mode: "R" (maximise robustness) or "B" (stop at the first plan whose exact sampled
             robustness exceeds the strictification margin, so it satisfies in continuous time).
-        solver: "slp" (sequential LP on the exact robustness) or "ipopt" (smooth NLP).
+        solver: "slp" (sequential LP on the exact robustness: "slp-joint" up to
+            JOINT_MAX_DRONES drones, else "slp-blocks"), "slp-joint", "slp-blocks", or
+            "ipopt" (smooth NLP).
         k: log-sum-exp constant (ipopt).
         max_iter, tol: iteration limit and tolerance (IPOPT's, or the LP iterations and the
             least gain of robustness in metres).
@@ -209,6 +199,7 @@ class FleetPlanner:
         self.dense_spec = Spec.build(m.formula, signals={d.id: POSITION for d in m.drones},
                                      sets=m.sets, period=self.h / DENSE_FACTOR)
         self._sub_specs: dict[tuple[tuple[str, ...], float], Spec | None] = {}
+        self._conjuncts = [(c, frozenset(signals_of(c))) for c in top_conjuncts(m.spec.formula)]
         self.own_specs = {d.id: self.sub_spec((d.id,)) for d in m.drones}
         self.own_dense_specs = {d.id: self.sub_spec((d.id,), self.h / DENSE_FACTOR) for d in m.drones}
         self._A_p, self._A_v = self._sample_maps()
@@ -223,7 +214,7 @@ class FleetPlanner:
         there are none), at ``period`` (default: the sample period); built once."""
         key = (tuple(sorted(drones)), period or self.h)
         if key not in self._sub_specs:
-            mine = [c for c in top_conjuncts(self.mission.spec.formula) if signals_of(c) == set(key[0])]
+            mine = [c for c, names in self._conjuncts if names == frozenset(key[0])]
             self._sub_specs[key] = (
                 Spec.build(And(tuple(mine)) if len(mine) > 1 else mine[0],
                            signals={name: POSITION for name in key[0]}, sets=self.mission.sets,
@@ -322,6 +313,11 @@ class FleetPlanner:
         self._linear = sequential_lp.LinearModel(
             m.spec, samples, sparse.csr_matrix(J.sparse()), np.concatenate(defining), trust,
             {d.id: (ws_lo, ws_hi) for d in m.drones})
+        self._blocks = block_ascent.FleetBlocks(
+            self._linear, [d.id for d in m.drones],
+            [np.arange(offset, offset + n_pv + n_q) for _, offset, n_pv, n_q in self._layout],
+            [np.arange(row0, row0 + n_rows + 3 * self.S) for row0, n_rows in self._g_rows],
+            m.sets, self.h)
         self._nlp = None
         if self.solver == "ipopt":
             self._build_nlp(problem, max_iter, tol, progress, time_limit_s)
@@ -555,7 +551,7 @@ class FleetPlanner:
             else:
                 paths = initial if (initial is not None and n == 1) else self.initial_paths(params, rng, rank=n - 1)
                 z0 = self.pack(paths)
-            if self.solver == "slp":
+            if self.solver != "ipopt":
                 plan, its = self._solve_slp(z0, params, z_lb, z_ub, g_lb, g_ub)
             else:
                 plan, its = self._solve_ipopt(z0, warm.w if (warm is not None and n == 1) else None,
@@ -578,12 +574,44 @@ class FleetPlanner:
             self._best_seen = max(self._best_seen, rho)
             self.progress(it, rho, self._best_seen)
 
-        result = sequential_lp.maximize(
-            self._linear, z0, z_lb=z_lb, z_ub=z_ub, g_lo=g_lb - offset, g_hi=g_ub - offset,
-            tol=self.tol, max_iter=self.max_iter, time_limit_s=self.time_limit_s,
-            accept=(lambda z: self._stop_check(z, params)) if self.mode == "B" else None,
-            on_iterate=on_iterate if self.progress is not None else None, feasible0=feasible0)
-        return self._make_plan(result.z, None, params, math.nan, f"slp: {result.status}"), result.iterations
+        accept = (lambda z: self._stop_check(z, params)) if self.mode == "B" else None
+        if self.slp_variant == "blocks":
+            result = block_ascent.ascend(
+                self._blocks, z0, (z_lb, z_ub, g_lb - offset, g_ub - offset), tol=self.tol,
+                max_iter=self.max_iter, time_limit_s=self.time_limit_s,
+                margin=self.margin_sampled if self.mode == "B" else None, accept=accept,
+                on_iterate=on_iterate if self.progress is not None else None, feasible0=feasible0,
+                restarts=self._drone_restarts(params) if self._fixed_segments == 0 else None)
+        else:
+            result = sequential_lp.maximize(
+                self._linear, z0, z_lb=z_lb, z_ub=z_ub, g_lo=g_lb - offset, g_hi=g_ub - offset,
+                tol=self.tol, max_iter=self.max_iter, time_limit_s=self.time_limit_s, accept=accept,
+                on_iterate=on_iterate if self.progress is not None else None, feasible0=feasible0)
+        return (self._make_plan(result.z, None, params, math.nan, f"slp-{self.slp_variant}: {result.status}"),
+                result.iterations)
+
+    @property
+    def slp_variant(self) -> str:
+        """"joint" or "blocks": the sequential LP this planner runs (see ``solver``)."""
+        if self.solver == "slp":
+            return "joint" if len(self.mission.drones) <= JOINT_MAX_DRONES else "blocks"
+        return self.solver.removeprefix("slp-")
+
+    def _drone_restarts(self, params: np.ndarray) -> Callable[[int, np.ndarray], np.ndarray]:
+        """``restarts(j, z)`` for block ascent: drone j's candidate paths, packed as its
+        columns of z (waypoints, velocities, samples), (CANDIDATES, n_own)."""
+        rng = np.random.default_rng(len(self.mission.drones))
+
+        def restarts(j: int, z: np.ndarray) -> np.ndarray:
+            P, V = self.candidates(j, params[6 * j : 6 * j + 3], params[6 * j + 3 : 6 * j + 6], rng)
+            X = np.einsum("sk,ckj->csj", self._A_p, P) + np.einsum("sk,ckj->csj", self._A_v, V)
+            parts = [P[:, 1:].transpose(0, 2, 1).reshape(len(P), -1)]
+            if self.free:
+                parts.append(V[:, 1:].transpose(0, 2, 1).reshape(len(P), -1))
+            parts.append(X.transpose(0, 2, 1).reshape(len(P), -1))
+            return np.concatenate(parts, axis=1)
+
+        return restarts
 
     def _solve_ipopt(self, z0, w0, params, z_lb, z_ub, g_lb, g_ub) -> tuple[FleetPlan, int]:
         if w0 is None:

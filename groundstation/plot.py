@@ -18,7 +18,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: E402
 
-from groundstation.planner import DENSE_FACTOR, FleetPlan, top_conjuncts  # noqa: E402
+from groundstation.planner import DENSE_FACTOR, FleetPlan  # noqa: E402
+from groundstation.stl.syntax import top_conjuncts  # noqa: E402
 from groundstation.qgc import no_fly_sets  # noqa: E402
 from groundstation.stl import Always, Eventually, Spec  # noqa: E402
 from groundstation.stl.exact import robustness_signal  # noqa: E402

@@ -35,7 +35,8 @@ from groundstation.stl.spec import Spec
 
 @dataclass
 class SLPResult:
-    """The best iterate: z, its exact sampled robustness, iterations, status, ρ per iteration."""
+    """The best iterate: z, its exact sampled robustness, iterations, status, ρ per iteration
+    (-inf, and ``feasible`` False, if z0 was infeasible and no LP solution was taken)."""
 
     z: np.ndarray
     rho: float
@@ -43,6 +44,7 @@ class SLPResult:
     status: str
     history: list[float] = field(default_factory=list)
     rows: int = 0  # robustness rows of the last LP
+    feasible: bool = True  # False: started infeasible and no LP solution was taken
 
 
 @dataclass
@@ -132,7 +134,7 @@ def maximize(model: LinearModel, z0: np.ndarray, *, z_lb: np.ndarray, z_ub: np.n
              max_iter: int = 60, time_limit_s: float | None = None,
              accept: Callable[[np.ndarray], bool] | None = None,
              on_iterate: Callable[[int, np.ndarray, float], None] | None = None,
-             feasible0: bool = True) -> SLPResult:
+             feasible0: bool = True, escapes: bool = True) -> SLPResult:
     """Sequential LP from z0 (see ``feasible0``).
 
     Each iteration solves the LP of the exact (hard) bound, preferring short steps; when
@@ -155,6 +157,7 @@ def maximize(model: LinearModel, z0: np.ndarray, *, z_lb: np.ndarray, z_ub: np.n
         on_iterate: optional ``on_iterate(iteration, z, rho)`` after every iteration.
         feasible0: False if z0 breaks the constraints (then the first LP's solution is taken
             whatever its robustness).
+        escapes: False to stop at the first local optimum of the exact bound (no escape LPs).
     """
     t_end = math.inf if time_limit_s is None else time.perf_counter() + time_limit_s
     red = _Reduced(model, z_lb, z_ub, g_lo, g_hi)
@@ -164,7 +167,7 @@ def maximize(model: LinearModel, z0: np.ndarray, *, z_lb: np.ndarray, z_ub: np.n
     history, status, rows_used = [rho], "step below the minimum", 0
     if not feasible0:
         rho = -math.inf  # any feasible LP solution is better
-    escapes = [(tau, 0.0, None) for tau in _halvings(soft, min_soft)] + [(0.0, 0.0, max_step)]
+    escape_steps = [(tau, 0.0, None) for tau in _halvings(soft, min_soft)] + [(0.0, 0.0, max_step)]
     it, escape = 0, None  # None: the exact bound; k: the k-th escape step
     if feasible0 and accept is not None and accept(z):
         return SLPResult(z, rho, 0, "accepted", history)
@@ -176,7 +179,7 @@ def maximize(model: LinearModel, z0: np.ndarray, *, z_lb: np.ndarray, z_ub: np.n
             status = "time limit"
             break
         it += 1
-        tau, proximal, radius = escapes[escape] if escape is not None else (0.0, PROXIMAL_COST, None)
+        tau, proximal, radius = escape_steps[escape] if escape is not None else (0.0, PROXIMAL_COST, None)
         step = radius or step
         trace = model.signals(z)
         bound = minorant(model.spec, trace, step * float(red.kappa.max()), model.domain, soft=tau)
@@ -205,17 +208,20 @@ def maximize(model: LinearModel, z0: np.ndarray, *, z_lb: np.ndarray, z_ub: np.n
             # grow while the trust region holds the step back, else follow the steps taken
             # (a small region keeps the LP small: fewer rows can bind in it)
             step = min(step * 2, max_step) if held else max(2 * moved, ESCAPE_STEP / 4)
+        elif exact and not escapes:
+            status = "converged"
+            break
         elif exact:
             escape = 0  # a local optimum of the exact bound: look for better arguments
             step = max(step, ESCAPE_STEP)
         elif escape is not None:
             escape += 1
-            if escape == len(escapes):
+            if escape == len(escape_steps):
                 status = "converged"
                 break
         else:  # concave atoms: their bound loosens with the step
             step /= 2
-    return SLPResult(z, rho, it, status, history, rows_used)
+    return SLPResult(z, rho, it, status, history, rows_used, feasible=math.isfinite(rho))
 
 
 def _halvings(start: float, stop: float) -> list[float]:

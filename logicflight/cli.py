@@ -140,7 +140,9 @@ def _plan_and_report(mission, *, mode: str, out: Optional[Path], csv: Optional[P
     def progress(it: int, objective: float, best: float) -> None:
         if status is not None:
             what = "smooth robustness" if solver == "ipopt" else "exact robustness (sampled)"
-            status.update(f"{solver} iteration {it}: {what} {objective:+.4f}, "
+            step = ("IPOPT iteration" if solver == "ipopt" else
+                    f"slp-{planner.slp_variant} " + ("block solve" if planner.slp_variant == "blocks" else "LP"))
+            status.update(f"{step} {it}: {what} {objective:+.4f}, "
                           f"best exact (sampled) {best:+.4f}")
 
     try:
@@ -169,7 +171,7 @@ def _plan_and_report(mission, *, mode: str, out: Optional[Path], csv: Optional[P
     formula, t_s, value = plan.decided_by[-1]
     typer.echo(f"  decided by {plan.decided_by[1][0] if len(plan.decided_by) > 1 else formula}")
     typer.echo(f"    at t = {t_s:.3f} s: {formula}  (ρ = {value:+.4f})")
-    typer.echo(f"  {plan.status if solver == 'slp' else 'IPOPT ' + plan.status}, {plan.iterations} iterations, "
+    typer.echo(f"  {plan.status if solver != 'ipopt' else 'IPOPT ' + plan.status}, {plan.iterations} iterations, "
                f"{plan.starts} start(s); "
                f"solve {plan.solve_s:.2f} s, build {plan.build_s:.2f} s")
     if not plan.satisfied and not allow_violating:
@@ -243,7 +245,8 @@ def plan(
                                          help="With --replan-from: CSV 'id,x,y,z[,vx,vy,vz]' of the drones now."),
     mode: str = typer.Option("R", "--mode", help="R: maximise robustness; B: stop once verified."),
     solver: str = typer.Option("slp", "--solver",
-                               help="slp: sequential LP on the exact robustness; ipopt: the smooth NLP."),
+                               help="slp: sequential LP on the exact robustness (slp-joint up to 4 "
+                                    "drones, else slp-blocks: a few drones at a time); ipopt: the smooth NLP."),
     allow_violating: bool = typer.Option(False, "--allow-violating",
                                          help="Write the files even if the plan does not satisfy."),
 ) -> None:

@@ -238,6 +238,24 @@ class Forall(Formula):
 # --- builder shorthands -----------------------------------------------------------------
 
 
+def signals_of(f: Formula) -> set[str]:
+    """Signal names that a formula mentions."""
+    out: set[str] = set()
+    for node in f.walk():
+        if isinstance(node, (InSet, Compare)):
+            out.add(node.signal)
+        elif isinstance(node, Distance):
+            out.update((node.a, node.b))
+    return out
+
+
+def top_conjuncts(f: Formula) -> list[Formula]:
+    """The formula as a flat list of top-level conjuncts."""
+    if isinstance(f, And):
+        return [c for a in f.args for c in top_conjuncts(a)]
+    return [f]
+
+
 def G(lo: float, hi: float, arg: Formula) -> Always:
     return Always(float(lo), float(hi), arg)
 

@@ -68,8 +68,9 @@ def test_infeasible_mission_is_reported_not_satisfying():
     assert "goal" in plan.decided_by[-1][0]
 
 
-def test_replan_keeps_the_past_and_reaches_the_goal(mission, plan_r):
-    planner = FleetPlanner(mission, mode="R")
+@pytest.mark.parametrize("solver", ["slp-joint", "slp-blocks"])
+def test_replan_keeps_the_past_and_reaches_the_goal(mission, plan_r, solver):
+    planner = FleetPlanner(mission, mode="R", solver=solver)
     now = np.array([d.trajectory.sample(np.array([2.0]))[0][0] for d in plan_r.drones])
     now += [[0.03, -0.02, 0.0], [0.0, 0.02, -0.02]]  # the drones drifted a little
     vel = np.array([d.trajectory.velocities[2] for d in plan_r.drones])
@@ -115,15 +116,15 @@ def test_builtin_mission_plans():
     assert FleetPlanner(builtin_mission("reach-avoid-2"), mode="B").plan().satisfied
 
 
-@pytest.mark.parametrize("solver", ["slp", "ipopt"])
-def test_both_solvers_satisfy_the_mission(mission, solver, tmp_path):
+@pytest.mark.parametrize("solver", ["slp-joint", "slp-blocks", "ipopt"])
+def test_every_solver_satisfies_the_mission(mission, solver, tmp_path):
     plan = FleetPlanner(mission, mode="R", solver=solver).plan()
     assert plan.satisfied and plan.rho > 0.05, plan.status
-    assert plan.status.startswith("slp") == (solver == "slp")
+    assert plan.status.startswith(solver) or solver == "ipopt", plan.status
     write_plan(plan, tmp_path / "plan.json")
     doc = json.loads((tmp_path / "plan.json").read_text())
     # the sequential LP works on the exact robustness: no smooth value to report
-    assert (doc["robustness"]["rho_smooth"] is None) == (solver == "slp")
+    assert (doc["robustness"]["rho_smooth"] is None) == (solver != "ipopt")
     read_plan(tmp_path / "plan.json")
 
 
