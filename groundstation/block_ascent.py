@@ -217,8 +217,9 @@ def ascend(blocks: FleetBlocks, z0: np.ndarray, full: Bounds, *, tol: float = 1e
             gain nothing, those with the highest block value are optimised, up to
             ``n_restarts`` of them, until one gains.
     Returns:
-        the fleet point, its exact sampled robustness, the LP iterations, the status and the
-        fleet ρ after each block solve.
+        the fleet point, its exact sampled robustness, the LP iterations, the status, the
+        fleet ρ after each block solve, and ``feasible`` False if a drone of an infeasible
+        z0 was never solved (its LP failed, or time ran out first).
     """
     t_end = math.inf if time_limit_s is None else time.perf_counter() + time_limit_s
     z = np.asarray(z0, dtype=float).copy()
@@ -302,7 +303,7 @@ def ascend(blocks: FleetBlocks, z0: np.ndarray, full: Bounds, *, tol: float = 1e
     # every drone once, the lowest first (mode B: those not yet above the margin)
     for j in sorted(range(M), key=values.drone):
         if time.perf_counter() > t_end:
-            return SLPResult(z, history[-1], iterations, "time limit", history, rows)
+            return SLPResult(z, history[-1], iterations, "time limit", history, rows, feasible=not fresh)
         if margin is None or j in fresh or values.drone(j) <= margin:
             optimise((j,), escapes=False, stop_above_margin=True)
     status = "converged"
@@ -324,7 +325,7 @@ def ascend(blocks: FleetBlocks, z0: np.ndarray, full: Bounds, *, tol: float = 1e
             break
     else:
         status = "accepted"
-    return SLPResult(z, history[-1], iterations, status, history, rows)
+    return SLPResult(z, history[-1], iterations, status, history, rows, feasible=not fresh)
 
 
 def _attempts(worst: int, values: _Values, tol: float, restarts: bool):
