@@ -357,13 +357,17 @@ class FleetPlanner:
 
     def pack(self, paths: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
         """Inverse of :meth:`unpack` (without the fixed first waypoint), samples included."""
-        parts = []
-        for P, V in paths:
-            parts.append(P[1:].T.ravel())
-            if self.free:
-                parts.append(V[1:].T.ravel())
-            parts.append((self._A_p @ P + self._A_v @ V).T.ravel())
-        return np.concatenate(parts)
+        return np.concatenate([self.pack_drone(P, V) for P, V in paths])
+
+    def pack_drone(self, P: np.ndarray, V: np.ndarray) -> np.ndarray:
+        """One drone's columns of z from its waypoints and velocities (..., K+1, 3): the
+        waypoints after the first, the velocities (free velocity) and the samples, each
+        axis by axis; (..., n_own), batched over any leading dimensions."""
+        def axis_major(a: np.ndarray) -> np.ndarray:
+            return np.swapaxes(a, -1, -2).reshape(*a.shape[:-2], -1)
+
+        parts = [axis_major(P[..., 1:, :])] + ([axis_major(V[..., 1:, :])] if self.free else [])
+        return np.concatenate(parts + [axis_major(self._A_p @ P + self._A_v @ V)], axis=-1)
 
     def sampled_signals(self, paths) -> dict[str, np.ndarray]:
         """STL signals at the sample rate: drone id -> (S, 3)."""
@@ -603,13 +607,8 @@ class FleetPlanner:
         rng = np.random.default_rng(len(self.mission.drones))
 
         def restarts(j: int, z: np.ndarray) -> np.ndarray:
-            P, V = self.candidates(j, params[6 * j : 6 * j + 3], params[6 * j + 3 : 6 * j + 6], rng)
-            X = np.einsum("sk,ckj->csj", self._A_p, P) + np.einsum("sk,ckj->csj", self._A_v, V)
-            parts = [P[:, 1:].transpose(0, 2, 1).reshape(len(P), -1)]
-            if self.free:
-                parts.append(V[:, 1:].transpose(0, 2, 1).reshape(len(P), -1))
-            parts.append(X.transpose(0, 2, 1).reshape(len(P), -1))
-            return np.concatenate(parts, axis=1)
+            return self.pack_drone(*self.candidates(j, params[6 * j : 6 * j + 3],
+                                                    params[6 * j + 3 : 6 * j + 6], rng))
 
         return restarts
 

@@ -38,7 +38,7 @@ def test_a_block_is_the_fleet_model_restricted_to_its_drones(planner):
     # the fleet's robustness is the least of its conjuncts'
     all_values = blocks.conjunct_values(z, range(len(blocks.conjuncts)))
     assert all_values.min() == pytest.approx(planner._linear.robustness(z))
-    # a block over some conjuncts only fixes only the drones those mention
+    # a block over some of the conjuncts holds only the drones those mention
     own = [k for k in blocks.touching((0,)) if blocks.conjunct_drones(k) == [0]]
     assert list(blocks.block((0,), own).model.samples) == [blocks.ids[0]]
 
