@@ -35,10 +35,11 @@ import numpy as np
 from scipy import sparse
 
 from groundstation import sequential_lp
-from groundstation.sequential_lp import LinearModel, SLPResult
-from groundstation.stl import And, Spec
+from groundstation.sequential_lp import LinearModel, SLPResult, Stacked
+from groundstation.stl import Always, And, Spec
 from groundstation.stl.exact import robustness_signal
-from groundstation.stl.syntax import Formula, signals_of, top_conjuncts
+from groundstation.stl.spec import steps
+from groundstation.stl.syntax import Formula, is_temporal, rename_signals, signal_template, signals_of, top_conjuncts
 
 Bounds = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]  # z_lb, z_ub, g_lo, g_hi
 NEAR_M = 1.0  # m: a block holds the conjuncts within this of its least one, or of 0
@@ -99,7 +100,9 @@ class FleetBlocks:
         self.conjuncts: list[tuple[Formula, frozenset[str]]] = [
             (c, frozenset(signals_of(c))) for c in top_conjuncts(fleet.spec.formula)]
         self._blocks: dict[tuple[int, ...], tuple[tuple[int, ...], Block | None]] = {}
-        self._conjunct_specs: dict[int, Spec] = {}
+        # conjuncts alike but for their drones share a template, evaluated as one batch
+        self._templates = [signal_template(c) for c, _ in self.conjuncts]
+        self._template_specs: dict[tuple, Spec] = {}
         offsets = np.cumsum([0] + [fleet.samples[i].size for i in self.ids])
         self._defining = {i: fleet.defining_rows[a:b] for i, a, b in zip(self.ids, offsets[:-1], offsets[1:])}
 
@@ -114,7 +117,6 @@ class FleetBlocks:
 
     def _build(self, group: tuple[int, ...], ks: tuple[int, ...]) -> Block:
         names = [self.ids[j] for j in group]
-        mine = [self.conjuncts[k][0] for k in ks]
         neighbours = sorted(set().union(*(self.conjuncts[k][1] for k in ks)) - set(names), key=self.ids.index)
         own_cols = np.concatenate([self.columns[j] for j in group])
         own_rows = np.concatenate([self.rows[j] for j in group])
@@ -130,13 +132,54 @@ class FleetBlocks:
         defining = np.concatenate([local_row[self._defining[name]] for name in names]
                                   + [own_rows.size + np.arange(fixed_cols.size)])
         trust = np.concatenate([self.fleet.trust[own_cols], np.ones(fixed_cols.size)])
-        spec = Spec.build(And(tuple(mine)) if len(mine) > 1 else mine[0],
-                          signals={name: self.fleet.spec.signals[name] for name in names + neighbours},
-                          sets=self.sets, period=self.period)
+        rest, stacked = self._stack(ks, local_col)
+        spec = None if not rest else Spec.build(
+            And(tuple(rest)) if len(rest) > 1 else rest[0],
+            signals={name: self.fleet.spec.signals[name] for name in names + neighbours},
+            sets=self.sets, period=self.period)
         domain = None if self.fleet.domain is None else {
             name: self.fleet.domain[name] for name in names + neighbours if name in self.fleet.domain}
-        return Block(group, LinearModel(spec, samples, J, defining, trust, domain), own_cols, own_rows,
-                     fixed_cols)
+        return Block(group, LinearModel(spec, samples, J, defining, trust, domain, tuple(stacked)), own_cols,
+                     own_rows, fixed_cols)
+
+    def _stack(self, ks: Sequence[int], local_col: np.ndarray) -> tuple[list[Formula], list[Stacked]]:
+        """The conjuncts ``ks`` as (those left as they are, the others strung together by
+        template: every ``G[a,b] ψ`` without temporal operators in ψ that shares its
+        template with another, e.g. the separations of one drone from its neighbours)."""
+        alike: dict[tuple, list[int]] = {}
+        rest = []
+        for k in ks:
+            template = self._templates[k][0]
+            if isinstance(template, Always) and not is_temporal(template.arg):
+                alike.setdefault(self._template_key(k), []).append(k)
+            else:
+                rest.append(self.conjuncts[k][0])
+        stacked = []
+        for key, members in alike.items():
+            if len(members) == 1:
+                rest.append(self.conjuncts[members[0]][0])
+                continue
+            template, first = self._templates[members[0]]
+            a, b = steps(template.lo, self.period), steps(template.hi, self.period)
+            tag = {f"#{i}": f"stack{len(stacked)}#{i}" for i in range(len(first))}
+            who = [self._templates[k][1] for k in members]  # per member, the drone of each placeholder
+            views = {tag[f"#{i}"]: np.concatenate([local_col[self.fleet.samples[w[i]]][a : b + 1] for w in who])
+                     for i in range(len(first))}
+            strung = Always(0.0, (len(members) * (b - a + 1) - 1) * self.period, rename_signals(template.arg, tag))
+            spec = Spec.build(strung, signals={tag[f"#{i}"]: comps for i, comps in enumerate(key[1])},
+                              sets=self.sets, period=self.period)
+            domain = None
+            if self.fleet.domain is not None and all(n in self.fleet.domain for w in who for n in w):
+                domain = {tag[f"#{i}"]: (np.min([self.fleet.domain[w[i]][0] for w in who], axis=0),
+                                         np.max([self.fleet.domain[w[i]][1] for w in who], axis=0))
+                          for i in range(len(first))}
+            stacked.append(Stacked(spec, views, domain))
+        return rest, stacked
+
+    def _template_key(self, k: int) -> tuple:
+        """Conjunct k's template and its signals' components: equal keys, one formula."""
+        template, names = self._templates[k]
+        return template, tuple(tuple(self.fleet.spec.signals[n]) for n in names)
 
     def touching(self, group: Sequence[int]) -> np.ndarray:
         """Indices of the conjuncts that mention a drone of ``group``."""
@@ -148,17 +191,21 @@ class FleetBlocks:
         return [j for j, name in enumerate(self.ids) if name in self.conjuncts[k][1]]
 
     def conjunct_values(self, z: np.ndarray, which: Sequence[int]) -> np.ndarray:
-        """Exact sampled robustness of the conjuncts ``which`` at the fleet point z (m)."""
+        """Exact sampled robustness of the conjuncts ``which`` at the fleet point z (m);
+        the conjuncts of one template in one batch."""
         signals = self.fleet.signals(z)
         out = np.empty(len(which))
+        alike: dict[tuple, list[int]] = {}
         for n, k in enumerate(which):
-            if k not in self._conjunct_specs:
-                c, drones = self.conjuncts[k]
-                self._conjunct_specs[k] = Spec.build(
-                    c, signals={d: self.fleet.spec.signals[d] for d in drones}, sets=self.sets,
+            alike.setdefault(self._template_key(k), []).append(n)
+        for key, ns in alike.items():
+            if key not in self._template_specs:
+                self._template_specs[key] = Spec.build(
+                    key[0], signals={f"#{i}": comps for i, comps in enumerate(key[1])}, sets=self.sets,
                     period=self.period)
-            spec = self._conjunct_specs[k]
-            out[n] = robustness_signal(spec, {d: signals[d] for d in spec.signals})[0]
+            who = [self._templates[which[n]][1] for n in ns]
+            batch = {f"#{i}": np.stack([signals[w[i]] for w in who]) for i in range(len(key[1]))}
+            out[ns] = robustness_signal(self._template_specs[key], batch)[:, 0]
         return out
 
 
@@ -208,7 +255,8 @@ def ascend(blocks: FleetBlocks, z0: np.ndarray, full: Bounds, *, tol: float = 1e
         max_iter: iteration limit of each block's SLP.
         margin: mode B: in the first pass a drone's block stops once its exact sampled value
             exceeds this (m); the ascent stops once ``accept`` takes the fleet point.
-        accept: optional ``accept(z) -> bool`` for the whole fleet (mode B).
+        accept: optional ``accept(z) -> bool`` for the whole fleet (mode B); asked only at
+            points whose exact sampled robustness is > 0.
         on_iterate: optional ``on_iterate(block_solves, z, fleet ρ)`` after every block solve.
         feasible0: False if z0 breaks the constraints (see sequential_lp.maximize).
         restarts: optional ``restarts(j, z) -> (C, n_own)``: new values of drone j's variables
@@ -236,21 +284,24 @@ def ascend(blocks: FleetBlocks, z0: np.ndarray, full: Bounds, *, tol: float = 1e
                 on_iterate(solves, z, history[-1])
 
     def optimise(group: tuple[int, ...], escapes: bool, start: np.ndarray | None = None,
-                 stop_above_margin: bool = False) -> float:
+                 stop_above_margin: bool = False, among: np.ndarray | None = None) -> float:
         """Maximise one block from z (its own columns replaced by ``start`` if given; with
         ``stop_above_margin``, only until it exceeds ``margin``); keep the result if it
         raises the least of the group's conjuncts (or the group was fresh).
         The block holds the conjuncts within NEAR_M of that least value or of 0; one that the
         result takes below the block's value joins it and the block is solved again.
-        Returns the gain (m)."""
+        ``among``: only these of the group's conjuncts count (the others may fall: not
+        monotone, and not reported). Returns the gain (m)."""
         nonlocal iterations, solves, rows
         touch = values.touching_group(group)
-        if touch.size == 0:
+        judge = touch if among is None else among
+        if judge.size == 0:
             return 0.0
+        judged = np.isin(touch, judge)
         was_fresh = bool(fresh & set(group))
-        now = values.v[touch]
+        now = values.v[judge]
         before = -math.inf if was_fresh else float(now.min())
-        near = set(touch[(now <= now.min() + NEAR_M) | (now <= NEAR_M)].tolist())
+        near = set(judge[(now <= now.min() + NEAR_M) | (now <= NEAR_M)].tolist())
         while True:
             block = blocks.block(group, near)
             zb = block.local(z)
@@ -263,7 +314,7 @@ def ascend(blocks: FleetBlocks, z0: np.ndarray, full: Bounds, *, tol: float = 1e
             remaining = None if math.isinf(t_end) else max(t_end - time.perf_counter(), 0.05)
             result = sequential_lp.maximize(
                 block.model, zb, z_lb=z_lb, z_ub=z_ub, g_lo=g_lo, g_hi=g_hi, tol=tol, max_iter=max_iter,
-                time_limit_s=remaining, accept=block_accept, escapes=escapes,
+                time_limit_s=remaining, accept=block_accept, escapes=escapes, escape_solver="simplex",
                 feasible0=not was_fresh and start is None)  # candidates may leave the workspace
             iterations += result.iterations
             solves += 1
@@ -271,17 +322,18 @@ def ascend(blocks: FleetBlocks, z0: np.ndarray, full: Bounds, *, tol: float = 1e
             trial = z.copy()
             trial[block.own_cols] = result.z[: block.own_cols.size]
             after = blocks.conjunct_values(trial, touch)
-            broken = set(touch[after < result.rho - 1e-9].tolist()) - near
+            broken = set(touch[judged & (after < result.rho - 1e-9)].tolist()) - near
             if not broken or time.perf_counter() > t_end:
                 break
             near |= broken
-        if not result.feasible or after.min() <= before:
+        if not result.feasible or after[judged].min() <= before:
             return 0.0
         z[:] = trial
         fresh.difference_update(group)
         values.v[touch] = after
-        report()
-        return float(after.min()) - before
+        if among is None:
+            report()
+        return float(after[judged].min()) - before
 
     def restart(j: int) -> float:
         """Optimise drone j from its best new candidates until one gains; the gain (m)."""
@@ -289,8 +341,7 @@ def ascend(blocks: FleetBlocks, z0: np.ndarray, full: Bounds, *, tol: float = 1e
         X = restarts(j, z)
         trials = np.repeat(block.local(z)[None], len(X), axis=0)
         trials[:, : block.own_cols.size] = X
-        scores = robustness_signal(block.model.spec, {name: trials[:, idx] for name, idx in
-                                                      block.model.samples.items()})[..., 0]
+        scores = block.model.robustness(trials)
         for k in np.argsort(-scores, kind="stable")[:n_restarts]:
             gain = optimise((j,), escapes=True, start=X[k])
             if gain >= tol:
@@ -298,14 +349,23 @@ def ascend(blocks: FleetBlocks, z0: np.ndarray, full: Bounds, *, tol: float = 1e
         return 0.0
 
     def done() -> bool:
-        return not fresh and accept is not None and accept(z)
+        return not fresh and accept is not None and values.fleet > 0 and accept(z)
 
-    # every drone once, the lowest first (mode B: those not yet above the margin)
+    # every drone once, the lowest first, against the drones before it only (prioritised
+    # planning: the later ones give way); mode B: those not yet above the margin
+    z_start, v_start, planned = z.copy(), values.v.copy(), set()
     for j in sorted(range(M), key=values.drone):
         if time.perf_counter() > t_end:
-            return SLPResult(z, history[-1], iterations, "time limit", history, rows, feasible=not fresh)
-        if margin is None or j in fresh or values.drone(j) <= margin:
-            optimise((j,), escapes=False, stop_above_margin=True)
+            break
+        planned.add(blocks.ids[j])
+        among = np.array([k for k in values.touching[j] if blocks.conjuncts[k][1] <= planned], dtype=int)
+        if among.size and (margin is None or j in fresh or values.v[among].min() <= margin):
+            optimise((j,), escapes=False, stop_above_margin=True, among=among)
+    if feasible0 and values.fleet < v_start.min():  # the pass is not monotone: keep the better point
+        z[:], values.v[:] = z_start, v_start
+    report()
+    if time.perf_counter() > t_end:
+        return SLPResult(z, history[-1], iterations, "time limit", history, rows, feasible=not fresh)
     status = "converged"
     tried: set = set()  # what gained nothing since z last changed
     while not done():

@@ -50,7 +50,7 @@ from groundstation.stl import And, Distance, InSet, Spec
 from groundstation.stl.exact import explain, robustness_signal
 from groundstation.stl.minorant import minorant
 from groundstation.stl.sets import Ball, Box, Complement, Polytope
-from groundstation.stl.syntax import signals_of, top_conjuncts
+from groundstation.stl.syntax import Formula, signals_of, top_conjuncts
 from groundstation.trajectory import Trajectory, limit_constants, segment_basis
 
 DENSE_FACTOR = 10  # continuous-time verification samples this many times the sample rate
@@ -199,7 +199,9 @@ class FleetPlanner:
         self.dense_spec = Spec.build(m.formula, signals={d.id: POSITION for d in m.drones},
                                      sets=m.sets, period=self.h / DENSE_FACTOR)
         self._sub_specs: dict[tuple[tuple[str, ...], float], Spec | None] = {}
-        self._conjuncts = [(c, frozenset(signals_of(c))) for c in top_conjuncts(m.spec.formula)]
+        self._conjuncts: dict[frozenset[str], list[Formula]] = {}  # drones -> the conjuncts of exactly them
+        for c in top_conjuncts(m.spec.formula):
+            self._conjuncts.setdefault(frozenset(signals_of(c)), []).append(c)
         self.own_specs = {d.id: self.sub_spec((d.id,)) for d in m.drones}
         self.own_dense_specs = {d.id: self.sub_spec((d.id,), self.h / DENSE_FACTOR) for d in m.drones}
         self._A_p, self._A_v = self._sample_maps()
@@ -214,7 +216,7 @@ class FleetPlanner:
         there are none), at ``period`` (default: the sample period); built once."""
         key = (tuple(sorted(drones)), period or self.h)
         if key not in self._sub_specs:
-            mine = [c for c, names in self._conjuncts if names == frozenset(key[0])]
+            mine = self._conjuncts.get(frozenset(key[0]), [])
             self._sub_specs[key] = (
                 Spec.build(And(tuple(mine)) if len(mine) > 1 else mine[0],
                            signals={name: POSITION for name in key[0]}, sets=self.mission.sets,

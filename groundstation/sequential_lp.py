@@ -20,16 +20,19 @@ out, which keeps the LP small when most drone pairs are far apart.
 from __future__ import annotations
 
 import math
+import os
+import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from typing import Callable
 
+import highspy
 import numpy as np
 from scipy import sparse
-from scipy.optimize import linprog
 
 from groundstation.stl.exact import robustness_signal
-from groundstation.stl.minorant import Minorant, minorant
+from groundstation.stl.minorant import Minorant, conjunction, minorant
 from groundstation.stl.spec import Spec
 
 
@@ -48,11 +51,30 @@ class SLPResult:
 
 
 @dataclass
+class Stacked:
+    """Conjuncts of one shape ``G[a,b] ψ`` (ψ without temporal operators) over different
+    signals, strung together in time as one conjunct ``G[0, nL h - h] ψ`` (n members, L =
+    b - a + 1 samples each): its robustness is exactly the least of the members', and its
+    bound the union of theirs, at the cost of one formula instead of n.
+
+    Attributes:
+        spec: the strung formula over placeholder signals.
+        views: placeholder -> z indices (n L, k) of the members' samples a..b, member after
+            member; an index may occur in several views (a drone in several members).
+        domain: optional placeholder -> (lo, hi), as :attr:`LinearModel.domain`.
+    """
+
+    spec: Spec
+    views: dict[str, np.ndarray]
+    domain: dict[str, tuple[np.ndarray, np.ndarray]] | None = None
+
+
+@dataclass
 class LinearModel:
     """Signals and constraints linear in z.
 
     Attributes:
-        spec: the grounded spec at the sample period.
+        spec: the grounded spec at the sample period (None if ``stacked`` holds all of it).
         samples: signal name -> z indices of its samples, (T, 3): X[name] = z[samples[name]].
         J: constraint matrix (m, n_z), sparse; the constraints are g_lo <= J z <= g_hi.
         defining_rows: per sample (in the order of ``samples``, flattened), the row of J
@@ -64,20 +86,48 @@ class LinearModel:
             positions, 1/T for velocities); samples ignored.
         domain: optional signal -> (lo, hi), the box the samples are bounded to (see
             :func:`~groundstation.stl.minorant.minorant`).
+        stacked: more conjuncts of the spec, each strung over views of the samples; the
+            robustness is the least of ``spec``'s and theirs.
     """
 
-    spec: Spec
+    spec: Spec | None
     samples: dict[str, np.ndarray]
     J: sparse.csr_matrix
     defining_rows: np.ndarray
     trust: np.ndarray
     domain: dict[str, tuple[np.ndarray, np.ndarray]] | None = None
+    stacked: tuple[Stacked, ...] = ()
+
+    def __post_init__(self) -> None:
+        self.parts = ([(self.spec, self.domain)] if self.spec is not None else []) + [
+            (part.spec, part.domain) for part in self.stacked]
+        if not self.parts:
+            raise ValueError("a linear model needs a spec or stacked conjuncts")
+        self.views = dict(self.samples)  # every signal the parts read -> its z indices
+        for part in self.stacked:
+            if set(part.views) & set(self.views):
+                raise ValueError(f"stacked signal names {sorted(set(part.views) & set(self.views))} are taken")
+            self.views.update(part.views)
 
     def signals(self, z: np.ndarray) -> dict[str, np.ndarray]:
-        return {name: z[idx] for name, idx in self.samples.items()}
+        """The spec's signals at z (n_z,) or a batch (..., n_z): name -> (..., T, 3)."""
+        return {name: z[..., idx] for name, idx in self.samples.items()}
 
-    def robustness(self, z: np.ndarray) -> float:
-        return float(robustness_signal(self.spec, self.signals(z))[0])
+    def trace(self, z: np.ndarray) -> dict[str, np.ndarray]:
+        """Every signal the parts read (``signals`` and the stacked views) at z."""
+        return {name: z[..., idx] for name, idx in self.views.items()}
+
+    def robustness(self, z: np.ndarray) -> float | np.ndarray:
+        """Exact sampled robustness at z (n_z,), or per point of a batch (..., n_z)."""
+        trace = self.trace(z)
+        rho = np.minimum.reduce([robustness_signal(spec, trace)[..., 0] for spec, _ in self.parts])
+        return float(rho) if np.ndim(rho) == 0 else rho
+
+    def minorant(self, trace: dict[str, np.ndarray], step: float, soft: float = 0.0) -> Minorant:
+        """The linear lower bound of the robustness near ``trace`` (see
+        :func:`~groundstation.stl.minorant.minorant`), over all parts."""
+        bounds = [minorant(spec, trace, step, domain, soft=soft) for spec, domain in self.parts]
+        return bounds[0] if len(bounds) == 1 else conjunction(bounds)
 
 
 ESCAPE_STEP = 0.5  # m: the least trust radius of the soft (escape) steps
@@ -119,7 +169,19 @@ class _Reduced:
         self.kappa = abs(self.S) @ self.trust  # per sample: metres moved per metre of radius
         self.q_pos = np.full(n_z, -1)
         self.q_pos[self.Q] = np.arange(self.Q.size)
+        if any(np.any(self.q_pos[idx] < 0) for idx in model.views.values()):
+            raise ValueError("a stacked view reads a column of z that is not a sample")
         self.n_z = n_z
+        self._splits: dict[int, sparse.csr_matrix] = {}
+
+    def split(self, extra: int) -> sparse.csr_matrix:
+        """P with [y, w] P = [y, -y, w] for ``extra`` columns w: the LP's step columns
+        [up, down] (y_new = y + up - down) from a row over [y, w]."""
+        if extra not in self._splits:
+            eye = sparse.identity(self.Y.size, format="csr")
+            self._splits[extra] = sparse.block_diag(
+                [sparse.hstack([eye, -eye]), sparse.identity(extra)], format="csr")
+        return self._splits[extra]
 
     def expand(self, y: np.ndarray) -> np.ndarray:
         z = np.empty(self.n_z)
@@ -134,7 +196,7 @@ def maximize(model: LinearModel, z0: np.ndarray, *, z_lb: np.ndarray, z_ub: np.n
              max_iter: int = 60, time_limit_s: float | None = None,
              accept: Callable[[np.ndarray], bool] | None = None,
              on_iterate: Callable[[int, np.ndarray, float], None] | None = None,
-             feasible0: bool = True, escapes: bool = True) -> SLPResult:
+             feasible0: bool = True, escapes: bool = True, escape_solver: str = "ipm") -> SLPResult:
     """Sequential LP from z0 (see ``feasible0``).
 
     Each iteration solves the LP of the exact (hard) bound, preferring short steps; when
@@ -158,6 +220,9 @@ def maximize(model: LinearModel, z0: np.ndarray, *, z_lb: np.ndarray, z_ub: np.n
         feasible0: False if z0 breaks the constraints (then the first LP's solution is taken
             whatever its robustness).
         escapes: False to stop at the first local optimum of the exact bound (no escape LPs).
+        escape_solver: HiGHS's solver for the soft escape LPs: "ipm" (with crossover: a vertex
+            away from the current point, which explores; the whole fleet's LPs) or "simplex"
+            (faster on small LPs: a few drones').
     """
     t_end = math.inf if time_limit_s is None else time.perf_counter() + time_limit_s
     red = _Reduced(model, z_lb, z_ub, g_lo, g_hi)
@@ -181,10 +246,11 @@ def maximize(model: LinearModel, z0: np.ndarray, *, z_lb: np.ndarray, z_ub: np.n
         it += 1
         tau, proximal, radius = escape_steps[escape] if escape is not None else (0.0, PROXIMAL_COST, None)
         step = radius or step
-        trace = model.signals(z)
-        bound = minorant(model.spec, trace, step * float(red.kappa.max()), model.domain, soft=tau)
+        trace = model.trace(z)
+        bound = model.minorant(trace, step * float(red.kappa.max()), soft=tau)
         remaining = None if math.isinf(t_end) else max(t_end - time.perf_counter(), 0.05)
-        y_new, rows_used, message = _solve_lp(red, model, bound, trace, z, y, step, remaining, proximal)
+        solver = escape_solver if bound.n_aux else "simplex"
+        y_new, rows_used, message = _solve_lp(red, model, bound, trace, z, y, step, remaining, proximal, solver)
         if y_new is None:
             status = f"LP failed: {message}"
             break
@@ -234,8 +300,8 @@ def _halvings(start: float, stop: float) -> list[float]:
 
 
 def _solve_lp(red: _Reduced, model: LinearModel, bound: Minorant, trace, z, y, step, time_limit,
-              proximal: float = 0.0):
-    """One LP (HiGHS through scipy): (y or None, rows, message).
+              proximal: float = 0.0, solver: str = "simplex"):
+    """One LP (HiGHS): (y or None, rows, message).
 
     The LP's columns are [up, down, s, auxiliaries] with y_new = y + up - down, up, down
     >= 0 within the trust region, and a tiny cost on up + down: among the steps that reach
@@ -246,49 +312,108 @@ def _solve_lp(red: _Reduced, model: LinearModel, bound: Minorant, trace, z, y, s
     it nearly breaks), until it breaks none: the solution is then the LP's optimum over all
     rows."""
     n_y = red.Y.size
-    n_var = n_y + 1 + bound.n_aux
-    A_rows, b_rows, now = _bound_rows(red, model, bound, trace, step * red.kappa, n_var)
+    extra = 1 + bound.n_aux  # s, auxiliaries
+    A_rows, b_rows, now = _bound_rows(red, model, bound, trace, step * red.kappa, n_y + extra)
     # the sample bounds that the trust region lets the samples reach
     x = z[red.Q]
     reach = step * red.kappa
     hi = np.flatnonzero(red.x_ub - x < reach + 1e-9)
     lo = np.flatnonzero(x - red.x_lb < reach + 1e-9)
-    A_x = sparse.vstack([red.S[hi], -red.S[lo]])
     b_x = np.concatenate([red.x_ub[hi] - red.q0[hi], red.q0[lo] - red.x_lb[lo]])
-    extra = n_var - n_y
-    split = lambda A: sparse.hstack([A[:, :n_y], -A[:, :n_y], A[:, n_y:]]).tocsr()  # noqa: E731
-    widen = lambda A: sparse.hstack([A, sparse.csr_matrix((A.shape[0], extra))]).tocsr()  # noqa: E731
-    A_fixed = split(widen(red.A_ub))  # the limits: few, always in
-    b_fixed = red.b_ub - red.A_ub @ y
-    A_lazy = split(sparse.vstack([widen(A_x), A_rows]))
-    b_lazy = np.concatenate([b_x - A_x @ y, b_rows - A_rows[:, :n_y] @ y])
-    A_eq = split(widen(red.A_eq))
-    b_eq = red.b_eq - red.A_eq @ y
+    # every row over [y, s, auxiliaries], then split y into [up, down] by one product
+    n_fixed, n_eq = red.A_ub.shape[0], red.A_eq.shape[0]
+    A_y = sparse.vstack([red.A_ub, red.A_eq, red.S[hi], -red.S[lo]], format="csr")
+    A = sparse.vstack([sparse.hstack([A_y, sparse.csr_matrix((A_y.shape[0], extra))]), A_rows], format="csr")
+    A = (A @ red.split(extra)).tocsr()
+    b = np.concatenate([red.b_ub, red.b_eq, b_x, b_rows]) - A[:, :n_y] @ y  # the step's right-hand sides
+    n_always = n_fixed + n_eq  # the limits and equalities: few, always in
+    A_lazy, b_lazy = A[n_always:], b[n_always:]
     c = np.concatenate([proximal / np.tile(red.trust, 2), np.zeros(extra)])
     c[2 * n_y] = -1.0
     up = np.clip(np.minimum(red.y_ub - y, step * red.trust), 0, None)
     down = np.clip(np.minimum(y - red.y_lb, step * red.trust), 0, None)
-    free = np.full((extra, 2), np.inf)
-    free[:, 0] = -np.inf
-    bounds = np.vstack([np.column_stack([np.zeros(n_y), up]), np.column_stack([np.zeros(n_y), down]), free])
+    col_lo = np.concatenate([np.zeros(2 * n_y), np.full(extra, -np.inf)])
+    col_hi = np.concatenate([up, down, np.full(extra, np.inf)])
     # slack of each row at the current point (up = down = 0, s = the lowest row now)
     s_now = float(now[np.isfinite(now)].min()) if np.isfinite(now).any() else 0.0
-    slack = np.concatenate([b_x - A_x @ y, now - s_now])
+    slack = np.concatenate([b_lazy[: b_x.size], now - s_now])
     working = slack < WORKING_MARGIN  # rows of auxiliaries (slack -inf): always
+    row_lo = np.concatenate([np.full(n_fixed, -np.inf), b[n_fixed:n_always], np.full(int(working.sum()), -np.inf)])
+    row_hi = np.concatenate([b[:n_always], b_lazy[working]])
+    lp = _LP(c, col_lo, col_hi, sparse.vstack([A[:n_always], A_lazy[working]], format="csr"), row_lo, row_hi,
+             solver=solver, time_limit=time_limit)
     for _ in range(LAZY_ROUNDS):
-        res = linprog(c, A_ub=sparse.vstack([A_fixed, A_lazy[working]]).tocsc(),
-                      b_ub=np.concatenate([b_fixed, b_lazy[working]]), A_eq=A_eq.tocsc(), b_eq=b_eq,
-                      bounds=bounds, method="highs-ipm" if bound.n_aux else "highs",
-                      options={"presolve": True, **({"time_limit": time_limit} if time_limit else {})})
-        if res.x is None:
-            return None, int(working.sum()), res.message
-        excess = A_lazy @ res.x - b_lazy
+        x_lp, message = lp.solve()
+        if x_lp is None:
+            return None, int(working.sum()), message
+        excess = A_lazy @ x_lp - b_lazy
         if not np.any(~working & (excess > 1e-9)):
             break
-        working |= excess > -WORKING_MARGIN / 4  # the broken rows and those about to break
+        new = ~working & (excess > -WORKING_MARGIN / 4)  # the broken rows and those about to break
+        lp.add_rows(A_lazy[new], b_lazy[new])
+        working |= new
     else:
         return None, int(working.sum()), f"rows still broken after {LAZY_ROUNDS} rounds"
-    return y + res.x[:n_y] - res.x[n_y : 2 * n_y], int(working.sum()), res.message
+    return y + x_lp[:n_y] - x_lp[n_y : 2 * n_y], int(working.sum()), message
+
+
+class _LP:
+    """min c·x s.t. row_lo <= A x <= row_hi, col_lo <= x <= col_hi with HiGHS (highspy),
+    ``solver`` "simplex" (presolve off: on these LPs it costs more than it saves) or "ipm"
+    (presolve and crossover on: the vertex it ends at is what the escape steps explore
+    with); ``add_rows`` then ``solve`` goes on from the last basis (simplex)."""
+
+    def __init__(self, c, col_lo, col_hi, A: sparse.csr_matrix, row_lo, row_hi, *, solver: str = "simplex",
+                 time_limit: float | None = None):
+        if solver not in ("simplex", "ipm"):
+            raise ValueError(f"LP solver must be 'simplex' or 'ipm', got {solver!r}")
+        self.h = _highs()
+        self.h.clearModel()
+        self.h.setOptionValue("solver", solver)
+        self.h.setOptionValue("presolve", "on" if solver == "ipm" else "off")
+        self.h.setOptionValue("time_limit", float(time_limit) if time_limit else highspy.kHighsInf)
+        lp = highspy.HighsLp()
+        lp.num_col_, lp.num_row_ = A.shape[1], A.shape[0]
+        lp.col_cost_, lp.col_lower_, lp.col_upper_ = c, col_lo, col_hi
+        lp.row_lower_, lp.row_upper_ = row_lo, row_hi
+        lp.a_matrix_.format_ = highspy.MatrixFormat.kRowwise
+        lp.a_matrix_.num_col_, lp.a_matrix_.num_row_ = A.shape[1], A.shape[0]
+        lp.a_matrix_.start_, lp.a_matrix_.index_, lp.a_matrix_.value_ = A.indptr, A.indices, A.data
+        self.h.passModel(lp)
+
+    def add_rows(self, A: sparse.csr_matrix, row_hi: np.ndarray) -> None:
+        """Rows A x <= row_hi."""
+        self.h.addRows(A.shape[0], np.full(A.shape[0], -highspy.kHighsInf), row_hi, A.nnz,
+                       A.indptr[:-1].astype(np.int32), A.indices.astype(np.int32), A.data)
+
+    def solve(self) -> tuple[np.ndarray | None, str]:
+        """(x, message) at the optimum, (None, why not) otherwise."""
+        self.h.run()
+        status = self.h.getModelStatus()
+        message = self.h.modelStatusToString(status)
+        if status != highspy.HighsModelStatus.kOptimal:
+            return None, message
+        return np.array(self.h.getSolution().col_value), message
+
+
+_THREAD = threading.local()
+
+
+def _highs() -> highspy.Highs:
+    """This thread's HiGHS instance, quiet: created once (it writes a banner to stdout then)."""
+    if not hasattr(_THREAD, "highs"):
+        sys.stdout.flush()
+        saved = os.dup(1)
+        try:
+            with open(os.devnull, "w") as null:
+                os.dup2(null.fileno(), 1)
+                h = highspy.Highs()
+        finally:
+            os.dup2(saved, 1)
+            os.close(saved)
+        h.setOptionValue("output_flag", False)
+        _THREAD.highs = h
+    return _THREAD.highs
 
 
 def _bound_rows(red: _Reduced, model: LinearModel, bound: Minorant, trace, reach: np.ndarray,
@@ -314,7 +439,7 @@ def _bound_rows(red: _Reduced, model: LinearModel, bound: Minorant, trace, reach
             continue
         rows = r0 + np.arange(keep.size)
         for signal, t, coef in g.terms:
-            cols = red.q_pos[model.samples[signal][t[keep], : coef.shape[1]]]  # (r, k) sample positions
+            cols = red.q_pos[model.views[signal][t[keep], : coef.shape[1]]]  # (r, k) sample positions
             data.append(-coef[keep].ravel())
             row_idx.append(np.repeat(rows, coef.shape[1]))
             sample_idx.append(cols.ravel())

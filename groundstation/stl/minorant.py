@@ -25,7 +25,7 @@ feasible, so iterating never lowers the robustness.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Mapping
+from typing import Mapping, Sequence
 
 import numpy as np
 
@@ -118,6 +118,30 @@ class Minorant:
         return min(float(r.value(trace).min()) for r in self.rows)
 
 
+def conjunction(parts: Sequence[Minorant]) -> Minorant:
+    """The bound of a conjunction from its conjuncts' bounds (each conjunct's own s rows
+    bound the common s; auxiliaries renumbered part by part)."""
+    rows, mixes, offset = [], [], 0
+    for part in parts:
+        shift = lambda target: np.where(target < 0, target, target + offset)  # noqa: E731
+        rows += [Rows(r.const, r.terms, shift(r.target), r.concave) for r in part.rows]
+        target, sources, weights = part.mixes
+        if target.size:
+            mixes.append((shift(target), sources + offset, weights))
+        offset += part.n_aux
+    return Minorant(rows, offset, _stack_mixes(mixes), any(p.concave for p in parts))
+
+
+def _stack_mixes(mixes: list[tuple[np.ndarray, np.ndarray, np.ndarray]]):
+    """Mixes (target, sources, weights) as one, the shorter rows padded with zero weights."""
+    if not mixes:
+        return np.zeros(0, int), np.zeros((0, 1), int), np.zeros((0, 1))
+    q = max(m[1].shape[1] for m in mixes)
+    pad = lambda a: np.pad(a, ((0, 0), (0, q - a.shape[1])))  # noqa: E731
+    return (np.concatenate([m[0] for m in mixes]), np.concatenate([pad(m[1]) for m in mixes]),
+            np.concatenate([pad(m[2]) for m in mixes]))
+
+
 def minorant(spec: Spec, trace: Mapping[str, np.ndarray], step: float = 0.0,
              domain: Mapping[str, tuple[np.ndarray, np.ndarray]] | None = None,
              soft: float = 0.0) -> Minorant:
@@ -168,15 +192,7 @@ class _Builder:
         self.mixes: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
 
     def result(self) -> Minorant:
-        if self.mixes:
-            q = max(m[1].shape[1] for m in self.mixes)
-            pad = lambda a: np.pad(a, ((0, 0), (0, q - a.shape[1])))  # noqa: E731
-            mixes = (np.concatenate([m[0] for m in self.mixes]),
-                     np.concatenate([pad(m[1]) for m in self.mixes]),
-                     np.concatenate([pad(m[2]) for m in self.mixes]))
-        else:
-            mixes = (np.zeros(0, int), np.zeros((0, 1), int), np.zeros((0, 1)))
-        return Minorant([r for r in self.rows if len(r)], self.n_aux, mixes, self.concave)
+        return Minorant([r for r in self.rows if len(r)], self.n_aux, _stack_mixes(self.mixes), self.concave)
 
     def value(self, f: Formula, sign: int) -> np.ndarray:
         return sign * self.ev.signal(f)
@@ -223,8 +239,11 @@ class _Builder:
         variable ``target`` (same length as t)."""
         if t.size == 0:
             return
-        pairs = np.unique(np.column_stack([t, target]), axis=0)
-        t, target = pairs[:, 0], pairs[:, 1]
+        width = int(target.max()) + 2  # the distinct (t, target) pairs, by t then target
+        key = t.astype(np.int64) * width + (target + 1)
+        if np.any(key[1:] <= key[:-1]):
+            key = np.unique(key)
+            t, target = key // width, key % width - 1
         if isinstance(f, (InSet, Compare, Distance)):
             self.atom(f, t, target, sign)
         elif isinstance(f, Constant):

@@ -14,8 +14,8 @@ Builder API (equivalent to the text syntax of :mod:`groundstation.stl.parser`)::
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Iterator
+from dataclasses import dataclass, field, fields, replace
+from typing import Iterator, Mapping
 
 Position = tuple[int, int] | None
 """(line, column) of a node in its source text, both 1-based; None when built in Python."""
@@ -254,6 +254,40 @@ def top_conjuncts(f: Formula) -> list[Formula]:
     if isinstance(f, And):
         return [c for a in f.args for c in top_conjuncts(a)]
     return [f]
+
+
+def rename_signals(f: Formula, mapping: Mapping[str, str]) -> Formula:
+    """``f`` with every signal name s in ``mapping`` replaced by ``mapping[s]`` (a grounded
+    formula: quantified variables are not told apart from signals)."""
+    if isinstance(f, (InSet, Compare)):
+        return replace(f, signal=mapping.get(f.signal, f.signal))
+    if isinstance(f, Distance):
+        return replace(f, a=mapping.get(f.a, f.a), b=mapping.get(f.b, f.b))
+    changes = {}
+    for fld in fields(f) if f.children() else ():
+        value = getattr(f, fld.name)
+        if isinstance(value, Formula):
+            changes[fld.name] = rename_signals(value, mapping)
+        elif isinstance(value, tuple) and value and isinstance(value[0], Formula):
+            changes[fld.name] = tuple(rename_signals(a, mapping) for a in value)
+    return replace(f, **changes) if changes else f
+
+
+def signal_template(f: Formula) -> tuple[Formula, tuple[str, ...]]:
+    """``f`` with its signals renamed ``#0``, ``#1``, ... in order of first appearance, and
+    the names they stand for: two formulas alike but for their signals have one template."""
+    names: list[str] = []
+    for node in f.walk():
+        for name in ((node.signal,) if isinstance(node, (InSet, Compare))
+                     else (node.a, node.b) if isinstance(node, Distance) else ()):
+            if name not in names:
+                names.append(name)
+    return rename_signals(f, {name: f"#{i}" for i, name in enumerate(names)}), tuple(names)
+
+
+def is_temporal(f: Formula) -> bool:
+    """Whether a temporal operator occurs in ``f``."""
+    return any(isinstance(node, (_TimedUnary, Until)) for node in f.walk())
 
 
 def G(lo: float, hi: float, arg: Formula) -> Always:

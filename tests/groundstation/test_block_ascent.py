@@ -93,3 +93,53 @@ def test_slp_runs_the_joint_lp_on_small_fleets():
     assert forced.slp_variant == "blocks"
     with pytest.raises(ValueError, match="solver must be one of"):
         FleetPlanner(mission_from_dict(reach_avoid_mission(2, seed=0)), solver="blocks")
+
+
+def test_stacked_conjuncts_score_and_bound_like_the_conjuncts_one_by_one(planner):
+    """A block strings its separations together in time (one formula instead of one per
+    neighbour); its exact robustness and its linear bound are those of the conjuncts kept apart."""
+    from groundstation.sequential_lp import LinearModel
+    from groundstation.stl import And, Spec
+
+    _, z, _ = start(planner)
+    blocks = planner._blocks
+    for group in [(2,), (0, 4)]:
+        block = blocks.block(group)
+        model = block.model
+        assert any("dist" in str(part.spec.formula) for part in model.stacked)  # (and two drones' avoidance)
+        conjuncts = [blocks.conjuncts[k][0] for k in blocks.touching(group)]
+        apart = LinearModel(Spec.build(And(tuple(conjuncts)), signals=planner._linear.spec.signals,
+                                       sets=blocks.sets, period=blocks.period),
+                            model.samples, model.J, model.defining_rows, model.trust, model.domain)
+        rng = np.random.default_rng(len(group))
+        zb = block.local(z)
+        points = zb + rng.normal(0, 0.3, (6, zb.size))
+        np.testing.assert_allclose(model.robustness(points), apart.robustness(points), atol=1e-12)
+        for step in (0.0, 0.2):
+            bound, bound_apart = model.minorant(model.trace(zb), step), apart.minorant(apart.trace(zb), step)
+            assert bound.bound(model.trace(zb)) == pytest.approx(model.robustness(zb))
+            for p in points:
+                assert bound.bound(model.trace(p)) == pytest.approx(bound_apart.bound(apart.trace(p)))
+
+
+def test_a_linear_model_refuses_clashing_or_missing_parts(planner):
+    from groundstation.sequential_lp import LinearModel
+
+    model = planner._blocks.block((1,)).model
+    part = model.stacked[0]
+    clash = type(part)(part.spec, {planner._blocks.ids[0]: next(iter(part.views.values()))})
+    with pytest.raises(ValueError, match="taken"):
+        LinearModel(model.spec, model.samples, model.J, model.defining_rows, model.trust, stacked=(clash,))
+    with pytest.raises(ValueError, match="needs a spec"):
+        LinearModel(None, model.samples, model.J, model.defining_rows, model.trust)
+
+
+def test_the_lp_solver_writes_nothing_to_stdout():
+    import subprocess
+    import sys
+
+    code = ("import numpy as np; from scipy import sparse; from groundstation.sequential_lp import _LP; "
+            "lp = _LP(np.array([-1.0]), np.zeros(1), np.full(1, 2.0), sparse.csr_matrix(np.ones((1, 1))), "
+            "np.full(1, -np.inf), np.ones(1), time_limit=None); print(lp.solve()[0])")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[1.]"

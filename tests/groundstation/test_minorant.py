@@ -95,3 +95,22 @@ def test_constant_spec_is_refused():
     spec = Spec.build("G[0,2] true", signals=["x"], period=1.0)
     with pytest.raises(ValueError, match="constant"):
         minorant(spec, {"x": np.zeros((3, 3))})
+
+
+def test_the_bound_of_a_conjunction_joins_its_conjuncts_bounds():
+    from groundstation.stl.minorant import conjunction
+
+    sets = {"A": Box([-1, -1, 0], [1, 1, 1]), "B": Ball([1.5, 0, 1], 0.5)}
+    texts = ["F[0,3] (x in A) & G[0,4] !(y in B)", "G[0,2] F[0,2] (y in A | x in B)"]
+    specs = [Spec.build(t, signals=["x", "y"], sets=sets, period=1.0) for t in texts]
+    both = Spec.build(f"({texts[0]}) & ({texts[1]})", signals=["x", "y"], sets=sets, period=1.0)
+    rng = np.random.default_rng(5)
+    for _ in range(50):
+        X = {k: rng.normal(0, 1.0, (6, 3)) + [0, 0, 1] for k in ("x", "y")}
+        hard = conjunction([minorant(s, X, 0.2) for s in specs])
+        assert hard.bound(X) == pytest.approx(minorant(both, X, 0.2).bound(X))
+        soft_parts = [minorant(s, X, soft=0.3) for s in specs]
+        soft = conjunction(soft_parts)
+        assert soft.n_aux == sum(p.n_aux for p in soft_parts)
+        for Y in (X, {k: v + rng.normal(0, 0.3, v.shape) for k, v in X.items()}):
+            assert _soft_value(soft, Y) == pytest.approx(min(_soft_value(p, Y) for p in soft_parts))

@@ -93,3 +93,18 @@ def test_horizon():
     assert parse("G[0,2] F[2,4] x in A").horizon() == 6
     spec = Spec.build("G[0,2] F[2,4] x in A", signals={"x": ("x", "y")}, sets=SETS, period=0.5)
     assert spec.horizon_steps == 12
+
+
+def test_signals_are_renamed_everywhere_and_alike_formulas_share_a_template():
+    from groundstation.stl.syntax import is_temporal, rename_signals, signal_template
+
+    f = parse("G[0,6] (dist(d1, d5) >= 0.2 & !(d1 in A) | d5.z >= 1) U[0,2] d7 in A")
+    g = rename_signals(f, {"d1": "a", "d7": "c"})
+    assert to_text(g) == to_text(f).replace("d1", "a").replace("d7", "c")
+    template, names = signal_template(f)
+    assert names == ("d1", "d5", "d7") and rename_signals(template, {"#0": "d1", "#1": "d5", "#2": "d7"}) == f
+    assert signal_template(parse("G[0,6] dist(d2, d9) >= 0.2"))[0] == signal_template(
+        parse("G[0,6] dist(d1, d5) >= 0.2"))[0]
+    assert signal_template(parse("G[0,6] dist(d2, d9) >= 0.3"))[0] != signal_template(
+        parse("G[0,6] dist(d1, d5) >= 0.2"))[0]
+    assert is_temporal(f) and not is_temporal(parse("dist(a, b) >= 1 | !(a in A)"))
