@@ -371,7 +371,8 @@ class _LP:
         self.h.clearModel()
         self.h.setOptionValue("solver", solver)
         self.h.setOptionValue("presolve", "on" if solver == "ipm" else "off")
-        self.h.setOptionValue("time_limit", float(time_limit) if time_limit else highspy.kHighsInf)
+        # HiGHS checks time_limit against the instance's run time summed over all its runs
+        self.h.setOptionValue("time_limit", self.h.getRunTime() + time_limit if time_limit else highspy.kHighsInf)
         lp = highspy.HighsLp()
         lp.num_col_, lp.num_row_ = A.shape[1], A.shape[0]
         lp.col_cost_, lp.col_lower_, lp.col_upper_ = c, col_lo, col_hi
