@@ -12,8 +12,9 @@ conjuncts outside the block do not change, and those inside end at least at the 
 new value, which is at least its old one, which is at least the old ρ. So ascent is
 monotone, like the joint SLP, and every plan it returns is scored exactly.
 
-:func:`ascend` first optimises every drone once (hard LPs only, lowest value first;
-mode B skips the drones already above the margin), then works on the bottleneck — the
+:func:`ascend` first optimises every drone once (hard LPs only, lowest value first,
+against the drones before it only: prioritised planning, kept if it beats the start; mode B
+skips the drones already above the margin), then works on the bottleneck — the
 drone whose block attains ρ — with escape steps: alone; with the drones of the conjuncts
 that decide its value (two drones too close to each other move together); from its own
 new candidate paths (restarts cost one drone's LPs, not the fleet's); then with the
@@ -22,6 +23,9 @@ deciders of those drones, up to MAX_GROUP drones; until none of these gains.
 A block holds only the conjuncts within NEAR_M of its least one or of violation (a pair of
 drones far apart costs nothing); if a solution takes a left-out conjunct below the block's value, that
 conjunct joins the block and it is solved again, so the result is judged on all of them.
+Conjuncts of one shape ``G[a,b] ψ`` (a drone's separations from its neighbours) are strung
+together into one (:class:`~groundstation.sequential_lp.Stacked`): one formula to bound
+and score instead of one per neighbour.
 """
 
 from __future__ import annotations
