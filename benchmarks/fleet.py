@@ -25,7 +25,7 @@ groundstation.planner). Each start is capped at --time-limit seconds (default 60
 capped run counts as it ended. --sets N: start sets per case (default 10). --quick:
 reach-avoid M = 1, 2, 4 with 2 start sets (under 90 s on 2 cores).
 JSON rows: {"bench", "variant", "mode", "M", "solver", "solve_s_median", "success_rate",
-"rho_median", ...}.
+"rho_median", "rho_at_least_0.1_rate", ...}.
 """
 
 from __future__ import annotations
@@ -58,6 +58,7 @@ def run_case(bench: str, variant: str, mode: str, M: int, docs: list[dict], time
         "solve_s_median": float(np.median(solve)), "solve_s_p90": float(np.percentile(solve, 90)),
         "build_s_median": float(np.median(build)), "success_rate": float(np.mean(np.array(rho) > 0)),
         "rho_median": float(np.median(rho)), "min_separation_m": float(np.min(sep)),
+        "rho_at_least_0.1_rate": float(np.mean(np.array(rho) >= 0.1)),  # the 16-drone R target's measure
     }
 
 
