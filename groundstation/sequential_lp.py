@@ -403,15 +403,20 @@ _THREAD = threading.local()
 def _highs() -> highspy.Highs:
     """This thread's HiGHS instance, quiet: created once (it writes a banner to stdout then)."""
     if not hasattr(_THREAD, "highs"):
-        sys.stdout.flush()
-        saved = os.dup(1)
+        if sys.stdout is not None:
+            sys.stdout.flush()
         try:
-            with open(os.devnull, "w") as null:
-                os.dup2(null.fileno(), 1)
-                h = highspy.Highs()
-        finally:
-            os.dup2(saved, 1)
-            os.close(saved)
+            saved = os.dup(1)
+        except OSError:  # no stdout to keep clean (a daemon's closed fd 1)
+            h = highspy.Highs()
+        else:
+            try:
+                with open(os.devnull, "w") as null:
+                    os.dup2(null.fileno(), 1)
+                    h = highspy.Highs()
+            finally:
+                os.dup2(saved, 1)
+                os.close(saved)
         h.setOptionValue("output_flag", False)
         _THREAD.highs = h
     return _THREAD.highs

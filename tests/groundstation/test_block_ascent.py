@@ -143,6 +143,10 @@ def test_the_lp_solver_writes_nothing_to_stdout():
             "np.full(1, -np.inf), np.ones(1), time_limit=None); print(lp.solve()[0])")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[1.]"
+    # and a process without a stdout (a daemon's closed fd 1) still gets its LPs solved
+    closed = "import os, sys; os.close(1); sys.stdout = sys.stderr; " + code
+    err = subprocess.run([sys.executable, "-c", closed], capture_output=True, text=True, check=True).stderr
+    assert err.strip() == "[1.]"
 
 
 def test_the_lp_time_limit_counts_from_the_lp_not_from_the_first_one():
@@ -154,7 +158,10 @@ def test_the_lp_time_limit_counts_from_the_lp_not_from_the_first_one():
     n, m = 100, 1000
     args = (-np.ones(n), -np.ones(n), np.ones(n), sparse.csr_matrix(rng.normal(size=(m, n))),
             np.full(m, -np.inf), np.ones(m))
-    lp = _LP(*args)
-    while lp.h.getRunTime() < 0.5:  # HiGHS's clock of this thread's instance is past 0.5 s
+    for _ in range(10_000):  # until HiGHS's clock of this thread's instance is past 0.5 s
+        lp = _LP(*args)
         assert lp.solve()[1] == "Optimal"
+        if lp.h.getRunTime() > 0.5:
+            break
+    assert lp.h.getRunTime() > 0.5
     assert _LP(*args, time_limit=0.4).solve()[1] == "Optimal"
