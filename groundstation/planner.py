@@ -46,6 +46,7 @@ from scipy import sparse
 from groundstation import block_ascent, sequential_lp
 from groundstation.mission import POSITION, Mission
 from groundstation.robust_nlp import RobustnessNLP, RobustnessProblem, SolverStats, bounded_score
+from groundstation.robustness_bound import RobustnessBound, robustness_bound
 from groundstation.stl import And, Distance, InSet, Spec
 from groundstation.stl.exact import explain, robustness_signal
 from groundstation.stl.minorant import minorant
@@ -166,7 +167,7 @@ class FleetPlanner:
             are tried while the best plan's ρ is below it (0: stop at the first satisfying
             plan). A flight needs a margin at least as wide as its tracking error; the SITL
             harness asks for 0.1 m (map0 2-drone start sets where the first start ends at
-            ρ = 0.0375 have plans of 0.13–0.24 at later ones). The best plan found is
+            ρ = 0.0375 have plans of 0.13–0.23 at later ones). The best plan found is
             returned either way.
         time_limit_s: wall-clock limit of one start (None: no limit).
         progress: optional ``progress(iteration, objective, best exact sampled ρ so far)``
@@ -243,8 +244,7 @@ class FleetPlanner:
     def _build(self, max_iter: int, tol: float, progress, time_limit_s) -> None:
         m, K, T = self.mission, self.K, self.T
         K_v, K_a = limit_constants(m.trajectory)
-        ws_lo = m.workspace.lo + self.margin_sampled
-        ws_hi = m.workspace.hi - self.margin_sampled
+        ws_lo, ws_hi = m.workspace.lo, m.workspace.hi
         A_p, A_v = ca.DM(self._A_p), ca.DM(self._A_v)
         zs, z_lb, z_ub, ps, gs, g_lb, g_ub, signals = [], [], [], [], [], [], [], {}
         self._layout, self._g_rows = [], []
@@ -258,8 +258,9 @@ class FleetPlanner:
             # which keeps the Hessian and the KKT system small for large fleets.
             Q = ca.SX.sym(f"Q_{d.id}", self.S, 3)
             zs.append(ca.vec(P))
-            z_lb.append(np.repeat(ws_lo, K))
-            z_ub.append(np.repeat(ws_hi, K))
+            margin = self._workspace_margins(d)  # (S,), at the samples; waypoint k is sample k n
+            z_lb.append((ws_lo[:, None] + margin[None, self.n :: self.n]).ravel())
+            z_ub.append((ws_hi[:, None] - margin[None, self.n :: self.n]).ravel())
             ps += [p0.T, v0.T]
             if self.free:
                 V = ca.SX.sym(f"V_{d.id}", K, 3)
@@ -281,8 +282,8 @@ class FleetPlanner:
             g_lb.append(np.full(3 * K, -bound))
             g_ub.append(np.full(3 * K, bound))
             zs.append(ca.vec(Q))
-            z_lb.append(np.repeat(ws_lo, self.S))
-            z_ub.append(np.repeat(ws_hi, self.S))
+            z_lb.append((ws_lo[:, None] + margin[None, :]).ravel())
+            z_ub.append((ws_hi[:, None] - margin[None, :]).ravel())
             gs.append(ca.vec(Q - samples))
             g_lb.append(np.zeros(3 * self.S))
             g_ub.append(np.zeros(3 * self.S))
@@ -346,6 +347,24 @@ class FleetPlanner:
                                                  **({"ipopt.max_wall_time": float(time_limit_s)}
                                                     if time_limit_s else {})})
 
+    def _workspace_margins(self, d) -> np.ndarray:
+        """Per sample (S,), how far inside the workspace drone d's sample must be (m) for
+        its whole continuous trajectory to stay inside, from a start at rest.
+
+        A coordinate's extremes between samples are where its velocity is 0, and there the
+        nearest sample (at most h/2 away) is within a_max (h/2)²/2 of it: so a_max h²/8 (the
+        acceleration is bounded and continuous: 0 at every waypoint). None where a segment
+        moves monotonically between its waypoints, each axis between their coordinates:
+        every stop-and-go segment, and the first free-velocity one (from rest:
+        p0 + Δ (5/2 s³ - 15/8 s⁴ + 3/8 s⁵), increasing in s) — so a drone may start on the
+        workspace's floor.
+        """
+        if not self.free:
+            return np.zeros(self.S)
+        margin = np.full(self.S, d.a_max * self.h**2 / 8)
+        margin[: self.n] = 0.0
+        return margin
+
     # --- decision vector <-> trajectories ------------------------------------------------
     def unpack(self, z: np.ndarray, params: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
         """Per drone (waypoints (K+1, 3), waypoint velocities (K+1, 3)) from z and params."""
@@ -369,11 +388,16 @@ class FleetPlanner:
             return np.swapaxes(a, -1, -2).reshape(*a.shape[:-2], -1)
 
         parts = [axis_major(P[..., 1:, :])] + ([axis_major(V[..., 1:, :])] if self.free else [])
-        return np.concatenate(parts + [axis_major(self._A_p @ P + self._A_v @ V)], axis=-1)
+        return np.concatenate(parts + [axis_major(self.samples_of(P, V))], axis=-1)
+
+    def samples_of(self, P: np.ndarray, V: np.ndarray) -> np.ndarray:
+        """Positions at the sample rate (..., S, 3) of waypoints and waypoint velocities
+        (..., K+1, 3), batched over any leading dimensions."""
+        return self._A_p @ P + self._A_v @ V
 
     def sampled_signals(self, paths) -> dict[str, np.ndarray]:
         """STL signals at the sample rate: drone id -> (S, 3)."""
-        return {d.id: self._A_p @ P + self._A_v @ V for d, (P, V) in zip(self.mission.drones, paths)}
+        return {d.id: self.samples_of(P, V) for d, (P, V) in zip(self.mission.drones, paths)}
 
     def _stop_check(self, z: np.ndarray, params: np.ndarray) -> bool:
         """Mode B: stop once the iterate is feasible and verified in continuous time."""
@@ -451,7 +475,7 @@ class FleetPlanner:
         P[0], V[0] = p0, 0.0
         return P, V
 
-    def _score(self, drone_id: str, X: np.ndarray) -> np.ndarray:
+    def own_scores(self, drone_id: str, X: np.ndarray) -> np.ndarray:
         """Exact robustness of candidate sample paths X (C, S, 3) on the drone's own
         conjuncts, capped by their workspace violation (see bounded_score)."""
         ws = self.mission.workspace
@@ -473,8 +497,8 @@ class FleetPlanner:
         for j, d in enumerate(m.drones):
             p0, v0 = params[6 * j : 6 * j + 3], params[6 * j + 3 : 6 * j + 6]
             P, V = self.candidates(j, p0, v0, rng)
-            X = np.einsum("sk,ckj->csj", self._A_p, P) + np.einsum("sk,ckj->csj", self._A_v, V)
-            score = self._score(d.id, X)
+            X = self.samples_of(P, V)  # (C, S, 3)
+            score = self.own_scores(d.id, X)
             for other, Xo in chosen.items():
                 spec = self.sub_spec((d.id, other))
                 if spec is not None:
@@ -602,6 +626,49 @@ class FleetPlanner:
         if self.solver == "slp":
             return "joint" if len(self.mission.drones) <= JOINT_MAX_DRONES else "blocks"
         return self.solver.removeprefix("slp-")
+
+    def own_task_bound(self, drone_id: str, *, time_limit_s: float | None = None) -> RobustnessBound:
+        """An upper bound on the continuous-time robustness of the drone's own task (the
+        conjuncts that mention it alone) over *every* plan within its limits and the
+        workspace, from its start at rest: no planner can do better, whatever the other drones
+        do (the fleet's robustness is at most the least of these). By MILP
+        (:mod:`groundstation.robustness_bound`); its samples are bounded by the workspace and
+        by what v_max lets the drone reach from its start, |x(t) - p0| <= v_max t per axis."""
+        ids = [d.id for d in self.mission.drones]
+        if drone_id not in ids:
+            raise ValueError(f"no drone {drone_id!r} in this mission (drones: {', '.join(ids)})")
+        j = ids.index(drone_id)
+        spec = self.sub_spec((drone_id,))
+        if spec is None:
+            raise ValueError(f"drone {drone_id!r} has no task of its own in the spec")
+        _, offset, n_pv, n_q = self._layout[j]
+        row0, n_rows = self._g_rows[j]
+        cols = np.arange(offset, offset + n_pv + n_q)
+        rows = np.arange(row0, row0 + n_rows + n_q)
+        g0 = np.asarray(self._g_offset(self.params())).ravel()[rows]
+        samples = {drone_id: self._linear.samples[drone_id] - offset}
+        return robustness_bound(spec, samples, self._linear.J[rows][:, cols], self._g_lb[rows] - g0,
+                                self._g_ub[rows] - g0, *self._reachable(j),
+                                reach_slack=lipschitz(spec) * self.mission.drones[j].v_max * self.h / 2,
+                                time_limit_s=time_limit_s)
+
+    def _reachable(self, j: int) -> tuple[np.ndarray, np.ndarray]:
+        """Bounds (lo, hi) on drone j's columns of z that every trajectory within its limits
+        and the workspace keeps, from its start: waypoints and samples at time t within the
+        workspace and within v_max t of the start per axis (|v| <= v_max all along a segment);
+        velocities within ±v_max."""
+        d, ws = self.mission.drones[j], self.mission.workspace
+        _, offset, n_pv, n_q = self._layout[j]
+        cols = np.arange(offset, offset + n_pv + n_q)
+        lo, hi = self._z_lb[cols].copy(), self._z_ub[cols].copy()
+        p0 = np.asarray(d.start, dtype=float)
+        for first, times in ((0, self.T * np.arange(1, self.K + 1)), (n_pv, self.h * np.arange(self.S))):
+            reach = d.v_max * times  # waypoints (P) and samples (Q), axis-major
+            for axis in range(3):
+                idx = first + axis * times.size + np.arange(times.size)
+                lo[idx] = np.maximum(ws.lo[axis], p0[axis] - reach)
+                hi[idx] = np.minimum(ws.hi[axis], p0[axis] + reach)
+        return lo, hi
 
     def _drone_restarts(self, params: np.ndarray) -> Callable[[int, np.ndarray], np.ndarray]:
         """``restarts(j, z)`` for block ascent: drone j's candidate paths, packed as its

@@ -367,7 +367,7 @@ class _LP:
                  time_limit: float | None = None):
         if solver not in ("simplex", "ipm"):
             raise ValueError(f"LP solver must be 'simplex' or 'ipm', got {solver!r}")
-        self.h = _highs()
+        self.h = quiet_highs()
         self.h.clearModel()
         self.h.setOptionValue("solver", solver)
         self.h.setOptionValue("presolve", "on" if solver == "ipm" else "off")
@@ -400,7 +400,7 @@ class _LP:
 _THREAD = threading.local()
 
 
-def _highs() -> highspy.Highs:
+def quiet_highs() -> highspy.Highs:
     """This thread's HiGHS instance, quiet: created once (it writes a banner to stdout then)."""
     if not hasattr(_THREAD, "highs"):
         if sys.stdout is not None:

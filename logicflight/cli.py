@@ -124,8 +124,9 @@ def check(
 def _plan_and_report(mission, *, mode: str, out: Optional[Path], csv: Optional[Path],
                      allow_violating: bool, live: bool = True, qgc: Optional[Path] = None,
                      plot: Optional[Path] = None, replan: tuple | None = None,
-                     solver: str = "slp") -> bool:
-    """Plan a mission, print progress and the per-drone table, write the requested files."""
+                     solver: str = "slp", bounds: bool = False) -> bool:
+    """Plan a mission, print progress and the per-drone table, write the requested files;
+    with ``bounds``, each drone's best possible own-task robustness too (MILP)."""
     from rich.console import Console
     from rich.table import Table
 
@@ -155,14 +156,24 @@ def _plan_and_report(mission, *, mode: str, out: Optional[Path], csv: Optional[P
     finally:
         if status is not None:
             status.stop()
+    best_possible = _own_task_bounds(planner) if bounds else {}
     table = Table(title=f"{mission.name}: {len(mission.drones)} drone(s), {mission.trajectory}, mode {mode}")
-    for col in ("drone", "sysid", "ρ own", "max |v| m/s", "max |a| m/s²", "min separation m"):
+    for col in ("drone", "sysid", "ρ own") + (("ρ own ≤",) if bounds else ()) + (
+            "max |v| m/s", "max |a| m/s²", "min separation m"):
         table.add_column(col, justify="right")
     for d in plan.drones:
         sep = "-" if not np.isfinite(d.min_separation) else f"{d.min_separation:.3f}"
         own = "-" if not np.isfinite(d.rho_own) else f"{d.rho_own:+.4f}"
-        table.add_row(d.id, str(d.sysid), own, f"{d.v_used.max():.3f}", f"{d.a_used.max():.3f}", sep)
+        bound = () if not bounds else (
+            (f"{best_possible[d.id]:+.4f}",) if isinstance(best_possible[d.id], float) else ("-",))
+        table.add_row(d.id, str(d.sysid), own, *bound, f"{d.v_used.max():.3f}", f"{d.a_used.max():.3f}", sep)
     Console().print(table)
+    for drone, b in best_possible.items():
+        if isinstance(b, str):
+            typer.echo(f"  {drone}: no bound: {b}")
+        elif b <= 0:
+            typer.echo(f"infeasible: no plan can satisfy {drone}'s own task: its robustness is at most {b:+.4f} m "
+                       "(MILP over every trajectory within its limits)")
     verdict = "satisfied" if plan.satisfied else "NOT satisfied"
     typer.echo(f"robustness (continuous-time lower bound): {plan.rho:+.4f}  ({verdict})")
     smooth = (f", smooth {plan.rho_smooth:+.4f}, δ_φ {plan.delta:.4f}" if np.isfinite(plan.rho_smooth) else "")
@@ -195,6 +206,20 @@ def _plan_and_report(mission, *, mode: str, out: Optional[Path], csv: Optional[P
         paths = write_qgc_plans(plan, qgc)
         typer.echo(f"QGroundControl plans written: {', '.join(str(p) for p in paths)}")
     return plan.satisfied
+
+
+BOUND_TIME_LIMIT_S = 60.0  # per drone's MILP (plan --bounds)
+
+
+def _own_task_bounds(planner) -> dict[str, float | str]:
+    """Per drone, the upper bound on its own-task robustness (m), or why there is none."""
+    out: dict[str, float | str] = {}
+    for d in planner.mission.drones:
+        try:
+            out[d.id] = float(planner.own_task_bound(d.id, time_limit_s=BOUND_TIME_LIMIT_S).bound)
+        except ValueError as e:  # no own task, or atoms the MILP does not take
+            out[d.id] = str(e)
+    return out
 
 
 def _replan_inputs(mission, plan_path: Path, t_now: float, state_path: Path) -> tuple:
@@ -249,6 +274,9 @@ def plan(
                                     "drones, else slp-blocks: a few drones at a time); ipopt: the smooth NLP."),
     allow_violating: bool = typer.Option(False, "--allow-violating",
                                          help="Write the files even if the plan does not satisfy."),
+    bounds: bool = typer.Option(False, "--bounds",
+                                help="Also bound each drone's best possible own-task robustness (MILP, "
+                                     "seconds per drone); names a drone whose task no plan can satisfy."),
 ) -> None:
     """Plan a fleet mission: one verified trajectory per drone, with its robustness tube.
 
@@ -272,9 +300,11 @@ def plan(
     if replan_from is not None or at is not None or state is not None:
         if replan_from is None or at is None or state is None:
             _fail("replanning needs all of --replan-from PLAN.json, --at SECONDS and --state STATE.csv")
+        if bounds:
+            _fail("--bounds bounds a plan from the mission's start, not a replanned rest: drop one of them")
         replan = _replan_inputs(m, replan_from, at, state)
     ok = _plan_and_report(m, mode=mode, out=out, csv=csv, allow_violating=allow_violating, qgc=qgc,
-                          plot=plot, replan=replan, solver=solver)
+                          plot=plot, replan=replan, solver=solver, bounds=bounds)
     raise typer.Exit(0 if ok else 1)
 
 

@@ -104,6 +104,20 @@ def test_plan_refuses_to_write_a_violating_plan(tmp_path):
     assert r.returncode == 1 and (tmp_path / "p.json").exists()
 
 
+def test_plan_bounds_name_a_task_no_plan_can_satisfy(tmp_path):
+    (tmp_path / "m.yaml").write_text(MISSION.replace("horizon: 6.0", "horizon: 2.0")
+                                     .replace("G[0,6]", "G[0,2]").replace("F[0,6]", "F[0,2]"))
+    r = run("plan", str(tmp_path / "m.yaml"), "--bounds")
+    assert r.returncode == 1 and "ρ own ≤" in r.stdout
+    for drone in ("d1", "d2"):  # 2 s is too short to reach the goal from either start
+        assert f"infeasible: no plan can satisfy {drone}'s own task" in r.stdout, r.stdout
+    (tmp_path / "m.yaml").write_text(MISSION)
+    r = run("plan", str(tmp_path / "m.yaml"), "--bounds")
+    assert r.returncode == 0 and "ρ own ≤" in r.stdout and "infeasible" not in r.stdout
+    r = run("plan", str(tmp_path / "m.yaml"), "--bounds", "--replan-from", "p.json", "--at", "2", "--state", "s.csv")
+    assert r.returncode == 2 and "--bounds" in r.stderr
+
+
 def test_plan_bad_mission_exits_2(tmp_path):
     (tmp_path / "m.yaml").write_text(MISSION.replace("d2, start: [-1.8, 0.5, 1.75]", "d2, start: [9, 0, 1]"))
     r = run("plan", str(tmp_path / "m.yaml"))

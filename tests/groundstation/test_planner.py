@@ -4,6 +4,7 @@ import copy
 import json
 
 import numpy as np
+from scipy import sparse
 import pytest
 import yaml
 
@@ -182,9 +183,9 @@ def test_deviations_within_the_tubes_keep_the_spec(plan_r, which):
 
 
 def test_target_rho_tries_further_starts_for_a_wider_margin():
-    # map0, 2 drones, start set 4 as the SITL benchmark writes it (YAML: sets sorted by name,
+    # map0, 2 drones, start set 7 as the SITL benchmark writes it (YAML: sets sorted by name,
     # which orders the initial guesses): the first start ends in a local optimum at ρ = 0.0375
-    m = mission_from_dict(yaml.safe_load(yaml.safe_dump(reach_avoid_mission(2, seed=4))))
+    m = mission_from_dict(yaml.safe_load(yaml.safe_dump(reach_avoid_mission(2, seed=7))))
     first = FleetPlanner(m).plan()
     assert first.satisfied and first.rho < 0.1 and first.starts == 1
     wider = FleetPlanner(m, target_rho=0.1).plan()
@@ -195,3 +196,46 @@ def test_target_rho_tries_further_starts_for_a_wider_margin():
 def test_bad_target_rho_is_named(mission, bad):
     with pytest.raises(ValueError, match="target_rho"):
         FleetPlanner(mission, target_rho=bad)
+
+
+@pytest.mark.parametrize("trajectory", ["free-velocity", "stop-and-go"])
+def test_a_drone_may_start_on_the_workspace_floor(trajectory):
+    doc = reach_avoid_mission(2, seed=0, trajectory=trajectory)
+    doc["drones"][0]["start"] = [1.75, 1.75, 0.0]  # on the floor, under the goal
+    doc["horizon"], doc["spec"] = 6.0, "forall d: F[0,6] (d in goal)"
+    planner = FleetPlanner(mission_from_dict(doc), mode="R")
+    plan = planner.plan()
+    assert "LP failed" not in plan.status and "violated" not in plan.status, plan.status
+    assert plan.drones[0].rho_own > 0
+    t = np.linspace(0, 6, 6001)
+    for d in plan.drones:  # inside the workspace all along, not only at the samples
+        p, _, _ = d.trajectory.sample(t)
+        assert np.all(p >= planner.mission.workspace.lo - 1e-9) and np.all(p <= planner.mission.workspace.hi + 1e-9)
+
+
+def test_no_trajectory_within_the_planners_constraints_leaves_the_workspace_between_samples():
+    """The per-sample workspace margins: over every trajectory the LPs may pick (limits and
+    the margined sample bounds), the furthest a drone gets towards a wall at any instant
+    between samples (10 × the rate; LPs by HiGHS) is still inside."""
+    from scipy.optimize import linprog
+
+    planner = FleetPlanner(mission_from_dict(reach_avoid_mission(1, seed=0)), mode="R")
+    ws, K = planner.mission.workspace, planner.K
+    g0 = np.asarray(planner._g_offset(planner.params())).ravel()
+    J = planner._linear.J
+    eq = planner._g_lb == planner._g_ub
+    A_eq, b_eq = J[eq], planner._g_lb[eq] - g0[eq]
+    A_ub = sparse.vstack([J[~eq], -J[~eq]])
+    b_ub = np.concatenate([planner._g_ub[~eq] - g0[~eq], -(planner._g_lb[~eq] - g0[~eq])])
+    bounds = list(zip(planner._z_lb, planner._z_ub))
+    p0 = np.asarray(planner.mission.drones[0].start)
+    D_p, D_v = planner._D_p, planner._D_v  # dense positions = D_p [p0; P] + D_v [0; V]
+    for axis, sign in ((0, 1.0), (2, -1.0)):  # towards the east wall, and the floor
+        for i in range(3, D_p.shape[0], 7):
+            c = np.zeros(J.shape[1])
+            c[axis * K : (axis + 1) * K] = D_p[i, 1:]  # waypoints 1..K of this axis
+            c[3 * K + axis * K : 3 * K + (axis + 1) * K] = D_v[i, 1:]  # their velocities
+            res = linprog(-sign * c, A_ub=A_ub, b_ub=b_ub, A_eq=A_eq, b_eq=b_eq, bounds=bounds, method="highs")
+            assert res.status == 0
+            furthest = D_p[i, 0] * p0[axis] + c @ res.x
+            assert ws.lo[axis] - 1e-9 <= furthest <= ws.hi[axis] + 1e-9, (axis, i, furthest)
