@@ -641,12 +641,9 @@ class FleetPlanner:
         spec = self.sub_spec((drone_id,))
         if spec is None:
             raise ValueError(f"drone {drone_id!r} has no task of its own in the spec")
-        _, offset, n_pv, n_q = self._layout[j]
-        row0, n_rows = self._g_rows[j]
-        cols = np.arange(offset, offset + n_pv + n_q)
-        rows = np.arange(row0, row0 + n_rows + n_q)
+        cols, rows = self._blocks.columns[j], self._blocks.rows[j]  # the drone's own
         g0 = np.asarray(self._g_offset(self.params())).ravel()[rows]
-        samples = {drone_id: self._linear.samples[drone_id] - offset}
+        samples = {drone_id: self._linear.samples[drone_id] - cols[0]}
         return robustness_bound(spec, samples, self._linear.J[rows][:, cols], self._g_lb[rows] - g0,
                                 self._g_ub[rows] - g0, *self._reachable(j),
                                 reach_slack=lipschitz(spec) * self.mission.drones[j].v_max * self.h / 2,
@@ -658,8 +655,8 @@ class FleetPlanner:
         workspace and within v_max t of the start per axis (|v| <= v_max all along a segment);
         velocities within ±v_max."""
         d, ws = self.mission.drones[j], self.mission.workspace
-        _, offset, n_pv, n_q = self._layout[j]
-        cols = np.arange(offset, offset + n_pv + n_q)
+        n_pv = self._layout[j][2]
+        cols = self._blocks.columns[j]
         lo, hi = self._z_lb[cols].copy(), self._z_ub[cols].copy()
         p0 = np.asarray(d.start, dtype=float)
         for first, times in ((0, self.T * np.arange(1, self.K + 1)), (n_pv, self.h * np.arange(self.S))):

@@ -39,7 +39,7 @@ import highspy
 import numpy as np
 from scipy import sparse
 
-from groundstation.sequential_lp import quiet_highs
+from groundstation.sequential_lp import load_model
 from groundstation.stl import Spec
 from groundstation.stl.sets import Box, Complement, Polytope
 from groundstation.stl.spec import steps
@@ -172,12 +172,9 @@ class _Encoder:
     def in_set(self, signal: str, s, t: int, sign: int, f: Formula) -> _Expr:
         if isinstance(s, Complement):
             return self.in_set(signal, s.inner, t, -sign, f)
-        if isinstance(s, Box):  # faces b - A x >= 0: x - lo >= 0 and hi - x >= 0
-            A, b = np.vstack([-np.eye(s.dim), np.eye(s.dim)]), np.concatenate([-s.lo, s.hi])
-        elif isinstance(s, Polytope):
-            A, b = s.A, s.b
-        else:
+        if not isinstance(s, (Box, Polytope)):
             raise ValueError(f"the MILP bound takes boxes and polytopes, not {type(s).__name__} in '{f}'")
+        A, b = s.halfspaces()
         cols = [self.sample(signal, t, c) for c in range(s.dim)]
         faces = [self.affine(cols, -sign * A[i], sign * b[i]) for i in range(len(b))]
         return self.minimum(faces) if sign > 0 else self.maximum(faces)
@@ -213,28 +210,16 @@ def robustness_bound(spec: Spec, samples: Mapping[str, np.ndarray], A: sparse.sp
                                  np.concatenate([c for c, _, _ in enc.rows]))), shape=(len(enc.rows), n))
     full = sparse.vstack([sparse.hstack([sparse.csr_matrix(A), sparse.csr_matrix((A.shape[0], n - A.shape[1]))]),
                           rows_A], format="csr")
-    lo = np.concatenate([row_lo, np.full(len(enc.rows), -highspy.kHighsInf)])
+    lo = np.concatenate([row_lo, np.full(len(enc.rows), -math.inf)])
     hi = np.concatenate([row_hi, [r for _, _, r in enc.rows]])
     cost = np.zeros(n)
     cost[rho] = -1.0  # HiGHS minimises
-    h = quiet_highs()
-    h.clearModel()
-    h.setOptionValue("presolve", "on")
-    h.setOptionValue("solver", "choose")
-    h.setOptionValue("time_limit", h.getRunTime() + time_limit_s if time_limit_s else highspy.kHighsInf)
-    lp = highspy.HighsLp()
-    lp.num_col_, lp.num_row_ = n, full.shape[0]
-    lp.col_cost_ = cost
-    lp.col_lower_ = np.where(np.isfinite(enc.col_lo), enc.col_lo, -highspy.kHighsInf)
-    lp.col_upper_ = np.where(np.isfinite(enc.col_hi), enc.col_hi, highspy.kHighsInf)
-    lp.row_lower_, lp.row_upper_ = np.where(np.isfinite(lo), lo, -highspy.kHighsInf), hi
-    lp.a_matrix_.format_ = highspy.MatrixFormat.kRowwise
-    lp.a_matrix_.num_col_, lp.a_matrix_.num_row_ = n, full.shape[0]
-    lp.a_matrix_.start_, lp.a_matrix_.index_, lp.a_matrix_.value_ = full.indptr, full.indices, full.data
     integrality = np.full(n, highspy.HighsVarType.kContinuous)
     integrality[enc.binaries] = highspy.HighsVarType.kInteger
-    lp.integrality_ = list(integrality)
-    h.passModel(lp)
+    h = load_model(cost, np.array(enc.col_lo), np.array(enc.col_hi), full, lo, hi, time_limit=time_limit_s,
+                   integrality=integrality)
+    h.setOptionValue("presolve", "on")
+    h.setOptionValue("solver", "choose")
     t0 = time.perf_counter()
     h.run()
     solve_s = time.perf_counter() - t0

@@ -367,20 +367,9 @@ class _LP:
                  time_limit: float | None = None):
         if solver not in ("simplex", "ipm"):
             raise ValueError(f"LP solver must be 'simplex' or 'ipm', got {solver!r}")
-        self.h = quiet_highs()
-        self.h.clearModel()
+        self.h = load_model(c, col_lo, col_hi, A, row_lo, row_hi, time_limit=time_limit)
         self.h.setOptionValue("solver", solver)
         self.h.setOptionValue("presolve", "on" if solver == "ipm" else "off")
-        # HiGHS checks time_limit against the instance's run time summed over all its runs
-        self.h.setOptionValue("time_limit", self.h.getRunTime() + time_limit if time_limit else highspy.kHighsInf)
-        lp = highspy.HighsLp()
-        lp.num_col_, lp.num_row_ = A.shape[1], A.shape[0]
-        lp.col_cost_, lp.col_lower_, lp.col_upper_ = c, col_lo, col_hi
-        lp.row_lower_, lp.row_upper_ = row_lo, row_hi
-        lp.a_matrix_.format_ = highspy.MatrixFormat.kRowwise
-        lp.a_matrix_.num_col_, lp.a_matrix_.num_row_ = A.shape[1], A.shape[0]
-        lp.a_matrix_.start_, lp.a_matrix_.index_, lp.a_matrix_.value_ = A.indptr, A.indices, A.data
-        self.h.passModel(lp)
 
     def add_rows(self, A: sparse.csr_matrix, row_hi: np.ndarray) -> None:
         """Rows A x <= row_hi."""
@@ -395,6 +384,28 @@ class _LP:
         if status != highspy.HighsModelStatus.kOptimal:
             return None, message
         return np.array(self.h.getSolution().col_value), message
+
+
+def load_model(c, col_lo, col_hi, A: sparse.csr_matrix, row_lo, row_hi, *, time_limit: float | None = None,
+               integrality=None) -> highspy.Highs:
+    """This thread's quiet HiGHS instance holding min c·x s.t. row_lo <= A x <= row_hi,
+    col_lo <= x <= col_hi (±inf for none), a MIP if ``integrality`` (n,) of
+    ``highspy.HighsVarType`` is given; ``time_limit`` seconds from now (None: none)."""
+    h = quiet_highs()
+    h.clearModel()
+    # HiGHS checks time_limit against the instance's run time summed over all its runs
+    h.setOptionValue("time_limit", h.getRunTime() + time_limit if time_limit else highspy.kHighsInf)
+    lp = highspy.HighsLp()
+    lp.num_col_, lp.num_row_ = A.shape[1], A.shape[0]
+    lp.col_cost_, lp.col_lower_, lp.col_upper_ = c, col_lo, col_hi
+    lp.row_lower_, lp.row_upper_ = row_lo, row_hi
+    lp.a_matrix_.format_ = highspy.MatrixFormat.kRowwise
+    lp.a_matrix_.num_col_, lp.a_matrix_.num_row_ = A.shape[1], A.shape[0]
+    lp.a_matrix_.start_, lp.a_matrix_.index_, lp.a_matrix_.value_ = A.indptr, A.indices, A.data
+    if integrality is not None:
+        lp.integrality_ = list(integrality)
+    h.passModel(lp)
+    return h
 
 
 _THREAD = threading.local()

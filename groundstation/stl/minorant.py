@@ -339,11 +339,7 @@ class _Builder:
             return self.in_set(signal, s.inner, t, target, -sign)
         x = self.arrays[signal][t, : s.dim]
         if isinstance(s, (Box, Polytope)):
-            if isinstance(s, Box):  # faces b - A x >= 0: x - lo >= 0 and hi - x >= 0
-                A = np.vstack([-np.eye(s.dim), np.eye(s.dim)])
-                b = np.concatenate([-s.lo, s.hi])
-            else:
-                A, b = s.A, s.b
+            A, b = s.halfspaces()  # faces b - A x >= 0
             if sign > 0:  # inside: every face
                 for i in range(len(b)):
                     self.add(np.full(t.size, b[i]), target,

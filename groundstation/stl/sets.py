@@ -79,6 +79,10 @@ class Box(Set):
             sharpness=FACE_SHARPNESS,
         )
 
+    def halfspaces(self) -> tuple[np.ndarray, np.ndarray]:
+        """(A (2 dim, dim), b (2 dim,)): the box is A p <= b, faces -p <= -lo then p <= hi."""
+        return np.vstack([-np.eye(self.dim), np.eye(self.dim)]), np.concatenate([-self.lo, self.hi])
+
     def __repr__(self) -> str:
         return f"Box(lo={self.lo.tolist()}, hi={self.hi.tolist()})"
 
@@ -104,6 +108,10 @@ class Polytope(Set):
     @property
     def dim(self) -> int:
         return self.A.shape[1]
+
+    def halfspaces(self) -> tuple[np.ndarray, np.ndarray]:
+        """(A, b): the polytope is A p <= b (unit-norm rows)."""
+        return self.A, self.b
 
     def margin(self, p: np.ndarray) -> np.ndarray:
         return (self.b - p @ self.A.T).min(axis=-1)
