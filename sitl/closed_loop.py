@@ -80,8 +80,7 @@ class DiscretePlant(_AxisPlant):
         draw = self.rng.uniform(-1.0, 1.0, w_half.shape)
         vertices = self.rng.random(3) < self.vertex_share  # some steps at the worst corners
         draw[vertices] = np.sign(draw[vertices])
-        md = g.model
-        self.x = (md.A @ self.x.T + np.outer(md.B1, self.u_prev) + np.outer(md.B2, u)).T + draw * w_half
+        self.x = self.ctl._advance(g, self.x, self.u_prev, u) + draw * w_half
         if push is not None:
             self.x += push
         self.u_prev = np.array(u, dtype=float)

@@ -4,7 +4,10 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+from onboard.control.model import AxisModel
+from wire.vehicle_model import VehicleModel
 
 Vec3 = tuple[float, float, float]
 
@@ -13,14 +16,25 @@ class ControllerConfig(BaseModel):
     """Everything the onboard controller needs besides the contract table and the plan.
 
     Frames: ENU, metres, seconds. W (the disturbance set) is the box of unmodelled
-    accelerations ``disturbance_accel_mps2`` held over a period (wind, model error).
+    accelerations ``disturbance_accel_mps2`` held over a period (wind, model error); an
+    identified vehicle model (:meth:`with_vehicle_model`) sets it with the axis models.
+    Per-axis fields accept one number for all three axes.
+
+    α (``alpha``) prices the estimator: the decision's cost is J* (Σ over the horizon of
+    q_position·|p − ref|² + … , i.e. ``q_position`` per m² of squared tracking error per
+    period) plus α π, with π the setting's power in W (or its CPU share of a period when
+    the table has no power). The default 1.0 trades 1 W against an extra √(1/q_position·N)
+    ≈ 7 cm of RMS error over the horizon: at the tube's wide parts the cheap settings win, and
+    where the tube narrows their tightening costs tracking and the accurate ones win.
     """
 
     model_config = ConfigDict(extra="forbid")
 
     period_s: float = Field(0.05, gt=0, description="control (and camera) period h, s")
     horizon: int = Field(20, ge=2, le=200, description="MPC horizon N, periods")
-    lag_s: float = Field(0.0, ge=0, description="attitude-loop lag τ, s (0: double integrator)")
+    lag_s: Vec3 = Field((0.0, 0.0, 0.0), description="attitude-loop lag τ per axis, s (0: double integrator)")
+    drag_per_s: Vec3 = Field((0.0, 0.0, 0.0), description="linear drag c per axis, 1/s")
+    dead_time_s: Vec3 = Field((0.0, 0.0, 0.0), description="setpoint dead time θ per axis, s (δ + θ < h)")
     a_max_mps2: Vec3 = (3.0, 3.0, 3.0)
     workspace_min_m: Vec3 = (-1e3, -1e3, -1e3)
     workspace_max_m: Vec3 = (1e3, 1e3, 1e3)
@@ -31,7 +45,11 @@ class ControllerConfig(BaseModel):
     q_velocity: float = Field(1.0, ge=0)
     r_input: float = Field(0.1, gt=0)
     q_terminal_factor: float = Field(10.0, ge=1)
-    alpha: float = Field(0.0, ge=0, description="weight of the setting's cost π (W or CPU share)")
+    alpha: float = Field(1.0, ge=0, description="weight of the setting's cost π (per W, or per CPU share)")
+    gain: Literal["lqr", "poles"] = Field("lqr", description="ancillary feedback: discrete LQR, or poles_rad_s")
+    lqr_q: tuple[float, float, float] = Field((100.0, 10.0, 0.0), description="LQR weights on p, v, a deviations")
+    lqr_r: float = Field(1.0, gt=0, description="LQR weight on the feedback input")
+    terminal_pos_m: float = Field(0.005, gt=0, description="extent of the terminal set around the model-consistent reference, m")
     poles_rad_s: tuple[float, float] = Field((2.0, 6.0), description="ancillary feedback poles (continuous, rad/s)")
     delay_state_pole: float = Field(0.3, ge=0, lt=1, description="discrete pole of the held-input state")
     lag_pole_rad_s: float = Field(12.0, gt=0, description="third pole for the lag model, rad/s")
@@ -40,7 +58,10 @@ class ControllerConfig(BaseModel):
     jerk_bound_mps3: float = Field(10.0, ge=0, description="reference jerk bound (terminal set)")
     snap_bound_mps4: float = Field(100.0, ge=0, description="reference snap bound (terminal set)")
     solver_margin_m: float = Field(2e-3, ge=0, description="extra tightening for the QP solver's tolerance")
-    history_blocks: int = Field(10, ge=1, description="recent steps kept exactly in the deviation bound")
+    admit_margin_m: float = Field(0.003, ge=0, description="room a setting not flown last period needs to be "
+                                  "admitted (hysteresis: the deviation bound's boxed old part grows a little "
+                                  "beyond its prediction)")
+    history_blocks: int = Field(40, ge=1, description="recent steps kept exactly in the deviation bound")
     slack_weight: float = Field(1e2, gt=0, description="soft fallback: cost per metre of tube violation")
     brake_gain_per_s: float = Field(2.0, gt=0, description="last resort: u = −gain · v")
     expected_error_cost: bool = Field(True, description="add N·tr(Q Σ_dev) of each setting to its cost")
@@ -48,8 +69,34 @@ class ControllerConfig(BaseModel):
     osqp_eps: float = Field(1e-5, gt=0)
     osqp_max_iter: int = Field(500, ge=25, description="a hard QP unsolved by then counts as infeasible")
 
+    @field_validator("lag_s", "drag_per_s", "dead_time_s", "disturbance_accel_mps2", "a_max_mps2", mode="before")
+    @classmethod
+    def _one_for_all_axes(cls, value):
+        return (value, value, value) if isinstance(value, (int, float)) else value
+
+    def axis_models(self) -> list[AxisModel]:
+        """The x, y, z axis models."""
+        return [AxisModel(lag_s=l, drag_per_s=c, dead_time_s=d)
+                for l, c, d in zip(self.lag_s, self.drag_per_s, self.dead_time_s)]
+
+    def with_vehicle_model(self, model: VehicleModel) -> "ControllerConfig":
+        """This configuration with an identified model's axes and its W."""
+        if abs(model.control_period_s - self.period_s) > 1e-9:
+            raise ValueError(f"the vehicle model was identified at a {model.control_period_s} s period, "
+                             f"the controller runs at {self.period_s} s")
+        return self.model_validate({**self.model_dump(), "lag_s": model.per_axis("lag_s"),
+                                    "drag_per_s": model.per_axis("drag_per_s"),
+                                    "dead_time_s": model.per_axis("dead_time_s"),
+                                    "disturbance_accel_mps2": model.per_axis("w_mps2")})
+
     @model_validator(mode="after")
     def _check(self) -> "ControllerConfig":
+        if any(v < 0 for v in (*self.lag_s, *self.drag_per_s, *self.dead_time_s, *self.disturbance_accel_mps2)):
+            raise ValueError("lag_s, drag_per_s, dead_time_s and disturbance_accel_mps2 must be >= 0")
+        if any(l > 0 for l in self.lag_s) and not all(l > 0 for l in self.lag_s):
+            raise ValueError("lag_s must be positive on every axis or zero on every axis")
+        if any(d >= self.period_s for d in self.dead_time_s):
+            raise ValueError(f"dead_time_s must be below the period ({self.period_s} s) on every axis")
         if any(a <= 0 for a in self.a_max_mps2):
             raise ValueError("a_max_mps2 must be positive on every axis")
         if any(lo >= hi for lo, hi in zip(self.workspace_min_m, self.workspace_max_m)):

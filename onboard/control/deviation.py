@@ -25,7 +25,7 @@ class DeviationBound:
     Args:
         m: augmented state dimension.
         history_blocks: steps of generators kept exactly.
-        T: (m, m) coordinates for the old part.
+        T: (3, m, m) coordinates for the old part, per axis.
         chance_z: None for the robust policy, else the Gaussian quantile of the chance policy.
     """
 
@@ -33,12 +33,13 @@ class DeviationBound:
         self.m = m
         self.history_blocks = history_blocks
         self.T = np.asarray(T, dtype=float)
-        self.T_inv = np.linalg.inv(self.T)
+        self.T_inv = np.linalg.inv(self.T)  # (3, m, m)
         self.chance_z = chance_z
         self.reset(np.zeros((AXES, m)), np.zeros((AXES, m)))
 
     def contraction(self, M: np.ndarray) -> float:
-        """Spectral radius of |T M T⁻¹|: how the old part's box grows per step under M."""
+        """Largest spectral radius over the axes of |T M T⁻¹| (M: (3, m, m)): how the old
+        part's box grows per step under M."""
         return float(np.abs(np.linalg.eigvals(np.abs(self.T @ M @ self.T_inv))).max())
 
     def reset(self, half_widths: np.ndarray, sigmas: np.ndarray) -> None:
@@ -62,28 +63,28 @@ class DeviationBound:
     def generators(self) -> np.ndarray:
         """(3, m, g) all generators of the zonotope (the old part included); cached until changed."""
         if self._generators is None:
-            old = np.einsum("ij,aj->aij", self.T_inv, self.old_T)
+            old = np.einsum("aij,aj->aij", self.T_inv, self.old_T)
             self._generators = np.concatenate([old, self.hist], axis=2)
         return self._generators
 
     def propagate(self, M: np.ndarray, new_generators: np.ndarray, new_cov: np.ndarray) -> None:
-        """d ← M d ⊕ new: M (m, m); new_generators (3, m, ≤ 2m); new_cov (3, m, m)."""
-        self.old_T = self.old_T @ np.abs(self.T @ M @ self.T_inv).T
-        hist = np.concatenate([np.einsum("ij,ajg->aig", M, self.hist), self._block(new_generators)], axis=2)
+        """d ← M d ⊕ new: M (3, m, m); new_generators (3, m, ≤ 2m); new_cov (3, m, m)."""
+        self.old_T = np.einsum("aij,aj->ai", np.abs(self.T @ M @ self.T_inv), self.old_T)
+        hist = np.concatenate([np.einsum("aij,ajg->aig", M, self.hist), self._block(new_generators)], axis=2)
         excess = hist.shape[2] // self.width - self.history_blocks
         if excess > 0:  # the oldest blocks join the box in T coordinates
             oldest, hist = hist[:, :, :excess * self.width], hist[:, :, excess * self.width:]
-            self.old_T += np.abs(np.einsum("ij,ajg->aig", self.T, oldest)).sum(axis=2)
+            self.old_T += np.abs(np.einsum("aij,ajg->aig", self.T, oldest)).sum(axis=2)
         self.hist = hist
-        self.cov = np.einsum("ij,ajk,lk->ail", M, self.cov, M) + new_cov
+        self.cov = np.einsum("aij,ajk,alk->ail", M, self.cov, M) + new_cov
         self._generators = None
 
     def support(self, rows: np.ndarray) -> np.ndarray:
-        """Bound of |rows · d| per axis: rows (r, m) → (3, r) (support or chance quantile)."""
+        """Bound of |rows · d| per axis: rows (3, r, m) → (3, r) (support or chance quantile)."""
         if self.chance_z is None:
-            return np.abs(np.einsum("rj,ajg->arg", rows, self.generators())).sum(axis=2)
-        return self.chance_z * np.sqrt(np.maximum(np.einsum("rj,ajk,rk->ar", rows, self.cov, rows), 0.0))
+            return np.abs(np.einsum("arj,ajg->arg", rows, self.generators())).sum(axis=2)
+        return self.chance_z * np.sqrt(np.maximum(np.einsum("arj,ajk,ark->ar", rows, self.cov, rows), 0.0))
 
     def half_widths(self) -> np.ndarray:
         """(3, m) the interval hull of d (robust) or its quantile box (chance)."""
-        return self.support(np.eye(self.m))
+        return self.support(np.broadcast_to(np.eye(self.m), (AXES, self.m, self.m)))

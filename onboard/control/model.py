@@ -2,13 +2,17 @@ r"""The translational dynamics the autopilot leaves to the controller, per axis.
 
 With PX4 in offboard *acceleration* mode, each ENU axis behaves as a double integrator
 whose input is the acceleration setpoint u (m/s²), optionally behind a first-order lag
-τ (s) that stands for the attitude loop::
+τ (s) that stands for the attitude (or thrust) loop, with linear drag c (1/s)::
 
-    ṗ = v,  v̇ = u                      (lag_s = 0;  state x = (p, v))
-    ṗ = v,  v̇ = a,  ȧ = (u − a) / τ    (lag_s = τ;  state x = (p, v, a))
+    ṗ = v,  v̇ = u − c v                     (lag_s = 0;  state x = (p, v))
+    ṗ = v,  v̇ = a − c v,  ȧ = (u − a) / τ   (lag_s = τ;  state x = (p, v, a))
+
+and a dead time θ by which every setpoint acts later (link and autopilot loop). The
+parameters come from ``logicflight identify`` (:mod:`profiling.identify`), per axis.
 
 Time-triggered sensing and actuation (method.md §4): a frame is taken at k h, its estimate
-is ready δ later, and the new input u_k is applied from k h + δ on; until then u_{k−1} acts.
+is ready δ later, and the new input u_k acts from k h + δ + θ on; until then u_{k−1} acts (δ + θ < h).
+Below, δ stands for δ + θ.
 The exact discretisation over one period h is::
 
     x_{k+1} = A x_k + B1(δ) u_{k−1} + B2(δ) u_k + w_k,
@@ -53,14 +57,22 @@ class AxisModel:
     """One translational axis under an acceleration setpoint (see the module docstring).
 
     Attributes:
-        lag_s: first-order lag τ of the attitude loop, s (0: a pure double integrator).
+        lag_s: first-order lag τ of the attitude (or thrust) loop, s (0: no lag state).
+        drag_per_s: linear drag c, 1/s: v̇ = a − c v (0: none).
+        dead_time_s: θ, s: the setpoint acts θ later than the controller's actuation delay
+            (link, autopilot loop); the discretisation's delay is δ + θ, which must stay
+            below the period.
     """
 
     lag_s: float = 0.0
+    drag_per_s: float = 0.0
+    dead_time_s: float = 0.0
 
     def __post_init__(self) -> None:
-        if not (np.isfinite(self.lag_s) and self.lag_s >= 0):
-            raise ValueError(f"lag_s must be a finite number >= 0, got {self.lag_s}")
+        for name in ("lag_s", "drag_per_s", "dead_time_s"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {value}")
 
     @property
     def n(self) -> int:
@@ -69,10 +81,11 @@ class AxisModel:
 
     def continuous(self) -> tuple[np.ndarray, np.ndarray]:
         """(A_c (n, n), B_c (n,))."""
+        c = self.drag_per_s
         if self.lag_s == 0:
-            return np.array([[0.0, 1.0], [0.0, 0.0]]), np.array([0.0, 1.0])
+            return np.array([[0.0, 1.0], [0.0, -c]]), np.array([0.0, 1.0])
         tau = self.lag_s
-        return (np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, -1.0 / tau]]),
+        return (np.array([[0.0, 1.0, 0.0], [0.0, -c, 1.0], [0.0, 0.0, -1.0 / tau]]),
                 np.array([0.0, 0.0, 1.0 / tau]))
 
     def _gamma(self, s: float) -> tuple[np.ndarray, np.ndarray]:
@@ -86,15 +99,17 @@ class AxisModel:
         return E[:n, :n], E[:n, n]
 
     def discretize(self, period_s: float, delay_s: float = 0.0) -> DelayedDiscreteModel:
-        """Exact discretisation at period h with the input applied δ into the period."""
+        """Exact discretisation at period h with the input applied δ + θ into the period."""
         if not period_s > 0:
             raise ValueError(f"period_s must be positive, got {period_s}")
-        if not 0 <= delay_s < period_s:
-            raise ValueError(f"delay_s must lie in [0, period_s={period_s}), got {delay_s}")
+        total = delay_s + self.dead_time_s
+        if not (delay_s >= 0 and total < period_s):
+            raise ValueError(f"delay_s + dead_time_s must lie in [0, period_s={period_s}), got "
+                             f"{delay_s} + {self.dead_time_s}")
         A, gamma_h = self._gamma(period_s)
-        _, gamma_rest = self._gamma(period_s - delay_s)
+        _, gamma_rest = self._gamma(period_s - total)
         return DelayedDiscreteModel(A=A, B1=gamma_h - gamma_rest, B2=gamma_rest,
-                                    period_s=period_s, delay_s=delay_s)
+                                    period_s=period_s, delay_s=total)
 
 
 def identify_lag(t_s: np.ndarray, accel_cmd_mps2: np.ndarray, velocity_mps: np.ndarray,

@@ -26,7 +26,6 @@ import scipy.sparse as sp
 
 from onboard.control.config import ControllerConfig
 from onboard.control.ingredients import AXES, SettingIngredients
-from onboard.control.model import DelayedDiscreteModel
 
 INF = 1e30
 _SOLVED = (osqp.SolverStatus.OSQP_SOLVED,)
@@ -54,52 +53,19 @@ class TubeQP:
 
     def __init__(self, ing: SettingIngredients, cfg: ControllerConfig, soft: bool = False) -> None:
         self.ing, self.cfg, self.soft = ing, cfg, soft
-        N, n = cfg.horizon, ing.model.A.shape[0]
+        N, n = cfg.horizon, ing.A_aug.shape[1] - 1
         m = n + 1
         self.N, self.n, self.m = N, n, m
         self.nx = N * n
         self.nvar = N * n + N + (N if soft else 0)  # per axis
-        A, B1, B2 = ing.model.A, ing.model.B1, ing.model.B2
-
-        rows = []
-        dyn = np.zeros((N * n, self.nvar))
-        for j in range(N):
-            r = slice(j * n, (j + 1) * n)
-            dyn[r, j * n:(j + 1) * n] = np.eye(n)
-            if j > 0:
-                dyn[r, (j - 1) * n:j * n] = -A
-                dyn[r, self.nx + j - 1] = -B1
-            dyn[r, self.nx + j] = -B2  # step 0: replaced by the current step's B2
-        rows.append(dyn)
-        pos = np.zeros((N, self.nvar))
-        for j in range(N):
-            pos[j, j * n] = 1.0
-        inp = np.zeros((N, self.nvar))
-        inp[:, self.nx:self.nx + N] = np.eye(N)
-        if soft:
-            s0 = self.nx + N
-            upper, lower = pos.copy(), pos.copy()
-            upper[:, s0:s0 + N] = -np.eye(N)
-            lower[:, s0:s0 + N] = np.eye(N)
-            slack = np.zeros((N, self.nvar))
-            slack[:, s0:s0 + N] = np.eye(N)
-            rows += [upper, lower, inp, slack]
-        else:
-            term = np.zeros((m, self.nvar))
-            term[:, (N - 1) * n:N * n] = ing.T[:, :n]
-            term[:, self.nx + N - 1] = ing.T[:, n]
-            rows += [pos, inp, term]
-        axis_A = np.vstack(rows)
-        self.rows_axis = axis_A.shape[0]
-        # Keep the step-0 B2 entries structurally even where they are 0.
-        axis_A_struct = axis_A.copy()
-        axis_A_struct[:n, self.nx] = np.where(B2 == 0, 1.0, B2)
-        full = sp.block_diag([sp.csc_matrix(axis_A_struct)] * AXES, format="csc")
+        blocks = [self._axis_rows(ing.A[a], ing.B1[a], ing.B2[a], ing.T[a]) for a in range(AXES)]
+        self.rows_axis = blocks[0].shape[0]
+        full = sp.block_diag([sp.csc_matrix(b) for b in blocks], format="csc")
         self._A = full
         self._b2_idx = np.array([self._csc_index(full, a * self.rows_axis + i, a * self.nvar + self.nx)
                                  for a in range(AXES) for i in range(n)])
-        self._A.data[self._b2_idx] = np.tile(-B2, AXES)
-        self._b2_current = B2.copy()
+        self._A.data[self._b2_idx] = -ing.B2.ravel()
+        self._b2_current = ing.B2.copy()
 
         w = np.zeros(self.nvar)
         q_state = np.zeros(n)
@@ -126,6 +92,41 @@ class TubeQP:
                         check_termination=10, adaptive_rho_interval=25, verbose=False)
         self._last_x: np.ndarray | None = None
 
+    def _axis_rows(self, A: np.ndarray, B1: np.ndarray, B2: np.ndarray, T: np.ndarray) -> np.ndarray:
+        """One axis's constraint rows (dynamics, position, input, terminal or slacks)."""
+        N, n, m = self.N, self.n, self.m
+        rows = []
+        dyn = np.zeros((N * n, self.nvar))
+        for j in range(N):
+            r = slice(j * n, (j + 1) * n)
+            dyn[r, j * n:(j + 1) * n] = np.eye(n)
+            if j > 0:
+                dyn[r, (j - 1) * n:j * n] = -A
+                dyn[r, self.nx + j - 1] = -B1
+            dyn[r, self.nx + j] = -B2  # step 0: replaced by the current step's B2
+        rows.append(dyn)
+        pos = np.zeros((N, self.nvar))
+        for j in range(N):
+            pos[j, j * n] = 1.0
+        inp = np.zeros((N, self.nvar))
+        inp[:, self.nx:self.nx + N] = np.eye(N)
+        if self.soft:
+            s0 = self.nx + N
+            upper, lower = pos.copy(), pos.copy()
+            upper[:, s0:s0 + N] = -np.eye(N)
+            lower[:, s0:s0 + N] = np.eye(N)
+            slack = np.zeros((N, self.nvar))
+            slack[:, s0:s0 + N] = np.eye(N)
+            rows += [upper, lower, inp, slack]
+        else:
+            term = np.zeros((m, self.nvar))
+            term[:, (N - 1) * n:N * n] = T[:, :n]
+            term[:, self.nx + N - 1] = T[:, n]
+            rows += [pos, inp, term]
+        out = np.vstack(rows)
+        out[:n, self.nx] = np.where(B2 == 0, 1.0, -B2)  # keep the step-0 B2 entries structurally
+        return out
+
     @staticmethod
     def _csc_index(A: sp.csc_matrix, row: int, col: int) -> int:
         start, end = A.indptr[col], A.indptr[col + 1]
@@ -134,16 +135,17 @@ class TubeQP:
             raise RuntimeError(f"entry ({row}, {col}) is not in the sparsity pattern")
         return int(start + hit[0])
 
-    def set_step0(self, step0: DelayedDiscreteModel) -> None:
+    def set_step0(self, step0: SettingIngredients) -> None:
         """Use the current step's delay for the first transition (B2⁰); refactors if it changed."""
         if not np.array_equal(step0.B2, self._b2_current):
             self._b2_current = step0.B2.copy()
-            self.prob.update(Ax=np.tile(-step0.B2, AXES), Ax_idx=self._b2_idx)
+            self.prob.update(Ax=-step0.B2.ravel(), Ax_idx=self._b2_idx)
 
-    def solve(self, z0: np.ndarray, v_prev: np.ndarray, step0: DelayedDiscreteModel,
+    def solve(self, z0: np.ndarray, v_prev: np.ndarray, step0: SettingIngredients,
               x_ref: np.ndarray, u_ref: np.ndarray, pos_lo: np.ndarray, pos_hi: np.ndarray,
               inp_lo: np.ndarray, inp_hi: np.ndarray, xi_ref_N: np.ndarray | None) -> QPResult:
-        """Solve from nominal z0 (3, n) with held nominal input v_prev (3,).
+        """Solve from nominal z0 (3, n) with held nominal input v_prev (3,); the first
+        transition with the model of ``step0`` (the setting whose estimate is in hand).
 
         x_ref (3, N, n) and u_ref (3, N) are the references of x_1..x_N and v_0..v_{N−1};
         pos_lo/hi (3, N) bound p_1..p_N; inp_lo/hi (3, N) bound v_0..v_{N−1};
@@ -154,7 +156,7 @@ class TubeQP:
             return QPResult(False, "tightened constraints empty", np.inf, None, None, np.inf, 0, 0.0)
         self.set_step0(step0)
         dyn = np.zeros((AXES, N * n))
-        dyn[:, :n] = z0 @ step0.A.T + v_prev[:, None] * step0.B1
+        dyn[:, :n] = np.einsum("aij,aj->ai", step0.A, z0) + v_prev[:, None] * step0.B1
         parts = [x_ref.reshape(AXES, -1), u_ref] + ([np.zeros((AXES, N))] if self.soft else [])
         ref = np.concatenate(parts, axis=1)
         w = self.weights.reshape(AXES, self.nvar)
@@ -165,7 +167,7 @@ class TubeQP:
             lo = np.concatenate([dyn, -inf, pos_lo, inp_lo, np.zeros((AXES, N))], axis=1)
             hi = np.concatenate([dyn, pos_hi, inf, inp_hi, inf], axis=1)
         else:
-            center = xi_ref_N @ self.ing.T.T
+            center = np.einsum("aij,aj->ai", self.ing.T, xi_ref_N)
             lo = np.concatenate([dyn, pos_lo, inp_lo, center - self.ing.beta], axis=1)
             hi = np.concatenate([dyn, pos_hi, inp_hi, center + self.ing.beta], axis=1)
         # The extension object directly: OSQP.update/solve add ~40 µs of Python per call

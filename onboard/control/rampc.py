@@ -7,13 +7,23 @@ Every control period k (a camera frame at t_k = k h, its estimate ready δ later
 2. it is checked against the deviation bound (x̂ − z must lie in D_k ⊕ E_σ); outside it,
    a disturbance beyond W or a bad estimate broke the assumptions: the nominal is reset to
    the estimate and the event reported;
-3. for every candidate setting s the tightened QP (:mod:`onboard.control.qp`) is solved
-   from the nominal state z_k, with the deviation bound of all steps actually taken so far
-   and setting s assumed from the next frame on;
+3. a setting s is *admissible this period* when, over its horizon window, the deviation
+   bound of all steps actually taken so far (carried by s from the next frame on), the
+   new deviations under s, the terminal set and the model-consistent reference's offset fit
+   inside the tube ahead, and the input tightening fits a_max; the tightened QP
+   (:mod:`onboard.control.qp`) of every admissible setting is solved from the nominal z_k;
 4. the setting minimising  J*_s + N·tr(Q Σ_dev,s) + α π_s  is chosen for the next frame
    and u_k = v_0 + K_σ (x̂_k − z_k) is applied from t_k + δ_σ on;
-5. if every QP is infeasible: the soft-constrained QP of the most accurate setting from
-   the estimate, and if that fails too, braking (u = −g v̂); both reported, never raised.
+5. if no setting is admissible or every QP is infeasible: the soft-constrained QP of the
+   least-violating setting from the estimate, and if that fails too, braking (u = −g v̂);
+   both reported, never raised.
+
+The nominal tracks the plan's reference as the nominal model flies it under the terminal
+law (:func:`onboard.control.ingredients.consistent_reference`), computed once per plan on
+the tick grid; its terminal set is a small box around that reference. Recursive
+feasibility holds while the chosen setting stays admissible; a setting that stops being
+admissible as the tube narrows is dropped before its QP can fail, and the choice moves to
+one that fits.
 
 ``ContractMPC(table, cfg)`` is RAMPC (``cfg.policy = "robust"``) or SAMPC (``"chance"``);
 ``ContractMPC(table, cfg, only="100")`` is the fixed-setting baseline. Units: metres,
@@ -31,7 +41,8 @@ import numpy as np
 
 from onboard.control.config import ControllerConfig
 from onboard.control.deviation import DeviationBound
-from onboard.control.ingredients import AXES, SettingIngredients, build_ingredients, chance_quantile
+from onboard.control.ingredients import (AXES, SettingIngredients, build_ingredients, chance_quantile,
+                                         consistent_reference)
 from onboard.control.qp import QPResult, TubeQP
 from onboard.reference import Reference
 from wire.contracts import ContractTable
@@ -51,12 +62,14 @@ class Decision:
         setting: the setting chosen for the next frame.
         fallback: "" (tube MPC), "soft" (soft-constrained QP) or "brake".
         events: what happened ("deadline miss", "outside the deviation bound: nominal reset",
-            "no admissible setting", ...).
+            "no setting admissible for the tube ahead", ...).
         costs: per setting, the total cost (inf if infeasible or not admissible, NaN if
             pruned: its constant term alone exceeded the best total).
         tube_margin_m: at the next frame, the smallest distance the true position is
             guaranteed to keep from the tube's edge (negative: not guaranteed).
         solve_s: wall time of the whole decision, s.
+        nominal_p_m: (3,) the nominal position at this frame.
+        admissible: the settings admissible this period (their QPs were candidates).
     """
 
     t_s: float
@@ -69,6 +82,7 @@ class Decision:
     tube_margin_m: float
     solve_s: float
     nominal_p_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    admissible: list[str] = field(default_factory=list)
 
     @property
     def failsafe(self) -> str:
@@ -90,67 +104,89 @@ class ContractMPC:
         self.cfg = cfg or ControllerConfig()
         if abs(table.control_period_s - self.cfg.period_s) > 1e-12:
             table = table.model_copy(update={"control_period_s": self.cfg.period_s})
-        settings = [s for s in table.settings if s.admissible and s.delay_s < self.cfg.period_s]
+        dead = max(self.cfg.dead_time_s)
+        settings = [s for s in table.settings if s.admissible and s.delay_s + dead < self.cfg.period_s]
         if only is not None:
             settings = [s for s in settings if s.setting == only]
             if not settings:
                 names = [s.setting for s in table.admissible()]
                 raise ValueError(f"setting {only!r} is not an admissible setting of the table ({names})")
         if not settings:
-            raise ValueError(f"no setting of the {table.estimator} table has a delay below the "
-                             f"control period {self.cfg.period_s} s")
+            raise ValueError(f"no setting of the {table.estimator} table has a delay (plus the model's "
+                             f"{dead:g} s dead time) below the control period {self.cfg.period_s} s")
         self.table = table
         self.name = ("sampc" if self.cfg.policy == "chance" else "rampc") if only is None else f"fixed:{only}"
         self.ings: list[SettingIngredients] = [build_ingredients(i, s, self.cfg) for i, s in enumerate(settings)]
         self.qps = [TubeQP(g, self.cfg) for g in self.ings]
+        self._soft_qps: dict[int, TubeQP] = {}
         accurate = min(range(len(self.ings)), key=lambda i: self.ings[i].contract.error_m)
         self.accurate = accurate
-        self.soft_qp = TubeQP(self.ings[accurate], self.cfg, soft=True)
-        self.n = self.ings[0].model.A.shape[0]
-        self.m = self.n + 1
+        self.m = self.ings[0].A_aug.shape[1]
+        self.n = self.m - 1
         z = chance_quantile(self.cfg.risk_zeta) if self.cfg.policy == "chance" else None
         self.dev = DeviationBound(self.m, self.cfg.history_blocks, self.ings[accurate].T, z)
         worst = max(self.dev.contraction(g.Phi) for g in self.ings)
         if worst >= 1.0:
             raise ValueError(f"the settings' ancillary loops do not contract in common coordinates "
-                             f"({worst:.3f} ≥ 1): choose poles_rad_s further apart")
+                             f"({worst:.3f} ≥ 1): choose other gains")
         self._a_max = np.array(self.cfg.a_max_mps2)
         self._ws_lo = np.array(self.cfg.workspace_min_m)
         self._ws_hi = np.array(self.cfg.workspace_max_m)
+        self._drag = np.array(self.cfg.drag_per_s)
         self.reference: Reference | None = None
-        self.admissible = [True] * len(self.ings)
+        self.admissible = [True] * len(self.ings)  # this period's
         self.misses = 0
         self.fallbacks = 0
+
+    def soft_qp(self, index: int) -> TubeQP:
+        """The soft-constrained QP of setting ``index`` (built on first use)."""
+        if index not in self._soft_qps:
+            self._soft_qps[index] = TubeQP(self.ings[index], self.cfg, soft=True)
+        return self._soft_qps[index]
 
     # ------------------------------------------------------------------ setup
     def start(self, reference: Reference, p_est_m: np.ndarray, v_est_mps: np.ndarray,
               a_est_mps2: np.ndarray | None = None, u_prev_mps2: np.ndarray | None = None,
-              setting: str | None = None) -> list[str]:
-        """Begin tracking ``reference`` from an estimate; returns the settings' admissibility notes.
+              setting: str | None = None, phase_s: float = 0.0) -> list[str]:
+        """Begin tracking ``reference`` from an estimate; returns notes on the settings.
 
-        A setting is admissible for this reference when its stationary deviation bound plus
-        its terminal set fit inside the narrowest tube, and its input bound plus the
-        reference's largest acceleration fit the acceleration limit.
+        ``phase_s``: the ticks' offset within the period (frames at phase_s + k h). A note
+        names every setting whose stationary deviation bound does not fit the plan's tube
+        everywhere, and how much of the plan it cannot fly.
         """
         self.reference = reference
-        w_min = float(reference.tube_m.min())
-        a_ref = np.abs(reference.a_mps2).max(axis=0)
+        self._grid(phase_s, reference.duration_s)
         notes = []
-        for i, g in enumerate(self.ings):
-            pos_need = g.stationary_pos + g.omega_pos + self.cfg.solver_margin_m
-            inp_need = g.stationary_inp + g.omega_inp + a_ref
-            ok = bool(np.all(pos_need < w_min) and np.all(inp_need < self._a_max))
-            self.admissible[i] = ok
-            if not ok:
-                notes.append(f"setting {g.name}: not admissible for this plan (needs a tube of "
-                             f"{pos_need.max():.3f} m, narrowest is {w_min:.3f} m; needs "
-                             f"{inp_need.max():.2f} m/s² of {self._a_max.min():.2f})")
+        for g in self.ings:
+            need = float((g.stationary_pos + g.omega_pos).max() + self.cfg.solver_margin_m)
+            narrow = float(np.mean(reference.tube_m < need))
+            if narrow > 0:
+                notes.append(f"setting {g.name}: needs a tube of {need:.3f} m; the plan's is narrower for "
+                             f"{100 * narrow:.0f} % of its samples (narrowest {reference.tube_m.min():.3f} m)")
         self.sigma = self.accurate if setting is None else self._index(setting)
         self.u_prev = np.zeros(AXES) if u_prev_mps2 is None else np.asarray(u_prev_mps2, float).copy()
+        self.a_model = self.u_prev.copy()  # the lag state as the model filters the applied inputs
         self._reset_nominal(self._state(p_est_m, v_est_mps, a_est_mps2))
         self.misses = 0
         self.fallbacks = 0
         return notes
+
+    def _grid(self, phase_s: float, until_s: float) -> None:
+        """Model-consistent references of every setting on the ticks phase_s + j h up to until_s + N h."""
+        h = self.cfg.period_s
+        self._phase = phase_s % h
+        count = int(np.ceil((until_s - self._phase) / h)) + self.cfg.horizon + 3
+        self._ticks = self._phase + h * np.arange(max(count, self.cfg.horizon + 3))
+        self._xi_star, self._u_star = consistent_reference(self.ings, self.reference, self._ticks, self._drag)
+
+    def _tick_index(self, t_s: float) -> int:
+        """Index of t_s on the tick grid; the grid is rebuilt when t_s is off it or past it."""
+        h = self.cfg.period_s
+        j = int(round((t_s - self._phase) / h))
+        if abs(t_s - self._phase - j * h) > 1e-6 or j < 0 or j + self.cfg.horizon + 1 >= len(self._ticks):
+            self._grid(t_s, max(self.reference.duration_s, t_s))
+            j = int(round((t_s - self._phase) / h))
+        return j
 
     def _index(self, name: str) -> int:
         for i, g in enumerate(self.ings):
@@ -163,7 +199,7 @@ class ContractMPC:
         x[:, 0] = p
         x[:, 1] = v
         if self.n == 3:
-            x[:, 2] = self.u_prev if a is None else a
+            x[:, 2] = self.a_model if a is None else a
         return x
 
     def _reset_nominal(self, x_hat: np.ndarray) -> None:
@@ -172,7 +208,7 @@ class ContractMPC:
         self.z = x_hat.copy()
         self.v_prev = self.u_prev.copy()
         self.dev.reset(g.e_half, self._sigmas(g))
-        for qp in self.qps + [self.soft_qp]:
+        for qp in self.qps + list(self._soft_qps.values()):
             qp._last_x = None
 
     def _sigmas(self, g: SettingIngredients) -> np.ndarray:
@@ -181,6 +217,17 @@ class ContractMPC:
         sig[:, 0] = g.contract.sigma_m
         sig[:, 1:self.n] = g.e_half[:, 1:self.n] / 1.645
         return sig
+
+    def _apply(self, g: SettingIngredients, u: np.ndarray) -> None:
+        """Book-keeping of an applied input: the model's lag state and the held input."""
+        if self.n == 3:
+            self.a_model = g.A[:, 2, 2] * self.a_model + g.B1[:, 2] * self.u_prev + g.B2[:, 2] * u
+        self.u_prev = u
+
+    @staticmethod
+    def _advance(g: SettingIngredients, x: np.ndarray, u_held: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """x (3, n) one period on with g's model: A x + B1 u_held + B2 u."""
+        return np.einsum("aij,aj->ai", g.A, x) + g.B1 * u_held[:, None] + g.B2 * u[:, None]
 
     # ------------------------------------------------------------------ one period
     def step(self, t_s: float, p_est_m: np.ndarray | None, v_est_mps: np.ndarray | None = None,
@@ -206,19 +253,21 @@ class ContractMPC:
             self._reset_nominal(x_hat)
             xi_nom = np.hstack([self.z, self.v_prev[:, None]])
             diff = np.hstack([np.zeros_like(self.z), (self.u_prev - self.v_prev)[:, None]])
-        u_fb = diff @ g.K  # (3,)
+        u_fb = np.einsum("am,am->a", diff, g.K)
 
         # Deviation after this step (the same for every candidate).
         self.dev.propagate(g.Phi, g.G, g.G_cov)
-        active = [c for i, c in enumerate(self.ings) if self.admissible[i]]
-        win = self._windows(t_s, g, active)
-        if active:  # the deviation's supports for every candidate's rows at once
-            sup = self.dev.support(np.vstack([c.c_rows for c in active]))
-            rows = 2 * self.cfg.horizon
-            win["support"] = {c.index: sup[:, i * rows:(i + 1) * rows] for i, c in enumerate(active)}
+        win = self._windows(t_s)
+        rows = 2 * self.cfg.horizon
+        sup = self.dev.support(np.concatenate([c.c_rows for c in self.ings], axis=1))
+        tightening = {c.index: self._tightening(win, c, sup[:, i * rows:(i + 1) * rows])
+                      for i, c in enumerate(self.ings)}
+        room = [0.0 if c.index == self.sigma else -self.cfg.admit_margin_m for c in self.ings]
+        self.admissible = [tightening[c.index]["pos_excess"] <= room[c.index] and tightening[c.index]["inp_excess"] <= 0
+                           for c in self.ings]
+        active = [c for c in self.ings if self.admissible[c.index]]
         results: dict[int, QPResult] = {}
         totals = {c.name: np.inf for c in self.ings}
-        margins: dict[str, float] = {}
         # Cheapest constant term first: J* ≥ 0, so a setting whose constant term alone is
         # above the best total so far cannot win (``prune``; the argmin is unchanged).
         extra = {c.index: (c.expected_cost if self.cfg.expected_error_cost else 0.0) + self.cfg.alpha * c.cost
@@ -228,14 +277,13 @@ class ContractMPC:
             if self.cfg.prune and extra[cand.index] >= best_total:
                 totals[cand.name] = np.nan  # not solved: cannot be the argmin
                 continue
-            res, margin = self._solve_candidate(win, cand, self.qps[cand.index], g, u_fb)
+            res = self._solve_candidate(win, cand, tightening[cand.index], g, u_fb)
             results[cand.index] = res
-            margins[cand.name] = margin
             if res.ok:
                 totals[cand.name] = res.cost + extra[cand.index]
                 best_total = min(best_total, totals[cand.name])
-        if not any(self.admissible):
-            events.append("no admissible setting for this plan")
+        if not active:
+            events.append("no setting admissible for the tube ahead")
 
         best = min(results, key=lambda i: totals[self.ings[i].name], default=None)
         if best is not None and np.isfinite(totals[self.ings[best].name]):
@@ -243,12 +291,17 @@ class ContractMPC:
             v0 = res.V[:, 0]
             u = v0 + u_fb
             z_next = res.X[:, 0, :]
-            self.u_prev, self.v_prev, self.z = u, v0, z_next
+            self._apply(g, u)
+            self.v_prev, self.z = v0, z_next
             self.sigma = best
-            return Decision(t_s, u, g.contract.delay_s, self.ings[best].name, "", events, totals,
-                            margins[self.ings[best].name](), time.perf_counter() - started,
-                            nominal_p_m=xi_nom[:, 0].copy())
-        return self._fallback(t_s, x_hat, g, events, totals, started)
+            t = tightening[best]
+            margin = float(np.min(win["tube"][0] - t["pos"][:, 0] + self.cfg.solver_margin_m
+                                  - np.abs(z_next[:, 0] - win["p_ref"][:, 0])))
+            return Decision(t_s, u, g.contract.delay_s, self.ings[best].name, "", events, totals, margin,
+                            time.perf_counter() - started, nominal_p_m=xi_nom[:, 0].copy(),
+                            admissible=[c.name for c in active])
+        least = min(self.ings, key=lambda c: (tightening[c.index]["violation"], tightening[c.index]["pos_excess"]))
+        return self._fallback(t_s, x_hat, g, least, events, totals, started, [c.name for c in active])
 
     def _consistent(self, diff: np.ndarray, g: SettingIngredients) -> bool:
         bound = self.dev.half_widths()
@@ -256,51 +309,60 @@ class ContractMPC:
             bound = bound / max(self.dev.chance_z, 1e-9) * CHANCE_CONSISTENCY_Z
         return bool(np.all(np.abs(diff[:, :self.n]) <= bound[:, :self.n] + g.e_half[:, :self.n] + CONSISTENCY_TOL))
 
-    def _windows(self, t_s: float, now: SettingIngredients, cands: list[SettingIngredients]) -> dict:
-        """References for x_1..x_N, tube at 1..N, and per candidate u_ref for v_0..v_{N−1}.
-
-        u_ref_j is the reference acceleration at the middle of input j's actuation interval
-        (step 0 with the current delay, later steps with the candidate's), interpolated
-        linearly between samples: exact for the linearly varying acceleration that the
-        terminal set's mismatch bound assumes (:func:`ingredients._reference_mismatch`).
-        """
+    def _windows(self, t_s: float) -> dict:
+        """The plan at x_1..x_N (p_ref, tube), and per setting its model-consistent
+        reference for x_1..x_N, the terminal ξ*_N and u* for v_0..v_{N−1}."""
         h, N = self.cfg.period_s, self.cfg.horizon
-        p, v, a, tube = self.reference.at(t_s + h * np.arange(N + 1))
-        x_ref = np.zeros((AXES, N, self.n))
-        x_ref[:, :, 0] = p[1:].T
-        x_ref[:, :, 1] = v[1:].T
-        if self.n == 3:
-            x_ref[:, :, 2] = a[1:].T
-        a0, da = a[:-1].T, np.diff(a, axis=0).T  # (3, N): a(t_j) and a(t_{j+1}) − a(t_j)
-        u_refs = {}
-        for c in cands:
-            frac = np.full(N, (c.contract.delay_s + h / 2) / h)
-            frac[0] = (now.contract.delay_s + h / 2) / h
-            u_refs[c.index] = a0 + frac * da
-        return {"x_ref": x_ref, "p_ref": p[1:].T, "tube": tube[1:], "u_ref": u_refs}
+        j = self._tick_index(t_s)
+        p, _, _, tube = self.reference.at(t_s + h * np.arange(1, N + 1))
+        xi = self._xi_star[:, j + 1:j + N + 1]  # (S, N, 3, m)
+        return {"p_ref": p.T, "tube": tube,
+                "x_ref": np.transpose(xi[..., :self.n], (0, 2, 1, 3)),  # (S, 3, N, n)
+                "xi_N": xi[:, -1],  # (S, 3, m)
+                "u_ref": np.transpose(self._u_star[:, j:j + N], (0, 2, 1))}  # (S, 3, N)
 
-    def _solve_candidate(self, win: dict, cand: SettingIngredients, qp: TubeQP, now: SettingIngredients,
-                         u_fb: np.ndarray) -> tuple[QPResult, float]:
+    def _tightening(self, win: dict, cand: SettingIngredients, sup: np.ndarray) -> dict:
+        """Candidate's tightening over the window, and by how much it breaks the tube ahead.
+
+        sup (3, 2N): the current deviation's support on the rows e_p Φ^j, K Φ^j. Returns
+        pos (3, N) and inp (3, N) tightenings; ``pos_excess``, the largest excess (m) of the
+        position need over the tube; ``inp_excess``, that of the input tightening plus the
+        consistent reference's input over a_max (m/s²); both ≤ 0 is admissible.
+        ``violation`` (m) ranks the settings when none is
+        admissible: the positive parts of both, the input's scaled by h².
+
+        At the window's last step the need is the setting's *stationary* bound (where its
+        deviation goes if it flies on) plus Ω and the consistent reference's offset from
+        the plan: a setting is taken only where it could go on flying at the end of its
+        window, so that a cheap setting is left while the accurate ones can still shrink the
+        deviation before the tube narrows, not once it is too late for any setting.
+        """
         N = self.cfg.horizon
-        x_ref, p_ref, tube, u_ref = win["x_ref"], win["p_ref"], win["tube"], win["u_ref"][cand.index]
-        # Position: deviation after this step carried by Φ_s^{j−1}, plus future steps under s.
-        sup = win["support"][cand.index]  # (3, 2N): rows e_p Φ^j then K Φ^j
-        t_pos = sup[:, :N] + cand.pos_future + self.cfg.solver_margin_m  # (3, N)
+        pos = sup[:, :N] + cand.pos_future + self.cfg.solver_margin_m
+        inp = np.zeros((AXES, N))
+        inp[:, 1:] = sup[:, N:2 * N - 1] + cand.inp_future[:, 1:N]
+        offset_N = np.abs(win["xi_N"][cand.index][:, 0] - win["p_ref"][:, -1])
+        need = pos.copy()
+        need[:, -1] = np.maximum(need[:, -1], cand.stationary_pos + self.cfg.solver_margin_m) + cand.omega_pos + offset_N
+        pos_excess = float((need - win["tube"][None, :]).max())
+        inp_excess = float((inp + np.abs(win["u_ref"][cand.index]) - self._a_max[:, None]).max())
+        h = self.cfg.period_s
+        return {"pos": pos, "inp": inp, "pos_excess": pos_excess, "inp_excess": inp_excess,
+                "violation": max(pos_excess, 0.0) + max(inp_excess, 0.0) * h * h}
+
+    def _solve_candidate(self, win: dict, cand: SettingIngredients, tight: dict, now: SettingIngredients,
+                         u_fb: np.ndarray) -> QPResult:
+        i = cand.index
+        x_ref, p_ref, tube, u_ref = win["x_ref"][i], win["p_ref"], win["tube"], win["u_ref"][i]
+        t_pos, t_inp = tight["pos"], tight["inp"]
         pos_lo = np.maximum(p_ref - tube + t_pos, self._ws_lo[:, None] + t_pos)
         pos_hi = np.minimum(p_ref + tube - t_pos, self._ws_hi[:, None] - t_pos)
-        t_inp = np.zeros((AXES, N))
-        t_inp[:, 1:] = sup[:, N:2 * N - 1] + cand.inp_future[:, 1:N]
         inp_hi = self._a_max[:, None] - t_inp
         inp_lo = -inp_hi
         inp_hi[:, 0] -= u_fb  # step 0: the feedback part is known exactly
         inp_lo[:, 0] -= u_fb
-        xi_ref_N = np.hstack([x_ref[:, -1, :], u_ref[:, -1:]])
-        res = qp.solve(self.z, self.v_prev, now.model, x_ref, u_ref, pos_lo, pos_hi, inp_lo,
-                       inp_hi, xi_ref_N)
-        # the margin, computed only for the setting that is chosen: (tube − tightening − |p1 − r1|)
-        margin = (lambda: float(np.min(tube[0] - t_pos[:, 0] + self.cfg.solver_margin_m
-                                       - np.abs(res.X[:, 0, 0] - p_ref[:, 0])))) if res.ok else (lambda: -np.inf)
-        return res, margin
+        return self.qps[i].solve(self.z, self.v_prev, now, x_ref, u_ref, pos_lo, pos_hi, inp_lo,
+                                 inp_hi, win["xi_N"][i])
 
     def _open_loop_step(self, t_s: float, g: SettingIngredients, events: list[str], started: float) -> Decision:
         """No estimate: apply the nominal plan's next input; the deviation grows open-loop."""
@@ -312,44 +374,46 @@ class ContractMPC:
         else:
             v0 = np.clip(-self.cfg.brake_gain_per_s * self.z[:, 1], -self._a_max, self._a_max)
         u = np.clip(v0, -self._a_max, self._a_max)
-        model = g.model
-        z_next = model.A @ self.z.T + np.outer(model.B1, self.v_prev) + np.outer(model.B2, u)
+        z_next = self._advance(g, self.z, self.v_prev, u)
         self.dev.propagate(g.A_aug, g.W_gen, g.W_cov)
-        self.u_prev, self.v_prev, self.z = u, u.copy(), z_next.T
+        self._apply(g, u)
+        self.v_prev, self.z = u.copy(), z_next
         if qp._last_x is not None:
             qp._last_x = qp._shifted(qp._last_x)
         return Decision(t_s, u, g.contract.delay_s, g.name, "", events, {}, -np.inf,
                         time.perf_counter() - started, nominal_p_m=self.z[:, 0].copy())
 
-    def _fallback(self, t_s, x_hat, g, events, totals, started) -> Decision:
-        """Every QP infeasible: the soft QP of the most accurate setting from the estimate, then brake."""
+    def _fallback(self, t_s, x_hat, g, least: SettingIngredients, events, totals, started,
+                  admissible: list[str]) -> Decision:
+        """No admissible setting solved: the soft QP of the least-violating setting from the estimate, then brake."""
         self.fallbacks += 1
-        self.sigma = self.accurate
-        acc = self.ings[self.accurate]
+        self.sigma = least.index
         self.z = x_hat.copy()
         self.v_prev = self.u_prev.copy()
         N = self.cfg.horizon
-        win = self._windows(t_s, g, [acc])
-        x_ref, p_ref, tube, u_ref = win["x_ref"], win["p_ref"], win["tube"], win["u_ref"][acc.index]
+        win = self._windows(t_s)
+        i = least.index
+        x_ref, p_ref, tube, u_ref = win["x_ref"][i], win["p_ref"], win["tube"], win["u_ref"][i]
         pos_lo = np.maximum(p_ref - tube, self._ws_lo[:, None])
         pos_hi = np.minimum(p_ref + tube, self._ws_hi[:, None])
         inp_hi = np.tile(self._a_max[:, None], (1, N))
-        res = self.soft_qp.solve(self.z, self.v_prev, g.model, x_ref, u_ref, pos_lo, pos_hi,
-                                 -inp_hi, inp_hi, None)
+        res = self.soft_qp(i).solve(self.z, self.v_prev, g, x_ref, u_ref, pos_lo, pos_hi, -inp_hi, inp_hi, None)
         if res.ok:
             u, kind = res.V[:, 0], "soft"
-            events.append(f"every setting infeasible: soft-constrained QP (tube exceeded by up to {res.slack_max_m:.3f} m)")
+            events.append(f"no admissible setting solved: soft-constrained QP of setting {least.name} "
+                          f"(tube exceeded by up to {res.slack_max_m:.3f} m)")
         else:
             u = np.clip(-self.cfg.brake_gain_per_s * x_hat[:, 1], -self._a_max, self._a_max)
             kind = "brake"
-            events.append(f"every setting infeasible and the soft QP failed ({res.status}): braking")
+            events.append(f"no admissible setting solved and the soft QP failed ({res.status}): braking")
         # The nominal restarts from the estimate at the next frame.
-        z_next = g.model.A @ x_hat.T + np.outer(g.model.B1, self.u_prev) + np.outer(g.model.B2, u)
-        self.u_prev, self.v_prev, self.z = u, u.copy(), z_next.T
+        z_next = self._advance(g, x_hat, self.u_prev, u)
+        self._apply(g, u)
+        self.v_prev, self.z = u.copy(), z_next
         # True state − z_next = −A_aug e_k + w_k: the current estimate's error carried one step.
         self.dev.reset(g.e_half, self._sigmas(g))
         self.dev.propagate(g.A_aug, g.W_gen, g.W_cov)
         for qp in self.qps:
             qp._last_x = None
-        return Decision(t_s, u, g.contract.delay_s, acc.name, kind, events, totals, -np.inf,
-                        time.perf_counter() - started, nominal_p_m=x_hat[:, 0].copy())
+        return Decision(t_s, u, g.contract.delay_s, least.name, kind, events, totals, -np.inf,
+                        time.perf_counter() - started, nominal_p_m=x_hat[:, 0].copy(), admissible=admissible)

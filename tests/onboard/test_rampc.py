@@ -7,7 +7,7 @@ from onboard.control.config import ControllerConfig
 from onboard.control.qp import QPResult
 from onboard.control.rampc import ContractMPC
 from sitl.closed_loop import DiscretePlant, EstimatorModel, simulate
-from sitl.references import hourglass, spiral
+from sitl.references import hourglass, spiral, window_pass
 from wire.contracts import published_svo_table
 from wire.messages import Health, decode, encode
 
@@ -82,7 +82,8 @@ def test_infeasible_everywhere_falls_back_to_soft_then_brakes(table):
     assert any("soft-constrained" in e for e in d.events)
     assert np.all(np.isfinite(d.u_mps2))
     # The soft problem failing too (forced here): it brakes, never raises.
-    ctl.soft_qp.solve = lambda *a, **k: QPResult(False, "primal infeasible", np.inf, None, None, np.inf, 0, 0.0)
+    for i in range(len(ctl.ings)):
+        ctl.soft_qp(i).solve = lambda *a, **k: QPResult(False, "primal infeasible", np.inf, None, None, np.inf, 0, 0.0)
     d = ctl.step(0.05, p0[0] + np.array([1.0, 0, 0]), np.array([0.5, 0.0, 0.0]))
     assert d.fallback == "brake"
     assert d.u_mps2[0] < 0  # decelerates the 0.5 m/s
@@ -137,10 +138,21 @@ def test_deadline_misses_and_garbage_estimates_are_handled(table):
 
 def test_inadmissible_settings_are_named(table):
     ctl = ContractMPC(table, ControllerConfig())
-    notes = ctl.start(hourglass(tube_m=0.10, waist_m=0.10), np.array([-0.75, -1, 1.0]), np.zeros(3))
-    assert len(notes) == 4 and "setting 50: not admissible" in notes[0]
-    d = ctl.step(0.0, np.array([-0.75, -1, 1.0]), np.zeros(3))
-    assert "no admissible setting for this plan" in d.events and d.fallback == "soft"
+    ref = hourglass(tube_m=0.09, waist_m=0.09)
+    notes = ctl.start(ref, np.array([-0.75, -1, 1.0]), np.zeros(3))
+    assert len(notes) == 4 and "setting 50: needs a tube of 0.1" in notes[0]
+    assert "narrower for 100 % of its samples" in notes[0]
+    # Right after the start the deviation is only the estimate's error; as it grows towards
+    # the stationary bound no setting fits the tube any more, and the fallback flies the
+    # least-violating setting (the most accurate one here), reported.
+    rng = np.random.default_rng(1)
+    res = simulate(ctl, ref, DiscretePlant(ctl, rng), rng, steps=80)
+    late = [d for d in res.decisions if d.fallback]
+    assert late, "the tube is narrower than every setting's bound: the fallback must act"
+    d = late[0]
+    assert "no setting admissible for the tube ahead" in d.events and d.fallback == "soft"
+    assert d.admissible == [] and d.setting == "200"
+    assert any("soft-constrained QP of setting 200" in e for e in d.events)
 
 
 def test_config_errors_name_the_field():
@@ -150,3 +162,60 @@ def test_config_errors_name_the_field():
         ControllerConfig(poles_rad_s=(2.0, 2.0))
     with pytest.raises(ValueError, match="no setting"):
         ContractMPC(published_svo_table(), ControllerConfig(period_s=0.02))
+
+
+def test_the_choice_follows_the_tube_ahead(table):
+    """Through a window the tube narrows below what the cheap settings need: each period
+    the controller drops them there and takes them back where the tube widens; no
+    fallback, and the true position stays inside the tube."""
+    ref = window_pass()
+    ctl = ContractMPC(table, ControllerConfig(alpha=1.0))
+    rng = np.random.default_rng(11)
+    res = simulate(ctl, ref, DiscretePlant(ctl, rng), rng)
+    assert res.fallbacks == 0 and res.tube_violation_m <= 0
+    cheap = ctl.ings[0].name
+    ahead = np.array([ref.at(t + 0.05 * np.arange(1, 21))[3].min() for t in res.t_s])  # tube ahead
+    dropped = np.array([cheap not in d.admissible for d in res.decisions])
+    assert dropped.any() and (~dropped).any()
+    assert ahead[dropped].max() < 0.35 - 1e-9  # dropped only where the tube ahead narrows
+    assert np.mean([s == cheap for s in res.settings]) > 0.5  # and flown where it is wide
+    assert len(set(res.settings)) >= 2
+
+
+def test_lqr_with_complex_poles_keeps_the_guarantee(table):
+    """The LQR gain's complex poles: modal coordinates with rotation blocks, the terminal box
+    invariant, and a flight with disturbances in W that stays inside the tube."""
+    cfg = ControllerConfig(gain="lqr", lqr_q=(100.0, 1.0, 0.0))
+    ctl = ContractMPC(table, cfg)
+    g = ctl.ings[-1]
+    assert np.abs(np.linalg.eigvals(g.Phi[0]).imag).max() > 1e-3  # complex poles indeed
+    block = g.T[0] @ g.Phi[0] @ np.linalg.inv(g.T[0])
+    assert np.abs(block).sum(axis=1).max() < 1  # the box in modal coordinates contracts
+    rng = np.random.default_rng(3)
+    res = simulate(ctl, hourglass(), DiscretePlant(ctl, rng), rng)
+    assert res.fallbacks == 0 and res.tube_violation_m <= 0
+
+
+def test_the_nominal_reference_satisfies_the_model_exactly(table):
+    """The model-consistent reference: zero mismatch to the nominal model, a small offset from
+    the plan's reference (what the terminal set no longer has to bound)."""
+    from onboard.control.ingredients import consistent_reference
+
+    cfg = ControllerConfig(lag_s=(0.1, 0.1, 0.03), drag_per_s=0.25)
+    ctl = ContractMPC(table, cfg)
+    ref = spiral()
+    t = 0.05 * np.arange(300)
+    xi, u = consistent_reference(ctl.ings, ref, t, np.array(cfg.drag_per_s))
+    for s, g in enumerate(ctl.ings):
+        nxt = np.einsum("aij,jaj->jai", g.A_aug, xi[s, :-1]) if False else \
+            np.stack([np.einsum("aij,aj->ai", g.A_aug, xi[s, j]) + g.B_aug * u[s, j][:, None] for j in range(len(t) - 1)])
+        assert np.abs(nxt - xi[s, 1:]).max() < 1e-12
+        p_ref = ref.at(t)[0]
+        assert np.abs(xi[s, :, :, 0] - p_ref).max() < 0.03
+
+
+def test_minimal_rpi_bound_is_reported(table):
+    ctl = ContractMPC(table, ControllerConfig())
+    for g in ctl.ings:
+        assert np.all(g.minimal_rpi_pos > 0)
+        assert np.allclose(g.stationary_pos, g.minimal_rpi_pos)  # the robust policy's stationary sum
