@@ -1,7 +1,8 @@
 """Mission files: YAML, validated into a typed :class:`Mission` with errors that name the
 file, the key path and what was expected.
 
-Example (all keys; ``origin``, ``separation``, ``sysid`` and per-drone ``limits`` optional)::
+Example (all keys; ``origin``, ``separation``, ``tube``, ``sysid`` and per-drone ``limits`` and
+``tube`` optional)::
 
     name: reach-avoid-4
     frame: enu                      # metres, x east, y north, z up
@@ -12,6 +13,7 @@ Example (all keys; ``origin``, ``separation``, ``sysid`` and per-drone ``limits`
     workspace: {min: [-2, -2, 0], max: [2, 2, 2]}
     limits: {v_max: 0.751, a_max: 1.0}   # per axis; a drone may override
     separation: 0.2                 # m: forall d, e: G[0,horizon] dist(d, e) >= 0.2
+    tube: {min: 0.1}                # m: least tube half-width (a drone may override)
     trajectory: free-velocity       # or stop-and-go
     sets:
       unsafe: {box: {min: [-1, -1, 0], max: [1, 1, 1.5]}}
@@ -71,11 +73,17 @@ class Workspace(_Strict):
     max: tuple[float, float, float]
 
 
+class TubeFloor(_Strict):
+    min: float = Field(ge=0, le=10, allow_inf_nan=False,
+                       description="least tube half-width, m (room for the onboard controller)")
+
+
 class DroneConfig(_Strict):
     id: str = Field(pattern=DRONE_ID, description="letters, digits and '_'")
     start: tuple[float, float, float]
     sysid: int | None = Field(default=None, ge=1, le=255, description="MAVLink system id")
     limits: LimitsOverride | None = None
+    tube: TubeFloor | None = None
 
 
 class MissionFile(_Strict):
@@ -90,6 +98,7 @@ class MissionFile(_Strict):
     workspace: Workspace
     limits: Limits
     separation: float | None = Field(default=None, ge=0, description="m")
+    tube: TubeFloor | None = None
     trajectory: Literal["free-velocity", "stop-and-go"] = "free-velocity"
     sets: dict[str, dict] = Field(default_factory=dict)
     drones: list[DroneConfig] = Field(min_length=1)
@@ -113,6 +122,7 @@ class Drone(BaseModel):
     start: np.ndarray
     v_max: float
     a_max: float
+    tube_min_m: float = 0.0  # least tube half-width the planner must leave this drone
 
 
 class Mission(BaseModel):
@@ -210,8 +220,10 @@ def mission_from_dict(doc: object, source: str = "<mission>") -> Mission:
         if workspace is not None and workspace.margin(start) < 0:
             problem(f"drones.{i}.start", f"{start.tolist()} is outside the workspace")
         over = d.limits or LimitsOverride()
+        floor = d.tube or raw.tube
         drones.append(Drone(id=d.id, sysid=sysid, start=start,
-                            v_max=over.v_max or raw.limits.v_max, a_max=over.a_max or raw.limits.a_max))
+                            v_max=over.v_max or raw.limits.v_max, a_max=over.a_max or raw.limits.a_max,
+                            tube_min_m=floor.min if floor else 0.0))
     spec_text = raw.spec.strip()
     spec = formula = None
     if not problems:

@@ -35,6 +35,7 @@ so ``rho = ρ_dense − L·v_max·h/20`` is a lower bound of the continuous-time
 from __future__ import annotations
 
 import math
+import re
 import time
 from dataclasses import dataclass, field
 from typing import Callable, Sequence
@@ -52,6 +53,7 @@ from groundstation.stl.exact import explain, robustness_signal
 from groundstation.stl.minorant import minorant
 from groundstation.stl.sets import Ball, Box, Complement, Polytope
 from groundstation.stl.syntax import Formula, signals_of, top_conjuncts
+from groundstation.tube_floor import floored_mission
 from groundstation.trajectory import Trajectory, limit_constants, segment_basis
 
 DENSE_FACTOR = 10  # continuous-time verification samples this many times the sample rate
@@ -125,6 +127,10 @@ class FleetPlan(SolverStats):
         rho_smooth, delta: the smooth objective's value and its Theorem 3.1 bound (NaN for
             the ``slp`` solver, which works on the exact robustness).
         decided_by: the chain (sub-formula, time s, robustness) that decides rho_dense.
+        tube_floor_m: the least tube asked per drone ({} when none).
+        rho_floor: with a floor, the continuous-time robustness of the floored spec
+            (:mod:`groundstation.tube_floor`): > 0 when every tube is at least its floor.
+        floor_decided_by: with a floor, the chain that decides rho_floor (where it binds).
         (and the solver facts of :class:`~groundstation.robust_nlp.SolverStats`)
     """
 
@@ -138,10 +144,34 @@ class FleetPlan(SolverStats):
     decided_by: list[tuple[str, float, float]]
     z: np.ndarray = field(repr=False, default=None)
     w: np.ndarray = field(repr=False, default=None)
+    tube_floor_m: dict[str, float] = field(default_factory=dict)
+    rho_floor: float | None = None
+    floor_decided_by: list[tuple[str, float, float]] = field(default_factory=list)
 
     @property
     def satisfied(self) -> bool:
         return bool(self.rho > 0)
+
+    @property
+    def floor_met(self) -> bool:
+        """Every drone's tube at least its floor (true when no floor was asked)."""
+        return self.rho_floor is None or bool(self.rho_floor > 0)
+
+    @property
+    def score(self) -> float:
+        """What the planner maximises: the floored spec's robustness if a floor was asked."""
+        return self.rho if self.rho_floor is None else min(self.rho, self.rho_floor)
+
+    def floor_failure(self) -> str:
+        """Where the floor binds: the drone, the time and the atom (for error messages)."""
+        if self.floor_met:
+            return ""
+        chain = self.floor_decided_by
+        atom, t, value = chain[-1] if chain else ("?", math.nan, math.nan)
+        drones = sorted({d for d in self.tube_floor_m if re.search(rf"\b{re.escape(d)}\b", atom)})
+        floors = ", ".join(f"{d} {self.tube_floor_m[d]:g} m" for d in drones) or "the asked floor"
+        return (f"the tube floor ({floors}) cannot be met: at t = {t:.2f} s the atom {atom} is short by "
+                f"{-value:.3f} m of the room it needs (floored robustness {self.rho_floor:+.4f})")
 
 
 # --- the planner -------------------------------------------------------------------------
@@ -170,6 +200,13 @@ class FleetPlanner:
             ρ = 0.0375 have plans of 0.13–0.23 at later ones). The best plan found is
             returned either way.
         time_limit_s: wall-clock limit of one start (None: no limit).
+        tube_floor_m: least tube half-width per drone id (metres), on top of the mission's
+            ``tube: {min: ...}``: the planner then maximises the robustness of the floored
+            spec (:mod:`groundstation.tube_floor`), so that every drone's tube is at least
+            its floor where that can be had; the plan reports whether it was
+            (``FleetPlan.floor_met``, ``floor_failure()``). Robustness and tubes are
+            always those of the mission's own spec; per-drone ``rho_own`` and the own-task
+            bounds are of the floored one.
         progress: optional ``progress(iteration, objective, best exact sampled ρ so far)``
             called every iteration (the smooth value for ipopt, the exact one for slp).
     """
@@ -177,6 +214,7 @@ class FleetPlanner:
     def __init__(self, mission: Mission, *, mode: str = "R", solver: str = "slp", k: float = 50.0,
                  max_iter: int | None = None, tol: float = 1e-4, max_starts: int = 4,
                  target_rho: float = 0.0, time_limit_s: float | None = None,
+                 tube_floor_m: dict[str, float] | None = None,
                  progress: Callable[[int, float, float], None] | None = None):
         if mode not in ("R", "B"):
             raise ValueError(f"mode must be 'R' or 'B', got {mode!r}")
@@ -184,6 +222,16 @@ class FleetPlanner:
             raise ValueError(f"solver must be one of {SOLVERS}, got {solver!r}")
         if not (math.isfinite(target_rho) and target_rho >= 0):
             raise ValueError(f"target_rho must be a finite robustness >= 0 m, got {target_rho!r}")
+        self.verify_mission = mission
+        v_step = max(d.v_max for d in mission.drones) * mission.sample_period / DENSE_FACTOR / 2
+        self.tube_floor = {d.id: max(d.tube_min_m, (tube_floor_m or {}).get(d.id, 0.0)) for d in mission.drones}
+        unknown = sorted(set(tube_floor_m or {}) - set(self.tube_floor))
+        if unknown:
+            raise ValueError(f"tube floor for unknown drones {unknown}")
+        if not any(r > 0 for r in self.tube_floor.values()):
+            self.tube_floor = {}
+        else:
+            mission = floored_mission(mission, self.tube_floor, v_step)
         self.mission, self.mode, self.k, self.max_starts = mission, mode, k, max_starts
         self.target_rho = float(target_rho)
         self.solver, self.tol, self.time_limit_s, self.progress = solver, tol, time_limit_s, progress
@@ -197,8 +245,12 @@ class FleetPlanner:
         self.a_max = np.array([d.a_max for d in m.drones])
         self.L = lipschitz(m.spec)
         self.margin_sampled = self.L * float(self.v_max.max()) * self.h / 2
-        self.dense_spec = Spec.build(m.formula, signals={d.id: POSITION for d in m.drones},
-                                     sets=m.sets, period=self.h / DENSE_FACTOR)
+        v = self.verify_mission
+        self.dense_spec = Spec.build(v.formula, signals={d.id: POSITION for d in v.drones},
+                                     sets=v.sets, period=self.h / DENSE_FACTOR)
+        self.floor_dense_spec = (Spec.build(m.formula, signals={d.id: POSITION for d in m.drones},
+                                            sets=m.sets, period=self.h / DENSE_FACTOR)
+                                 if self.tube_floor else None)
         self._sub_specs: dict[tuple[tuple[str, ...], float], Spec | None] = {}
         self._conjuncts: dict[frozenset[str], list[Formula]] = {}  # drones -> the conjuncts of exactly them
         for c in top_conjuncts(m.spec.formula):
@@ -406,7 +458,7 @@ class FleetPlanner:
             return False
         if robustness_signal(self.mission.spec, self.sampled_signals(paths))[0] <= 0:
             return False  # cheap filter before the dense check
-        rho_dense = float(robustness_signal(self.dense_spec, self._dense_signals(paths))[0])
+        rho_dense = float(robustness_signal(self.floor_dense_spec or self.dense_spec, self._dense_signals(paths))[0])
         return rho_dense - self.L * self._v_step_dense > 0
 
     @property
@@ -587,9 +639,9 @@ class FleetPlanner:
                 plan, its = self._solve_ipopt(z0, warm.w if (warm is not None and n == 1) else None,
                                               params, z_lb, z_ub, g_lb, g_ub)
             iterations += its
-            if best is None or plan.rho > best.rho:
+            if best is None or plan.score > best.score:
                 best = plan
-            if best.rho > 0 and best.rho >= self.target_rho:
+            if best.score > 0 and best.rho >= self.target_rho:
                 break
         best.iterations, best.starts = iterations, n
         best.solve_s = time.perf_counter() - t0
@@ -686,7 +738,7 @@ class FleetPlanner:
 
     # --- verification -------------------------------------------------------------------
     def _make_plan(self, z, w, params, smooth, status) -> FleetPlan:
-        m = self.mission
+        m = self.verify_mission
         paths = self.unpack(z, params)
         rho_sampled = float(robustness_signal(m.spec, self.sampled_signals(paths))[0])
         trajectories = [Trajectory(P, self.T, m.trajectory, given_velocities=V) for P, V in paths]
@@ -718,11 +770,17 @@ class FleetPlanner:
         if not (limits_ok and inside):  # never report a plan that breaks limits as satisfying
             rho = min(rho, -1e-9)
             status = f"{status} (limits or workspace violated)"
+        rho_floor, floor_chain = None, []
+        if self.floor_dense_spec is not None:
+            rho_floor = float(robustness_signal(self.floor_dense_spec, dense)[0]) - self.L * v_step
+            if rho_floor <= 0:
+                floor_chain = [(str(s.formula), s.time_s, s.value) for s in explain(self.floor_dense_spec, dense)]
         return FleetPlan(
             mission=m, drones=drones, rho=rho, rho_sampled=rho_sampled, rho_dense=rho_dense,
             rho_smooth=smooth, delta=self._nlp.delta if self._nlp is not None else math.nan,
             decided_by=decided, mode=self.mode,
             status=status, iterations=0, solve_s=0.0, build_s=self.build_s, starts=1, z=z, w=w,
+            tube_floor_m=dict(self.tube_floor), rho_floor=rho_floor, floor_decided_by=floor_chain,
         )
 
     def tubes(self, dense: dict[str, np.ndarray]) -> dict[str, np.ndarray]:

@@ -314,6 +314,7 @@ def demo(
     plan_only: bool = typer.Option(False, "--plan-only", help="Only plan the mission (no flight)."),
     mode: str = typer.Option("R", "--mode", help="Planner mode: R maximise robustness; B stop once verified."),
     controller: str = typer.Option("rampc", "--controller", help="rampc, sampc or fixed:SETTING."),
+    calm: bool = typer.Option(False, "--calm", help="No wind, gusts, telemetry noise or latency."),
 ) -> None:
     """The whole stack on one machine: plan the built-in 2-drone reach-avoid mission, fly it
     with the ground station, two emulated PX4 vehicles over MAVLink, two onboard services
@@ -330,7 +331,7 @@ def demo(
         ok = _plan_and_report(m, mode=mode, out=out / "plan.json", csv=out / "reference.csv",
                               allow_violating=False, live=False, plot=out / "plan.png")
         raise typer.Exit(0 if ok else 1)
-    _fly(MISSIONS_DIR / "reach-avoid-2.yaml", out, controller, "vo", "published", 18.0, 150.0, mode=mode)
+    _fly(MISSIONS_DIR / "reach-avoid-2.yaml", out, controller, "vo", None, 18.0, 150.0, mode=mode, calm=calm)
 
 
 def _wide_console():
@@ -517,6 +518,8 @@ def profile(
     depth: Optional[str] = typer.Option(None, "--depth", help="VO depth source: ground, rgbd, stereo, mono "
                                         "(default: what the dataset has)."),
     period: float = typer.Option(0.05, "--period", help="Control period (s) for admissibility."),
+    camera: str = typer.Option("profiling", "--camera", help="For 'rendered' VO: profiling (640×480, default "
+                               "VO tuning) or sitl (the 320×240 camera SITL flights render, with their VO tuning)."),
     out: Path = typer.Option(Path("contracts.json"), "-o", "--out", help="Contract table (JSON)."),
     plot: Optional[Path] = typer.Option(None, "--plot", help="Error-delay curve and per-frame traces (PNG)."),
 ) -> None:
@@ -530,7 +533,17 @@ def profile(
     from profiling.profile import contract_table, knobs_of, profile as run_profile, trade_off_notes
     from sitl.sensors.recorder import rendered_datasets, rendered_lidar_datasets
 
-    built_in = rendered_lidar_datasets if estimator == "lidar" else rendered_datasets
+    if camera not in ("profiling", "sitl"):
+        _fail(f"--camera must be profiling or sitl, got {camera!r}")
+    vo_tuning = None
+    if estimator == "lidar":
+        built_in = rendered_lidar_datasets
+    elif camera == "sitl":
+        from sitl.harness import SITL_CAMERA, SITL_VO_TUNING
+
+        built_in, vo_tuning = (lambda folder: rendered_datasets(folder, camera=SITL_CAMERA)), SITL_VO_TUNING
+    else:
+        built_in = rendered_datasets
     paths: list[Path] = []
     for d in datasets:
         paths += built_in(Path("out") / "rendered") if d == RENDERED else [Path(d)]
@@ -543,10 +556,11 @@ def profile(
         total = sum(len(d) for d in loaded) * repeat * (len(settings) if settings else (4 if estimator == "vo" else 3))
         with Progress(TextColumn("profiling"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn()) as bar:
             task = bar.add_task("frames", total=total)
-            runs = run_profile(loaded, estimator, settings, repeat, depth, progress=lambda n: bar.advance(task, n))
+            runs = run_profile(loaded, estimator, settings, repeat, depth, progress=lambda n: bar.advance(task, n),
+                               vo_tuning=vo_tuning)
     except (DatasetError, SettingError, ValueError) as e:
         _fail(str(e))
-    name = RENDERED if datasets == [RENDERED] else ", ".join(d.name for d in loaded)
+    name = (RENDERED + (" (sitl camera)" if vo_tuning else "")) if datasets == [RENDERED] else ", ".join(d.name for d in loaded)
     table = contract_table(runs, estimator, name, period, knobs_of(estimator))
     table.write(out)
     view = Table(title=f"{estimator} contracts on {name} ({sum(len(d) for d in loaded)} frames × {repeat})")
@@ -577,6 +591,34 @@ def profile(
 
 
 @app.command()
+def identify(
+    logs: list[str] = typer.Argument(..., help="Flight logs, pooled: SITL output folders (logicflight sitl --out), "
+                                     "PX4 ULogs (.ulg), or SETPOINTS.jsonl:STATE.csv pairs."),
+    out: Path = typer.Option(Path("model.json"), "-o", "--out", help="Vehicle model (JSON) for the onboard config's model:."),
+    quantile: float = typer.Option(0.999, "--quantile", help="W is this quantile of |one-step residual|."),
+    max_dead_time: float = typer.Option(0.03, "--max-dead-time", help="Largest dead time searched, s "
+                                        "(the controller needs the estimator's delay plus it below the period)."),
+    period: float = typer.Option(0.05, "--period", help="Control period h, s."),
+    no_lag: bool = typer.Option(False, "--no-lag", help="Fit a double integrator with drag (no lag state)."),
+    plot: Optional[Path] = typer.Option(None, "--plot", help="Measured vs modelled one-step velocity change (PNG)."),
+) -> None:
+    """Identify the translational response (dead time, lag, drag) and the disturbance set W."""
+    from profiling.identify import IdentifyError, format_model, identify as fit, plot_fit, read_logs
+
+    try:
+        loaded = read_logs(logs)
+        model = fit(loaded, period, quantile, max_dead_time, lag=not no_lag, source=", ".join(logs))
+    except IdentifyError as e:
+        _fail(str(e))
+    model.write(out)
+    typer.echo(format_model(model))
+    if plot:
+        plot_fit(loaded, model, plot)
+        typer.echo(f"wrote {plot}")
+    typer.echo(f"wrote {out} ({len(loaded)} logs)")
+
+
+@app.command()
 def sitl(
     target: str = typer.Argument(..., help="'vehicles' (start emulated PX4s) or a mission YAML (fly it end to end)."),
     out: Path = typer.Option(Path("out/sitl"), "--out", help="Mission: where the logs, flight.csv and report go."),
@@ -589,7 +631,11 @@ def sitl(
     record_camera: bool = typer.Option(False, "--record-camera", help="Mission: write every camera frame with "
                                        "the true state to OUT/camera/<id> (EuRoC layout, replayable)."),
     contracts: Optional[str] = typer.Option(None, "--contracts", help="Mission: 'published' (VO) or a contract "
-                                            "table (default: published for vo, the arena's table for lidar)."),
+                                            "table (default: the SITL camera's VO table, the arena's for lidar)."),
+    calm: bool = typer.Option(False, "--calm", help="Mission: no wind, gusts, telemetry noise or latency "
+                              "(default: sitl.harness.SITL_DISTURBANCES)."),
+    calibration: bool = typer.Option(False, "--calibration", help="Mission: fly without the identified vehicle "
+                                     "model and tube floor (the flight logicflight identify learns it from)."),
     faults: Optional[str] = typer.Option(None, "--faults", help="Mission: DRONE:KIND@START+DURATION[:VALUE],... "
                                          "(link, camera-blackout, garbage-frames, mavlink-loss, gust, stall)."),
     start_in: float = typer.Option(18.0, "--start-in", help="Mission: seconds from launch to the plan's t0."),
@@ -621,7 +667,7 @@ def sitl(
         if mode not in ("R", "B"):
             _fail(f"--mode must be R or B, got {mode!r}")
         _fly(Path(target), out, controller, estimator, contracts, start_in, timeout, faults, drones, min_altitude,
-             mode=mode, camera=camera_source, record_camera=record_camera)
+             mode=mode, camera=camera_source, record_camera=record_camera, calm=calm, calibration=calibration)
         return
     import time
 
@@ -648,7 +694,7 @@ def sitl(
 def _fly(mission: Path, out: Path, controller: str, estimator: str, contracts: Optional[str], start_in: float,
          timeout: float, faults: Optional[str] = None, drones: Optional[int] = None,
          min_altitude: Optional[float] = None, mode: str = "R", camera: str = "render",
-         record_camera: bool = False) -> None:
+         record_camera: bool = False, calm: bool = False, calibration: bool = False) -> None:
     from groundstation.mission import MissionError
     from sitl.harness import fly_mission
 
@@ -656,7 +702,7 @@ def _fly(mission: Path, out: Path, controller: str, estimator: str, contracts: O
         r = fly_mission(mission, out, controller=controller, estimator=estimator, contracts=contracts,
                         start_in_s=start_in, timeout_s=timeout, faults=faults, drones=drones,
                         min_altitude_m=min_altitude, mode=mode, camera=camera, record_camera=record_camera,
-                        progress=typer.echo)
+                        calm=calm, calibration=calibration, progress=typer.echo)
     except (MissionError, RuntimeError, ValueError) as e:
         _fail(str(e))
     typer.echo(f"flown robustness {r.rho_flown:+.4f} ({'satisfied' if r.satisfied else 'VIOLATED'}), "
@@ -677,7 +723,7 @@ def onboard(
     """The onboard service of one drone: plan over Zenoh, anytime VO, contract MPC, MAVSDK."""
     import asyncio
 
-    from onboard.service import OnboardService, ServiceError, contract_table, load_config
+    from onboard.service import OnboardService, ServiceError, contract_table, controller_config, load_config
 
     try:
         cfg = load_config(config)
@@ -688,6 +734,7 @@ def onboard(
 
         load_public_key(cfg.public_key)
         contract_table(cfg)
+        controller_config(cfg)
         if check_only:
             from onboard.vehicle.link import AutopilotLink, LinkConfig
 
@@ -696,7 +743,7 @@ def onboard(
                     pass
 
             asyncio.run(probe())
-            typer.echo(f"{config}: configuration, key, contract table and autopilot link are fine")
+            typer.echo(f"{config}: configuration, key, contract table, vehicle model and autopilot link are fine")
             return
         code = asyncio.run(OnboardService(cfg).run())
     except (ServiceError, ValueError, OSError) as e:

@@ -4,7 +4,9 @@ A plan carries its dense reference at the sample rate (``wire.Plan``: t_s, p_m, 
 a_mps2, tube_m). Between samples the position is the quintic Hermite polynomial through
 (p, v, a) at both ends, exact for the planner's quintic segments; the tube is the smaller
 of its two neighbours (never wider than the plan allows). Before the first sample the
-reference holds the first sample at rest; after the last it holds the last at rest.
+reference holds the first sample at rest; after the last it holds the last at rest, or,
+with ``beyond="coast"``, goes on at the last velocity (what a controller's horizon sees past
+the plan's end: no jump to rest that no vehicle could follow; the service holds at the end).
 The quintic's monomial coefficients per interval are computed once and cached.
 Frame: ENU, metres; time: seconds since the plan's t0.
 """
@@ -65,8 +67,9 @@ class Reference:
         object.__setattr__(self, "_coef", coef)  # frozen dataclass: a private cache
         return coef
 
-    def at(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """(p (M, 3), v (M, 3), a (M, 3), tube (M,)) at times t (M,), s since t0."""
+    def at(self, t: np.ndarray, beyond: str = "rest") -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(p (M, 3), v (M, 3), a (M, 3), tube (M,)) at times t (M,), s since t0; past the
+        end at rest (``beyond="rest"``) or at the last velocity (``"coast"``)."""
         t = np.atleast_1d(np.asarray(t, dtype=float))
         inside = (t >= self.t_s[0]) & (t <= self.t_s[-1])
         tc = np.clip(t, self.t_s[0], self.t_s[-1])
@@ -80,4 +83,10 @@ class Reference:
         v = np.where(inside[:, None], v / T, 0.0)
         a = np.where(inside[:, None], a / (T * T), 0.0)
         tube = np.minimum(self.tube_m[k], self.tube_m[k + 1])
+        if beyond == "coast":
+            late = t > self.t_s[-1]
+            if np.any(late):
+                v_end = self.v_mps[-1]
+                p[late] = self.p_m[-1] + np.outer(t[late] - self.t_s[-1], v_end)
+                v[late] = v_end
         return p, v, a, tube

@@ -51,6 +51,7 @@ from wire.keys import vehicle_key
 from wire.messages import Contract, Health, Plan, State
 from wire.session import SessionConfig, open_session
 from wire.signing import Gate, load_public_key
+from wire.vehicle_model import read_vehicle_model
 from wire.validation import describe
 
 
@@ -94,6 +95,9 @@ class OnboardConfig(BaseModel):
     # "published" (the SVO paper's VO table) or a contract-table path (logicflight profile)
     contracts: str = "published"
     controller: str = "rampc"  # rampc | sampc | fixed:SETTING
+    # an identified vehicle model (logicflight identify): its axes (dead time, lag, drag) and
+    # W replace those of ``control``; None: ``control`` as written
+    model: Path | None = None
     control: ControllerConfig = Field(default_factory=ControllerConfig)
     failsafe: FailsafePolicy = Field(default_factory=FailsafePolicy)
     log_path: Path | None = None  # JSON lines: every period's estimate, decision, setpoint
@@ -159,6 +163,15 @@ def contract_table(cfg: OnboardConfig):
     return table
 
 
+def controller_config(cfg: OnboardConfig) -> ControllerConfig:
+    """The controller's configuration: ``control`` with the vehicle model's axes and W (if
+    ``model`` is set) and the policy of ``controller``; ValueError names a bad model file."""
+    control = cfg.control
+    if cfg.model is not None:
+        control = control.with_vehicle_model(read_vehicle_model(cfg.model))
+    return control.model_copy(update={"policy": "chance" if cfg.controller == "sampc" else "robust"})
+
+
 def _sensor_pose_of(tel, estimator: str) -> np.ndarray:
     """The estimator's sensor pose T_world_sensor (4×4, mission ENU) that the autopilot's
     telemetry implies: the downward camera's (vo), or the body's (lidar: the LiDAR sits at
@@ -221,8 +234,7 @@ class OnboardService:
                 # Everything the loop needs is built while hovering, so the first period is on time.
                 table = contract_table(cfg)
                 only = cfg.controller.split(":", 1)[1] if cfg.controller.startswith("fixed:") else None
-                control_cfg = cfg.control.model_copy(update={"policy": "chance" if cfg.controller == "sampc" else "robust"})
-                ctl = self.ctl = ContractMPC(table, control_cfg, only=only)
+                ctl = self.ctl = ContractMPC(table, controller_config(cfg), only=only)
                 if cfg.estimator != "autopilot":  # its process starts while the hover setpoints stream on
                     worker = self._start_estimator(ctl, ap)
                 anchored = worker is None  # the estimator ran while hovering; it restarts from the autopilot's pose
@@ -240,7 +252,7 @@ class OnboardService:
                 if not anchored:
                     _reanchor(worker, ap.latest, cfg.estimator)
                 tel = ap.latest
-                notes = ctl.start(ref, tel.position_m, tel.velocity_mps)
+                notes = ctl.start(ref, tel.position_m, tel.velocity_mps, phase_s=cfg.tick_offset_s)
                 for n in notes:
                     self._event(n)
                 if worker is not None:

@@ -19,7 +19,7 @@ import numpy as np
 
 from onboard.estimation.base import AnytimeEstimator
 from onboard.estimation.lidar import LidarOdometry
-from onboard.estimation.vo import VisualOdometry
+from onboard.estimation.vo import VOConfig, VisualOdometry
 from profiling.datasets.base import Dataset
 from profiling.metrics import trajectory_errors
 from wire.contracts import ContractTable, SettingContract
@@ -43,12 +43,14 @@ class SettingRun:
 
 
 def make_estimator(kind: str, dataset: Dataset, settings: list[str] | None,
-                   depth_source: str | None = None) -> AnytimeEstimator:
-    """The estimator for a dataset: "vo" (its camera and depth source) or "lidar"."""
+                   depth_source: str | None = None, vo_tuning: dict[str, float] | None = None) -> AnytimeEstimator:
+    """The estimator for a dataset: "vo" (its camera and depth source, ``vo_tuning``
+    overriding VOConfig fields as ``OnboardConfig.vo_tuning`` does in flight) or "lidar"."""
     if kind == "vo":
         if dataset.camera is None:
             raise ValueError(f"{dataset.path}: no camera for VO (a LiDAR dataset?)")
-        return VisualOdometry(dataset.camera, depth_source or dataset.depth_source, settings,
+        config = VOConfig.with_overrides(vo_tuning) if vo_tuning else None
+        return VisualOdometry(dataset.camera, depth_source or dataset.depth_source, settings, config=config,
                               right_camera=dataset.right_camera)
     if kind == "lidar":
         if dataset.sensor != "lidar":
@@ -58,9 +60,10 @@ def make_estimator(kind: str, dataset: Dataset, settings: list[str] | None,
 
 
 def profile(datasets: list[Dataset], kind: str, settings: list[str] | None = None, repeat: int = 3,
-            depth_source: str | None = None, progress: Callable[[int], None] | None = None) -> list[SettingRun]:
+            depth_source: str | None = None, progress: Callable[[int], None] | None = None,
+            vo_tuning: dict[str, float] | None = None) -> list[SettingRun]:
     """Replay every dataset at every setting; ``progress(frames_done)`` after each frame."""
-    estimators = [make_estimator(kind, d, settings, depth_source) for d in datasets]
+    estimators = [make_estimator(kind, d, settings, depth_source, vo_tuning) for d in datasets]
     names = estimators[0].settings
     runs = []
     for name in names:

@@ -38,6 +38,7 @@ from groundstation.planner import FleetPlan, FleetPlanner
 from groundstation.stl.sets import Box
 from groundstation.stl.trace import write_csv
 from onboard.control.config import ControllerConfig
+from onboard.control.rampc import ContractMPC
 from onboard.estimation.base import Camera
 from sitl.faults import parse_faults
 from sitl.flight_log import write_flight_mcap
@@ -47,17 +48,34 @@ from sitl.recordings import parse_camera, replay_sources, write_recording_index
 from sitl.sensors.lidar import arena_boxes
 from sitl.vehicle.fleet import Fleet
 from sitl.vehicle.px4 import VehicleConfig
+from wire.contracts import published_svo_table, read_contracts
 from wire.signing import generate_keys
+from wire.vehicle_model import read_vehicle_model
 
 
-CORE_WATTS = 2.0
+CORE_WATTS = ControllerConfig().core_power_w
 """Power of one busy companion-computer core, W: the report's estimator energy is its CPU
 time times this (an assumption about the hardware, not a measurement)."""
 
-# The emulated vehicle's acceleration follows the setpoint with a lag of 0.06 s
-# (onboard.control.model.identify_lag on its step responses, both axes), so the controller
-# models it; the weights are tuned on the vehicle's closed loop (tests/benchmarks use defaults).
-SITL_CONTROL = {"lag_s": 0.06, "r_input": 0.3, "q_velocity": 2.0}
+SITL_MODEL = Path(__file__).resolve().parent / "models" / "emulator.json"
+"""The emulated vehicle's identified model (dead time, lag, drag and W per axis), which every
+SITL flight's controller flies with (``OnboardConfig.model``): ``logicflight identify`` on
+a calibration flight of the built-in mission on the autopilot's position, under the
+default disturbances (:data:`SITL_DISTURBANCES`); ``scripts/sitl_tables.sh`` regenerates it."""
+
+SITL_CONTROL = {"r_input": 0.3, "q_velocity": 2.0, "lqr_q": (400.0, 10.0, 0.0), "lag_s": 0.06,
+                "a_max_mps2": (4.0, 4.0, 3.0)}
+"""The SITL flights' controller weights: the LQR gain weighs position deviations 400 (the
+VO's millimetre errors let it be stiff, which shrinks the disturbance's share of the tube);
+the acceleration bound is the emulated vehicle's (PX4's MPC_ACC_HOR_MAX 5 m/s² less a margin;
+3 m/s² down); ``lag_s`` is used only while :data:`SITL_MODEL` does not exist (the
+calibration flight)."""
+
+SITL_DISTURBANCES = {"wind_mps": (0.2, 0.0, 0.0), "gust_sigma_mps": 0.1, "position_noise_m": 0.003,
+                     "velocity_noise_mps": 0.01, "latency_s": 0.005}
+"""What every SITL flight's vehicles feel unless ``calm``: a light breeze of 0.2 m/s from the
+west with gusts of σ 0.1 m/s (2 s correlation; through the 0.25 /s drag about 0.05 m/s² steady
+and 0.025 m/s² σ), telemetry noise of 3 mm and 0.01 m/s, and 5 ms telemetry latency."""
 
 SITL_CAMERA = Camera(fx=190.0, fy=190.0, cx=159.5, cy=119.5, width=320, height=240)
 """The downward camera a SITL flight renders: 320×240 with the field of view (80° × 65°) of
@@ -92,6 +110,12 @@ FLIGHT_MAX_STARTS = 8
 0.16–0.50 s for 2 drones, 0.55–3.7 s for 4, at most 4 starts used."""
 
 
+VO_CONTRACTS = Path(__file__).resolve().parent / "contracts" / "vo-sitl.json"
+"""The VO contract table a SITL flight flies with: the OpenCV VO at the SITL camera's
+resolution and tuning (:data:`SITL_CAMERA`, :data:`SITL_VO_TUNING`) on the rendered survey
+flights, ``logicflight profile rendered --camera sitl --repeat 3 -o sitl/contracts/vo-sitl.json``
+(``scripts/sitl_tables.sh``)."""
+
 LIDAR_CONTRACTS = Path(__file__).resolve().parent / "contracts" / "lidar-arena.json"
 """The LiDAR contract table a SITL flight flies with (kiss-icp on the SITL drone's LiDAR in
 its arena), measured by ``logicflight profile rendered --estimator lidar --knobs
@@ -119,20 +143,45 @@ def flight_mission(mission: Mission, min_altitude_m: float) -> Mission:
     return mission.model_copy(update={"workspace": Box(lo, hi)})
 
 
+def flight_controller_config(calibration: bool = False) -> ControllerConfig:
+    """The controller configuration of SITL flights: :data:`SITL_CONTROL` with the identified
+    :data:`SITL_MODEL` (``calibration`` or no model file: the configured lag alone)."""
+    cfg = ControllerConfig(**SITL_CONTROL)
+    if calibration or not SITL_MODEL.exists():
+        return cfg
+    return cfg.with_vehicle_model(read_vehicle_model(SITL_MODEL))
+
+
+def flight_tube_floor_m(contracts: str | Path, estimator: str = "vo") -> float:
+    """The least tube a SITL flight's controller can keep: what its most accurate setting
+    needs (:meth:`ContractMPC.tube_needed_m`) with the flight's model and contract table;
+    0 for flights on the autopilot's position."""
+    if estimator == "autopilot":
+        return 0.0
+    table = published_svo_table() if str(contracts) == "published" else read_contracts(contracts)
+    return ContractMPC(table, flight_controller_config()).tube_needed_m()
+
+
 def plan_flight(mission: Mission, estimator: str = "vo", min_altitude_m: float | None = None,
-                mode: str = "R") -> FleetPlan:
+                mode: str = "R", tube_floor_m: float = 0.0) -> FleetPlan:
     """Plan a mission for a SITL flight: within the estimator's altitude envelope
     (``min_altitude_m``, default :data:`VO_MIN_ALTITUDE_M` for VO, none otherwise), in the
     planner's ``mode``, asking in mode R for :data:`FLIGHT_TARGET_RHO_M` (mode B stops at the
-    first verified plan). Raises RuntimeError if the plan does not satisfy."""
+    first verified plan), with every drone's tube at least ``tube_floor_m`` (the room the
+    controller needs, :func:`flight_tube_floor_m`; the mission's own ``tube`` floor if larger).
+    Raises RuntimeError if the plan does not satisfy or the floor cannot be met (naming the
+    drone, the time and the atom that binds)."""
     if min_altitude_m is None:
         min_altitude_m = VO_MIN_ALTITUDE_M if estimator == "vo" else 0.0
+    floors = {d.id: tube_floor_m for d in mission.drones} if tube_floor_m > 0 else None
     planner = FleetPlanner(flight_mission(mission, min_altitude_m), mode=mode, max_starts=FLIGHT_MAX_STARTS,
-                           target_rho=FLIGHT_TARGET_RHO_M if mode == "R" else 0.0)
+                           target_rho=FLIGHT_TARGET_RHO_M if mode == "R" else 0.0, tube_floor_m=floors)
     result = planner.plan()
     if not result.satisfied:
         raise RuntimeError(f"{mission.source}: the plan does not satisfy (robustness {result.rho:+.4f}"
                            f"{f', workspace floor {min_altitude_m:g} m' if min_altitude_m > 0 else ''}); not flying it")
+    if not result.floor_met:
+        raise RuntimeError(f"{mission.source}: {result.floor_failure()}; not flying it")
     return result
 
 
@@ -188,14 +237,18 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
                 contracts: str | None = None, estimator: str = "vo", start_in_s: float = 18.0,
                 timeout_s: float = 150.0, fleet: str = "fleet", faults: str | None = None,
                 drones: int | None = None, min_altitude_m: float | None = None, mode: str = "R",
-                camera: str = "render", record_camera: bool = False, progress=print) -> FlightReport:
+                camera: str = "render", record_camera: bool = False, calm: bool = False,
+                calibration: bool = False, progress=print) -> FlightReport:
     """Plan and fly a mission (``drones`` = N: only its first N drones; ``min_altitude_m`` and
     the planner's ``mode``: see :func:`plan_flight`; ``camera`` ``render`` or ``replay:DIR``,
     ``record_camera``: see :mod:`sitl.recordings`); see the module. ``estimator``: ``vo``
     (the downward camera), ``lidar`` (kiss-icp; the vehicles publish LiDAR sweeps of the
     arena around the workspace, :func:`sitl.sensors.lidar.arena_boxes`) or ``autopilot``;
-    ``contracts``: a contract table's path, or ``published`` (VO); default: published for
-    VO, :data:`LIDAR_CONTRACTS` for LiDAR.
+    ``contracts``: a contract table's path, or ``published`` (VO); default:
+    :data:`VO_CONTRACTS` for VO, :data:`LIDAR_CONTRACTS` for LiDAR. The vehicles feel
+    :data:`SITL_DISTURBANCES` unless ``calm``; the controllers fly :data:`SITL_MODEL`
+    (``calibration``: without it, the flight that identifies it) and the plan leaves every
+    drone the tube its controller needs (:func:`flight_tube_floor_m`).
 
     Raises:
         RecordingError: ``camera`` is neither, or DIR is not a recording of these drones.
@@ -209,15 +262,18 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
     if estimator == "lidar" and (replay_dir is not None or record_camera):
         raise ValueError("--camera replay and --record-camera are for the camera; a LiDAR flight renders its sweeps")
     if contracts is None:
-        contracts = str(LIDAR_CONTRACTS) if estimator == "lidar" else "published"
+        contracts = str(LIDAR_CONTRACTS) if estimator == "lidar" else str(VO_CONTRACTS)
     mission = load_mission(mission_path, drones)
     ids = [d.id for d in mission.drones]
     if replay_dir is not None:
         replay_sources(replay_dir, ids, 0.0)  # fails here, before anything starts, if it cannot be played
     out.mkdir(parents=True, exist_ok=True)
-    result = plan_flight(mission, estimator, min_altitude_m, mode)
+    control = flight_controller_config(calibration)
+    floor = 0.0 if calibration else flight_tube_floor_m(contracts, estimator)
+    result = plan_flight(mission, estimator, min_altitude_m, mode, floor)
     write_plan(result, out / "plan.json")
-    progress(f"planned {mission.name}: {len(mission.drones)} drones, robustness {result.rho:+.4f}")
+    progress(f"planned {mission.name}: {len(mission.drones)} drones, robustness {result.rho:+.4f}"
+             + (f", every tube ≥ {floor:.3f} m (what the controller needs)" if floor > 0 else ""))
     keys = out / "keys"
     if not (keys / "groundstation.key").exists():
         generate_keys(keys, "groundstation")
@@ -244,7 +300,7 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
     procs: dict[str, subprocess.Popen] = {}
     logs = []
     starts = [tuple(float(x) for x in d.start) for d in mission.drones]
-    template = VehicleConfig()
+    template = VehicleConfig(**({} if calm else SITL_DISTURBANCES))
     recording = None
     if record_camera:
         recording = [str(out / "camera" / vid) for vid in ids]
@@ -275,9 +331,10 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
                 "estimator": estimator, "contracts": contracts, "controller": controller,
                 "forward_odometry": estimator != "autopilot",
                 # one machine hosts every drone: ticks staggered, one OpenCV thread each
-                "tick_offset_s": i * ControllerConfig(**SITL_CONTROL).period_s / len(ids), "opencv_threads": 1,
+                "tick_offset_s": i * control.period_s / len(ids), "opencv_threads": 1,
                 "vo_tuning": SITL_VO_TUNING,
                 "control": SITL_CONTROL,
+                "model": None if calibration or not SITL_MODEL.exists() else str(SITL_MODEL),
                 "log_path": str(out / f"onboard_{vid}.jsonl")}))
             log = open(out / f"onboard_{vid}.log", "w")
             logs.append(log)

@@ -18,7 +18,8 @@ schema lives here, below both. A table is JSON::
          "admissible": true}]}           # delay_s < control period
 
 Units: seconds, metres, watts. ``cost`` (π in the controller's α π(δ)) is the power in W
-where known, else the CPU share ``cpu_s_per_frame / control_period_s``.
+where known, else the CPU share ``cpu_s_per_frame / control_period_s`` times the power of a
+busy core.
 """
 
 from __future__ import annotations
@@ -67,9 +68,12 @@ class SettingContract(BaseModel):
             raise ValueError("expected three positive finite standard deviations (m)")
         return value
 
-    def cost(self, control_period_s: float) -> float:
-        """π of this setting: power in W if known, else the CPU share of a period."""
-        return self.power_w if self.power_w is not None else self.cpu_s_per_frame / control_period_s
+    def cost(self, control_period_s: float, core_power_w: float = 1.0) -> float:
+        """π of this setting, W: its power if known, else the CPU share of a period times the
+        power of one busy core (``core_power_w``; 1: the CPU share itself)."""
+        if self.power_w is not None:
+            return self.power_w
+        return self.cpu_s_per_frame / control_period_s * core_power_w
 
 
 class ContractTable(BaseModel):

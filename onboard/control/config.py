@@ -20,12 +20,14 @@ class ControllerConfig(BaseModel):
     identified vehicle model (:meth:`with_vehicle_model`) sets it with the axis models.
     Per-axis fields accept one number for all three axes.
 
-    α (``alpha``) prices the estimator: the decision's cost is J* (Σ over the horizon of
-    q_position·|p − ref|² + … , i.e. ``q_position`` per m² of squared tracking error per
-    period) plus α π, with π the setting's power in W (or its CPU share of a period when
-    the table has no power). The default 1.0 trades 1 W against an extra √(1/q_position·N)
-    ≈ 7 cm of RMS error over the horizon: at the tube's wide parts the cheap settings win, and
-    where the tube narrows their tightening costs tracking and the accurate ones win.
+    α (``alpha``, per W) prices the estimator: a setting's cost is J* + N·tr(Q Σ_dev) + α π —
+    the nominal tracking cost over the horizon (``q_position`` per m² of squared position
+    error, per period), the expected cost of the setting's estimation noise, and its power π
+    in W (measured, or its CPU share of a period times ``core_power_w``). With α = 1, one
+    watt weighs as much as a squared error of 1/(q_position·N) = 0.005 m² summed over the
+    horizon (7 cm RMS over a second), far more than the few mm² by which the settings'
+    noise costs differ: the cheapest setting that is admissible flies, and where the tube
+    ahead narrows below its bound the controller moves to one whose bound fits.
     """
 
     model_config = ConfigDict(extra="forbid")
@@ -45,7 +47,9 @@ class ControllerConfig(BaseModel):
     q_velocity: float = Field(1.0, ge=0)
     r_input: float = Field(0.1, gt=0)
     q_terminal_factor: float = Field(10.0, ge=1)
-    alpha: float = Field(1.0, ge=0, description="weight of the setting's cost π (per W, or per CPU share)")
+    alpha: float = Field(1.0, ge=0, description="weight of the setting's power π, per W")
+    core_power_w: float = Field(2.0, gt=0, description="power of one busy core, W: π of a setting whose "
+                                "table has no power (its CPU share of a period times this)")
     gain: Literal["lqr", "poles"] = Field("lqr", description="ancillary feedback: discrete LQR, or poles_rad_s")
     lqr_q: tuple[float, float, float] = Field((100.0, 10.0, 0.0), description="LQR weights on p, v, a deviations")
     lqr_r: float = Field(1.0, gt=0, description="LQR weight on the feedback input")

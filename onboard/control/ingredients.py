@@ -71,7 +71,7 @@ class SettingIngredients:
         stationary_pos, stationary_inp: (3,) stationary deviation bound.
         minimal_rpi_pos: (3,) position extent of the minimal RPI set of d⁺ = Φ d + B K e + w.
         expected_cost: N · Σ_axes tr(Q Σ_dev), the expected cost of the estimation noise.
-        cost: the setting's π (W or CPU share).
+        cost: the setting's π, W (its power, or its CPU share times ``core_power_w``).
     """
 
     index: int
@@ -271,22 +271,26 @@ def build_ingredients(index: int, contract: SettingContract, cfg: ControllerConf
         inp_future=inp_future, c_pos=c_pos_all[:, :N], c_inp=c_inp_all[:, :N], T=T, beta=beta,
         omega_pos=omega_pos, omega_inp=omega_inp, stationary_pos=cum_pos[:, -1],
         stationary_inp=cum_inp[:, -1] + inp_now, minimal_rpi_pos=robust_pos.sum(axis=1),
-        expected_cost=N * expected, cost=contract.cost(cfg.period_s))
+        expected_cost=N * expected, cost=contract.cost(cfg.period_s, cfg.core_power_w))
 
 
 def consistent_reference(ings: list[SettingIngredients], reference, t_s: np.ndarray,
-                         drag_per_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                         drag_per_s: np.ndarray, lag_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The plan's reference as the nominal model flies it, per setting, on the tick grid t_s.
 
     For setting s: ξ*_{j+1} = A_aug ξ*_j + B_aug u*_j with u*_j = u_ref_j + K (ξ*_j − ξref_j),
     from ξ*_0 = ξref_0, where ξref = (p, v[, a + c v], u_ref_{j−1}) samples the plan and
-    u_ref_j = a + c v at the middle of input j's actuation interval (t_j + δ_s + h/2): the
-    acceleration the model needs. ξ* satisfies the model exactly (zero mismatch), so the
-    terminal box around it is invariant under the terminal law for any size.
+    u_ref_j is the model's inverse at the middle of input j's actuation interval
+    (t_j + δ_s + h/2): the acceleration it needs, a + c v, plus τ times its rate, j + c a
+    (the lag's lead; j the reference's jerk). ξ* satisfies the model exactly (zero mismatch),
+    so the terminal box around it is invariant under the terminal law for any size, and it
+    stays within millimetres of the plan where the plan is smooth. Past the plan's end the
+    reference coasts at its last velocity (``Reference.at(beyond="coast")``).
 
     Args:
         ings: the settings' ingredients. reference: an ``onboard.reference.Reference``.
-        t_s: (J,) tick times, s since t0, uniformly h apart. drag_per_s: (3,) c per axis.
+        t_s: (J,) tick times, s since t0, uniformly h apart. drag_per_s, lag_s: (3,) c and τ
+            per axis.
 
     Returns (xi (S, J, 3, m), u (S, J, 3)): ξ*_j and u*_j per setting.
     """
@@ -294,15 +298,19 @@ def consistent_reference(ings: list[SettingIngredients], reference, t_s: np.ndar
     m = ings[0].A_aug.shape[1]
     n = m - 1
     J = len(t_s)
-    p, v, a, _ = reference.at(t_s)
+    p, v, a, _ = reference.at(t_s, beyond="coast")
     c = np.asarray(drag_per_s, float)
+    tau = np.asarray(lag_s, float)
     S = len(ings)
     xi_ref = np.zeros((S, J, AXES, m))
     u_ref = np.zeros((S, J, AXES))
+    eps = 1e-3
     for i, g in enumerate(ings):
         for ax, delay in enumerate(g.delay_s):
-            _, vm, am, _ = reference.at(t_s + delay + h / 2)
-            u_ref[i, :, ax] = am[:, ax] + c[ax] * vm[:, ax]
+            t_mid = t_s + delay + h / 2
+            _, vm, am, _ = reference.at(t_mid, beyond="coast")
+            jerk = (reference.at(t_mid + eps, beyond="coast")[2] - reference.at(t_mid - eps, beyond="coast")[2]) / (2 * eps)
+            u_ref[i, :, ax] = am[:, ax] + c[ax] * vm[:, ax] + tau[ax] * (jerk[:, ax] + c[ax] * am[:, ax])
         xi_ref[i, :, :, 0] = p
         xi_ref[i, :, :, 1] = v
         if n == 3:

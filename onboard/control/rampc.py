@@ -133,10 +133,18 @@ class ContractMPC:
         self._ws_lo = np.array(self.cfg.workspace_min_m)
         self._ws_hi = np.array(self.cfg.workspace_max_m)
         self._drag = np.array(self.cfg.drag_per_s)
+        self._lag = np.array(self.cfg.lag_s)
         self.reference: Reference | None = None
         self.admissible = [True] * len(self.ings)  # this period's
         self.misses = 0
         self.fallbacks = 0
+
+    def tube_needed_m(self) -> float:
+        """The least tube half-width (m) in which some setting can fly on: the most accurate
+        setting's stationary bound plus its terminal set, over the axes, with the solver's
+        margin and the admission margin. What a planner must leave this controller."""
+        return float(min((g.stationary_pos + g.omega_pos).max() for g in self.ings)
+                     + self.cfg.solver_margin_m + self.cfg.admit_margin_m)
 
     def soft_qp(self, index: int) -> TubeQP:
         """The soft-constrained QP of setting ``index`` (built on first use)."""
@@ -177,7 +185,8 @@ class ContractMPC:
         self._phase = phase_s % h
         count = int(np.ceil((until_s - self._phase) / h)) + self.cfg.horizon + 3
         self._ticks = self._phase + h * np.arange(max(count, self.cfg.horizon + 3))
-        self._xi_star, self._u_star = consistent_reference(self.ings, self.reference, self._ticks, self._drag)
+        self._xi_star, self._u_star = consistent_reference(self.ings, self.reference, self._ticks, self._drag,
+                                                                 self._lag)
 
     def _tick_index(self, t_s: float) -> int:
         """Index of t_s on the tick grid; the grid is rebuilt when t_s is off it or past it."""
@@ -314,7 +323,7 @@ class ContractMPC:
         reference for x_1..x_N, the terminal ξ*_N and u* for v_0..v_{N−1}."""
         h, N = self.cfg.period_s, self.cfg.horizon
         j = self._tick_index(t_s)
-        p, _, _, tube = self.reference.at(t_s + h * np.arange(1, N + 1))
+        p, _, _, tube = self.reference.at(t_s + h * np.arange(1, N + 1), beyond="coast")
         xi = self._xi_star[:, j + 1:j + N + 1]  # (S, N, 3, m)
         return {"p_ref": p.T, "tube": tube,
                 "x_ref": np.transpose(xi[..., :self.n], (0, 2, 1, 3)),  # (S, 3, N, n)

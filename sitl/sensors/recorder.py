@@ -23,6 +23,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from groundstation.trajectory import Trajectory
+from onboard.estimation.base import Camera
 from onboard.vehicle.frames import R_BODY_CAM, body_pose
 from sitl.sensors.camera import DownwardCamera, attitude_from_acceleration, camera_pose
 from sitl.sensors.lidar import SimulatedLidar, arena_boxes, drone_lidar
@@ -172,14 +173,18 @@ RENDERED_FRAMES = 240
 RENDERED_SCANS = 120
 
 
-def rendered_datasets(folder: str | Path, flights: int = RENDERED_FLIGHTS, frames: int = RENDERED_FRAMES) -> list[Path]:
+def rendered_datasets(folder: str | Path, flights: int = RENDERED_FLIGHTS, frames: int = RENDERED_FRAMES,
+                      camera: Camera | None = None) -> list[Path]:
     """The built-in rendered profiling set: ``flights`` seeded survey flights of ``frames``
-    frames (20 Hz, 640×480) in EuRoC layout under ``folder``, recorded once and reused."""
+    frames (20 Hz; 640×480, or ``camera``'s intrinsics) in EuRoC layout under ``folder``,
+    recorded once and reused."""
     paths = []
     for seed in range(flights):
-        path = Path(folder) / f"flight{seed}-{frames}"
+        size = "" if camera is None else f"-{camera.width}x{camera.height}"
+        path = Path(folder) / f"flight{seed}-{frames}{size}"
         if not (path / "mav0" / "cam0" / "data.csv").is_file():
-            record_rendered_flight(path, frames=frames, seed=seed)
+            renderer = None if camera is None else DownwardCamera(camera=camera, seed=seed)
+            record_rendered_flight(path, frames=frames, seed=seed, renderer=renderer)
         paths.append(path)
     return paths
 
