@@ -6,9 +6,10 @@
    (published SVO table: 4 settings), horizon 20, 3 axes, flying the hourglass on the
    plant below; median and p99 over all periods of 3 flights (this process alone). Then
    the same with pruning (the default: settings that cannot win are not solved).
-2. Closed loop: the hourglass (1 m altitude, 14 s) and the spiral (17 s) of
-   ``sitl/references.py`` flown by RAMPC, SAMPC (ζ = 0.82) and the fixed-setting robust MPC
-   in every setting, α ∈ {0, 0.001, 0.01, 0.1, 1}, ``--runs`` seeded runs each, on
+2. Closed loop: the hourglass (1 m altitude, 14 s), the spiral (17 s) and the window pass
+   (back and forth through a window whose tube narrows to 0.11 m between 0.35 m stretches,
+   24 s) of ``sitl/references.py`` flown by RAMPC, SAMPC (ζ = 0.82) and the fixed-setting
+   robust MPC in every setting, α ∈ {0, 0.01, 0.1, 1, 10} per W, ``--runs`` seeded runs each, on
    ``sitl.closed_loop.LagDragPlant`` (first-order attitude lag 0.05 s the controller does
    not model, drag 0.1/s, OU wind σ 0.08 m/s²; 1 ms sub-steps). Per frame the estimate's
    position error is Gaussian with the contract's σ (not truncated: ε is a 90th percentile,
@@ -21,8 +22,12 @@ tube violation = the largest ‖p − r‖∞ − tube over all runs (≤ 0: nev
 of frames per setting; fallbacks (soft/brake decisions, all runs). The fixed-setting
 baseline ignores α (its cost term is a constant), so it is flown once and compared with
 every α. RAMPC vs best fixed: J ratio against the fixed setting with the lowest J, and
-energy ratio against it. JSON rows: {"controller", "reference", "alpha", "J", "energy_j",
-"tube_violation_m", "decision_ms_p99"} (+ "setting_share", "fallbacks").
+energy ratio against it. bound/mRPI: the largest position half-width of the controller's
+online deviation bound over the flight, over the minimal robust positively invariant set's
+of the setting it flew (the exact infinite sum, ``SettingIngredients.minimal_rpi_pos``):
+how much the bound used is wider than the tightest possible (≥ 1). JSON rows:
+{"controller", "reference", "alpha", "J", "energy_j", "tube_violation_m", "decision_ms_p99",
+"bound_to_mrpi"} (+ "setting_share", "fallbacks").
 """
 
 from __future__ import annotations
@@ -43,11 +48,11 @@ import numpy as np  # noqa: E402
 from onboard.control.config import ControllerConfig  # noqa: E402
 from onboard.control.rampc import ContractMPC  # noqa: E402
 from sitl.closed_loop import EstimatorModel, LagDragPlant, simulate  # noqa: E402
-from sitl.references import hourglass, spiral  # noqa: E402
+from sitl.references import hourglass, spiral, window_pass  # noqa: E402
 from wire.contracts import published_svo_table, read_contracts  # noqa: E402
 
-ALPHAS = (0.0, 0.001, 0.01, 0.1, 1.0)
-REFERENCES = {"hourglass": hourglass, "spiral": spiral}
+ALPHAS = (0.0, 0.01, 0.1, 1.0, 10.0)
+REFERENCES = {"hourglass": hourglass, "spiral": spiral, "window": window_pass}
 ESTIMATOR = EstimatorModel(truncate=False, velocity_sigma_mps=0.02, miss_rate=0.01)
 
 
@@ -64,11 +69,21 @@ def fly(args: tuple) -> dict:
     only = kind.split(":", 1)[1] if kind.startswith("fixed:") else None
     ctl = ContractMPC(table, cfg, only=only)
     rng = np.random.default_rng(1000 + seed)
+    ratios = []
+    step = ctl.step
+
+    def recorded(*a, **k):  # the online bound's position half-width against the flown setting's mRPI
+        d = step(*a, **k)
+        if cfg.policy == "robust":  # SAMPC's bound is a Gaussian quantile, not a set
+            ratios.append(float(ctl.dev.half_widths()[:, 0].max() / ctl.ings[ctl.sigma].minimal_rpi_pos.max()))
+        return d
+
+    ctl.step = recorded
     res = simulate(ctl, REFERENCES[ref_name](), LagDragPlant(rng), rng, ESTIMATOR)
     energy = res.energy_j if np.isfinite(res.energy_j) else res.cpu_s
     return {"J": res.tracking_cost_m2, "energy": energy, "violation": res.tube_violation_m,
             "share": res.setting_share, "fallbacks": res.fallbacks,
-            "decision_s": res.decision_s.tolist()}
+            "decision_s": res.decision_s.tolist(), "bound_to_mrpi": max(ratios, default=float("nan"))}
 
 
 def decision_time(contracts: str | None, flights: int, prune: bool) -> tuple[float, float, int]:
@@ -86,15 +101,15 @@ def decision_time(contracts: str | None, flights: int, prune: bool) -> tuple[flo
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--quick", action="store_true", help="3 runs, α ∈ {0, 0.01, 1}, hourglass only")
+    ap.add_argument("--quick", action="store_true", help="3 runs, α ∈ {0, 1}, hourglass and window only")
     ap.add_argument("--runs", type=int, default=20)
     ap.add_argument("--contracts", help="a contract table (default: the published SVO table)")
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     ap.add_argument("--json", help="write the rows here")
     args = ap.parse_args()
     runs = 3 if args.quick else args.runs
-    alphas = (0.0, 0.01, 1.0) if args.quick else ALPHAS
-    refs = ["hourglass"] if args.quick else list(REFERENCES)
+    alphas = (0.0, 1.0) if args.quick else ALPHAS
+    refs = ["hourglass", "window"] if args.quick else list(REFERENCES)
     table = _table(args.contracts)
     settings = [s.setting for s in table.admissible()]
 
@@ -129,13 +144,14 @@ def main() -> None:
         return {"J": float(np.mean([r["J"] for r in rs])), "energy": float(np.mean([r["energy"] for r in rs])),
                 "violation": float(max(r["violation"] for r in rs)), "share": share,
                 "fallbacks": int(sum(r["fallbacks"] for r in rs)),
+                "bound_to_mrpi": float(max(r["bound_to_mrpi"] for r in rs)),
                 "decision_ms_p99": float(np.percentile(dec, 99)) if len(dec) else float("nan")}
 
     rows = []
     unit = "J" if all(s.power_w is not None for s in table.settings) else "CPU s"
     print(f"\nclosed loop: {runs} runs each, {len(jobs)} flights in {wall:.0f} s; J in 1e-4 m², energy in {unit}")
     print(f"{'reference':10s} {'controller':11s} {'alpha':>6s} {'J':>7s} {'energy':>8s} {'viol m':>7s} "
-          f"{'fb':>3s} {'dec p99':>8s}  {'J/best':>6s} {'E/best':>6s}  share")
+          f"{'fb':>3s} {'dec p99':>8s}  {'J/best':>6s} {'E/best':>6s} {'bound/mRPI':>10s}  share")
     for ref in refs:
         fixed = {name: summary((ref, f"fixed:{name}", 0.0)) for name in settings}
         best_name = min(fixed, key=lambda n: fixed[n]["J"])
@@ -147,12 +163,12 @@ def main() -> None:
             a_txt = "any" if alpha is None else f"{alpha:g}"
             print(f"{ref:10s} {kind:11s} {a_txt:>6s} {s['J'] * 1e4:7.2f} {s['energy']:8.3f} {s['violation']:7.3f} "
                   f"{s['fallbacks']:3d} {s['decision_ms_p99']:7.2f}ms  {s['J'] / best['J']:6.3f} "
-                  f"{s['energy'] / best['energy']:6.3f}  {share}")
+                  f"{s['energy'] / best['energy']:6.3f} {s['bound_to_mrpi']:10.2f}  {share}")
             for a in (alphas if alpha is None else (alpha,)):
                 rows.append({"controller": kind, "reference": ref, "alpha": a, "J": s["J"],
                              "energy_j": s["energy"], "tube_violation_m": s["violation"],
                              "decision_ms_p99": s["decision_ms_p99"], "setting_share": s["share"],
-                             "fallbacks": s["fallbacks"]})
+                             "fallbacks": s["fallbacks"], "bound_to_mrpi": s["bound_to_mrpi"]})
         print(f"{'':10s} best fixed setting by J: {best_name}")
     rows.append({"controller": "rampc", "reference": "decision-time", "alpha": 0.0, "J": float("nan"),
                  "energy_j": float("nan"), "tube_violation_m": float("nan"), "decision_ms_p99": p99,

@@ -1,17 +1,25 @@
 """Benchmark: whole SITL flights of the map0 reach-avoid, 2 and 4 drones, seeded start sets.
 
-    python benchmarks/sitl.py [--runs 20] [--drones 2,4] [--json PATH]
+    python benchmarks/sitl.py [--runs 20] [--drones 2,4] [--controllers rampc,fixed:400] [--json PATH]
 
 Each run plans the mission (``groundstation.examples.reach_avoid_mission(M, seed)``) and
 flies it with ``sitl.harness.fly_mission``: ground station, M emulated PX4 vehicles with
-rendered cameras, M onboard services (VO + RAMPC + MAVSDK), all processes on this machine.
+rendered cameras and the default disturbances, M onboard services (VO + the controller +
+MAVSDK), all processes on this machine; every start set is flown once per controller in
+the same run (default: RAMPC and the fixed-setting robust MPC at the most accurate setting,
+"400"), so that their energies compare side by side.
 Columns: share of runs whose flown trajectory satisfies the spec (exact robustness of the
-true state > 0), median flown and planned ρ, control-period jitter p99 (how late each
-period's decision started, all drones), deadline-miss rate (periods that started more
-than one period late), controller fallback share, CPU load (the machine's busy share
-while the drones fly, from /proc/stat, median over runs), wall time per flight.
-JSON rows: {"drones", "runs", "satisfied_rate", "rho_flown_median", "rho_planned_median",
-"jitter_ms_p99", "deadline_miss_rate", "cpu_load_median", ...}.
+true state > 0), median flown and planned ρ, controller fallback share (all periods),
+the largest tube excess (max over runs and drones of |true − planned|∞ − tube at the 20 Hz
+samples: ≤ 0 is inside) and the share of runs with none, the median number of settings
+flown per drone, the median estimator energy per drone (its CPU time × 2 W), control-period
+jitter p99, deadline-miss rate (periods that started more than one period late), CPU load
+(the machine's busy share while the drones fly, from /proc/stat, median over runs), wall
+time per flight; then RAMPC's energy over the fixed setting's.
+JSON rows: {"drones", "controller", "runs", "satisfied_rate", "rho_flown_median",
+"rho_planned_median", "fallback_share", "tube_excess_m_max", "tube_kept_rate",
+"settings_used_median", "estimator_energy_j_median", "jitter_ms_p99", "deadline_miss_rate",
+"cpu_load_median", "wall_s_median"}.
 """
 
 from __future__ import annotations
@@ -31,7 +39,7 @@ import numpy as np  # noqa: E402
 import yaml  # noqa: E402
 
 from groundstation.examples import reach_avoid_mission  # noqa: E402
-from sitl.harness import fly_mission  # noqa: E402
+from sitl.harness import CORE_WATTS, fly_mission  # noqa: E402
 
 
 class CpuSampler:
@@ -70,54 +78,84 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--runs", type=int, default=20)
     ap.add_argument("--drones", default="2,4")
+    ap.add_argument("--controllers", default="rampc,fixed:400")
     ap.add_argument("--json")
     args = ap.parse_args()
+    controllers = args.controllers.split(",")
     rows = []
     base = Path(tempfile.mkdtemp(prefix="lf-sitl-bench-"))
     for M in (int(x) for x in args.drones.split(",")):
-        flown, planned, late, fallbacks, walls, loads, periods = [], [], [], [], [], [], 0
+        acc = {c: {"flown": [], "planned": [], "late": [], "fallbacks": [], "walls": [], "loads": [], "excess": [],
+                   "settings": [], "energy": []} for c in controllers}
         for seed in range(args.runs):
             mission = base / f"m{M}-s{seed}.yaml"
             mission.write_text(yaml.safe_dump(reach_avoid_mission(M, seed=seed)))
-            try:
-                with CpuSampler() as cpu:
-                    r = fly_mission(mission, base / f"m{M}-s{seed}", progress=lambda *_: None)
-            except RuntimeError as e:  # a plan that does not satisfy, or nothing flew
-                print(f"  M={M} seed={seed}: {e}")
-                flown.append(float("-inf"))
-                continue
-            flown.append(r.rho_flown)
-            planned.append(r.rho_planned)
-            walls.append(r.wall_s)
-            ticks = []
-            for d in r.drones:
-                log = [json.loads(x) for x in (r.out_dir / f"onboard_{d}.jsonl").read_text().splitlines()]
-                late += [x["late_s"] for x in log]
-                fallbacks += [bool(x["fallback"]) for x in log]
-                ticks += [x["t"] for x in log]
-                periods += len(log)
-            if ticks:
-                loads.append(cpu.load(min(ticks), max(ticks)))
-            print(f"  M={M} seed={seed}: flown {r.rho_flown:+.4f} planned {r.rho_planned:+.4f} "
-                  f"CPU {loads[-1] if ticks else float('nan'):.0%} ({r.wall_s:.0f} s)")
-        late_ms = np.array(late) * 1e3
-        row = {"drones": M, "runs": args.runs, "satisfied_rate": float(np.mean(np.array(flown) > 0)),
-               "rho_flown_median": float(np.median(flown)), "rho_planned_median": float(np.median(planned)) if planned else float("nan"),
-               "jitter_ms_p99": float(np.percentile(late_ms, 99)) if len(late_ms) else float("nan"),
-               "deadline_miss_rate": float(np.mean(late_ms > 50.0)) if len(late_ms) else float("nan"),
-               "fallback_share": float(np.mean(fallbacks)) if fallbacks else float("nan"),
-               "cpu_load_median": float(np.nanmedian(loads)) if loads else float("nan"),
-               "wall_s_median": float(np.median(walls)) if walls else float("nan")}
-        rows.append(row)
-    print(f"\n{'drones':>6s} {'runs':>4s} {'satisfied':>9s} {'ρ flown':>8s} {'ρ planned':>9s} {'jitter p99':>10s} "
-          f"{'misses':>7s} {'fallback':>8s} {'CPU':>5s} {'wall':>6s}")
+            for c in controllers:
+                a = acc[c]
+                try:
+                    with CpuSampler() as cpu:
+                        r = fly_mission(mission, base / f"m{M}-s{seed}-{c.replace(':', '')}", controller=c,
+                                        progress=lambda *_: None)
+                except RuntimeError as e:  # a plan that does not satisfy, or nothing flew
+                    print(f"  M={M} seed={seed} {c}: {e}")
+                    a["flown"].append(float("-inf"))
+                    a["excess"].append(float("inf"))
+                    continue
+                a["flown"].append(r.rho_flown)
+                a["planned"].append(r.rho_planned)
+                a["walls"].append(r.wall_s)
+                a["excess"].append(max(r.tube_excess_m.values()))
+                ticks = []
+                for d in r.drones:
+                    log = [json.loads(x) for x in (r.out_dir / f"onboard_{d}.jsonl").read_text().splitlines()]
+                    a["late"] += [x["late_s"] for x in log]
+                    a["fallbacks"] += [bool(x["fallback"]) for x in log]
+                    ticks += [x["t"] for x in log]
+                    a["settings"].append(r.settings_used(d))
+                    cpu_s = r.estimator_cpu_s.get(d)
+                    a["energy"].append(CORE_WATTS * cpu_s if cpu_s is not None else float("nan"))
+                if ticks:
+                    a["loads"].append(cpu.load(min(ticks), max(ticks)))
+                print(f"  M={M} seed={seed} {c:9s}: flown {r.rho_flown:+.4f} planned {r.rho_planned:+.4f} "
+                      f"tube excess {a['excess'][-1]:+.3f} m, fallbacks {np.mean(a['fallbacks'][-len(ticks):]):.0%}, "
+                      f"CPU {a['loads'][-1] if ticks else float('nan'):.0%} ({r.wall_s:.0f} s)")
+        for c in controllers:
+            a = acc[c]
+            late_ms = np.array(a["late"]) * 1e3
+            excess = np.array(a["excess"])
+            rows.append({
+                "drones": M, "controller": c, "runs": args.runs,
+                "satisfied_rate": float(np.mean(np.array(a["flown"]) > 0)),
+                "rho_flown_median": float(np.median(a["flown"])),
+                "rho_planned_median": float(np.median(a["planned"])) if a["planned"] else float("nan"),
+                "fallback_share": float(np.mean(a["fallbacks"])) if a["fallbacks"] else float("nan"),
+                "tube_excess_m_max": float(excess.max()), "tube_kept_rate": float(np.mean(excess <= 0)),
+                "settings_used_median": float(np.median(a["settings"])) if a["settings"] else float("nan"),
+                "estimator_energy_j_median": float(np.nanmedian(a["energy"])) if a["energy"] else float("nan"),
+                "jitter_ms_p99": float(np.percentile(late_ms, 99)) if len(late_ms) else float("nan"),
+                "deadline_miss_rate": float(np.mean(late_ms > 50.0)) if len(late_ms) else float("nan"),
+                "cpu_load_median": float(np.nanmedian(a["loads"])) if a["loads"] else float("nan"),
+                "wall_s_median": float(np.median(a["walls"])) if a["walls"] else float("nan")})
+    print(f"\n{'drones':>6s} {'controller':>10s} {'runs':>4s} {'satisfied':>9s} {'ρ flown':>8s} {'ρ planned':>9s} "
+          f"{'fallback':>8s} {'excess max':>10s} {'kept':>5s} {'settings':>8s} {'energy J':>8s} "
+          f"{'jitter p99':>10s} {'misses':>7s} {'CPU':>5s} {'wall':>6s}")
     for r in rows:
-        print(f"{r['drones']:6d} {r['runs']:4d} {r['satisfied_rate']:9.0%} {r['rho_flown_median']:+8.4f} "
-              f"{r['rho_planned_median']:+9.4f} {r['jitter_ms_p99']:8.2f}ms {r['deadline_miss_rate']:7.2%} "
-              f"{r['fallback_share']:8.0%} {r['cpu_load_median']:5.0%} {r['wall_s_median']:5.0f}s")
+        print(f"{r['drones']:6d} {r['controller']:>10s} {r['runs']:4d} {r['satisfied_rate']:9.0%} "
+              f"{r['rho_flown_median']:+8.4f} {r['rho_planned_median']:+9.4f} {r['fallback_share']:8.1%} "
+              f"{r['tube_excess_m_max']:+9.3f}m {r['tube_kept_rate']:5.0%} {r['settings_used_median']:8.1f} "
+              f"{r['estimator_energy_j_median']:8.2f} {r['jitter_ms_p99']:8.2f}ms {r['deadline_miss_rate']:7.2%} "
+              f"{r['cpu_load_median']:5.0%} {r['wall_s_median']:5.0f}s")
+    for M in sorted({r["drones"] for r in rows}):
+        by = {r["controller"]: r for r in rows if r["drones"] == M}
+        if "rampc" in by:
+            for c, r in by.items():
+                if c != "rampc":
+                    print(f"{M} drones: RAMPC estimator energy / {c}'s = "
+                          f"{by['rampc']['estimator_energy_j_median'] / r['estimator_energy_j_median']:.3f} "
+                          f"(satisfied {by['rampc']['satisfied_rate']:.0%} vs {r['satisfied_rate']:.0%})")
     real_time = [r["drones"] for r in rows if r["deadline_miss_rate"] < 1e-3 and r["satisfied_rate"] >= 0.95]
     print(f"largest fleet flown in real time here (deadline misses < 0.1 %, ≥ 95 % satisfied): "
-          f"{max(real_time) if real_time else 'none'} of {[r['drones'] for r in rows]}")
+          f"{max(real_time) if real_time else 'none'} of {sorted({r['drones'] for r in rows})}")
     print(f"(flights under {base})")
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=1))

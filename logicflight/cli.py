@@ -124,9 +124,10 @@ def check(
 def _plan_and_report(mission, *, mode: str, out: Optional[Path], csv: Optional[Path],
                      allow_violating: bool, live: bool = True, qgc: Optional[Path] = None,
                      plot: Optional[Path] = None, replan: tuple | None = None,
-                     solver: str = "slp", bounds: bool = False) -> bool:
+                     solver: str = "slp", bounds: bool = False, tube_floor_m: float = 0.0) -> bool:
     """Plan a mission, print progress and the per-drone table, write the requested files;
-    with ``bounds``, each drone's best possible own-task robustness too (MILP)."""
+    with ``bounds``, each drone's best possible own-task robustness too (MILP); with
+    ``tube_floor_m``, every drone's tube at least that wide (or say where it cannot be)."""
     from rich.console import Console
     from rich.table import Table
 
@@ -147,7 +148,9 @@ def _plan_and_report(mission, *, mode: str, out: Optional[Path], csv: Optional[P
                           f"best exact (sampled) {best:+.4f}")
 
     try:
-        planner = FleetPlanner(mission, mode=mode, solver=solver, progress=progress if live else None)
+        floors = {d.id: tube_floor_m for d in mission.drones} if tube_floor_m > 0 else None
+        planner = FleetPlanner(mission, mode=mode, solver=solver, progress=progress if live else None,
+                               tube_floor_m=floors)
         plan = planner.plan() if replan is None else planner.replan(*replan)
     except ValueError as e:  # replanning inputs that do not fit the mission
         if status is not None:
@@ -185,9 +188,16 @@ def _plan_and_report(mission, *, mode: str, out: Optional[Path], csv: Optional[P
     typer.echo(f"  {plan.status if solver != 'ipopt' else 'IPOPT ' + plan.status}, {plan.iterations} iterations, "
                f"{plan.starts} start(s); "
                f"solve {plan.solve_s:.2f} s, build {plan.build_s:.2f} s")
+    if plan.tube_floor_m:
+        typer.echo(f"  tubes ≥ their floor ({', '.join(f'{k} {v:.3f} m' for k, v in plan.tube_floor_m.items())}): "
+                   + ("yes" if plan.floor_met else f"NO: {plan.floor_failure()}"))
     if not plan.satisfied and not allow_violating:
         typer.echo("the plan does not satisfy the spec: no files written (--allow-violating writes them)",
                    err=True)
+        return False
+    if not plan.floor_met and not allow_violating:
+        typer.echo("the plan leaves a drone less tube than its floor: no files written (--allow-violating "
+                   "writes them)", err=True)
         return False
     if out is not None:
         write_plan(plan, out)
@@ -205,7 +215,31 @@ def _plan_and_report(mission, *, mode: str, out: Optional[Path], csv: Optional[P
 
         paths = write_qgc_plans(plan, qgc)
         typer.echo(f"QGroundControl plans written: {', '.join(str(p) for p in paths)}")
-    return plan.satisfied
+    return plan.satisfied and plan.floor_met
+
+
+def _flight_floor(for_flight: Optional[tuple[Path, Path]]) -> float:
+    """The tube the onboard controller needs with this contract table and vehicle model (m),
+    0 without ``--for-flight``."""
+    if for_flight is None:
+        return 0.0
+    from onboard.control.config import ControllerConfig
+    from onboard.control.rampc import ContractMPC
+    from wire.contracts import read_contracts
+    from wire.vehicle_model import read_vehicle_model
+
+    contracts, model = for_flight
+    try:
+        cfg = ControllerConfig().with_vehicle_model(read_vehicle_model(model))
+        floor = ContractMPC(read_contracts(contracts), cfg).tube_needed_m()
+    except ValueError as e:
+        _fail(str(e))
+    typer.echo(f"for flight with {contracts} and {model}: every tube at least {floor:.3f} m")
+    return floor
+
+
+FOR_FLIGHT_HELP = ("CONTRACTS MODEL: leave every drone the tube the onboard controller needs with this "
+                   "contract table (logicflight profile) and vehicle model (logicflight identify).")
 
 
 BOUND_TIME_LIMIT_S = 60.0  # per drone's MILP (plan --bounds)
@@ -277,6 +311,7 @@ def plan(
     bounds: bool = typer.Option(False, "--bounds",
                                 help="Also bound each drone's best possible own-task robustness (MILP, "
                                      "seconds per drone); names a drone whose task no plan can satisfy."),
+    for_flight: Optional[tuple[Path, Path]] = typer.Option(None, "--for-flight", help=FOR_FLIGHT_HELP),
 ) -> None:
     """Plan a fleet mission: one verified trajectory per drone, with its robustness tube.
 
@@ -304,7 +339,8 @@ def plan(
             _fail("--bounds bounds a plan from the mission's start, not a replanned rest: drop one of them")
         replan = _replan_inputs(m, replan_from, at, state)
     ok = _plan_and_report(m, mode=mode, out=out, csv=csv, allow_violating=allow_violating, qgc=qgc,
-                          plot=plot, replan=replan, solver=solver, bounds=bounds)
+                          plot=plot, replan=replan, solver=solver, bounds=bounds,
+                          tube_floor_m=_flight_floor(for_flight))
     raise typer.Exit(0 if ok else 1)
 
 
@@ -358,6 +394,8 @@ def groundstation(
     start_in: float = typer.Option(10.0, "--start-in", help="Seconds from now to the plan's t0."),
     t0_unix: Optional[float] = typer.Option(None, "--t0", help="The plan's t0 as UNIX time (instead of --start-in)."),
     duration: Optional[float] = typer.Option(None, "--duration", help="Stop after this many seconds."),
+    for_flight: Optional[tuple[Path, Path]] = typer.Option(None, "--for-flight", help="With a mission: "
+                                                            + FOR_FLIGHT_HELP),
 ) -> None:
     """Run the ground station as the fleet's Zenoh router: publish the plan, answer late
     joiners, show the live fleet table, and take commands on standard input:
@@ -383,11 +421,15 @@ def groundstation(
         else:
             from groundstation.planner import FleetPlanner
 
-            planner = FleetPlanner(load_mission(source))
+            mission = load_mission(source)
+            floor = _flight_floor(for_flight)
+            planner = FleetPlanner(mission, tube_floor_m={d.id: floor for d in mission.drones} if floor else None)
             current = planner.plan()
             if not current.satisfied:
                 _fail(f"{source}: the plan does not satisfy the spec (robustness {current.rho:+.4f}); "
                       "not flying it")
+            if not current.floor_met:
+                _fail(f"{source}: {current.floor_failure()}; not flying it")
             doc = validate_plan(plan_to_dict(current), str(source))
         session = open_session(_session_config("router", listen, []))
     except (MissionError, PlanFileError, ValueError) as e:
@@ -709,6 +751,11 @@ def _fly(mission: Path, out: Path, controller: str, estimator: str, contracts: O
                f"planned {r.rho_planned:+.4f}; max tracking error "
                + ", ".join(f"{k} {v:.3f} m" for k, v in r.max_tracking_error_m.items())
                + f"; {r.wall_s:.0f} s")
+    typer.echo("tube " + ("kept" if r.tube_kept else "LEFT") + ": excess "
+               + ", ".join(f"{k} {v:+.3f} m" for k, v in r.tube_excess_m.items())
+               + "; fallback share " + ", ".join(f"{k} {v:.0%}" for k, v in r.fallback_share.items())
+               + "; settings " + ", ".join(f"{k} " + "/".join(sorted(r.setting_share[k], key=lambda s: (len(s), s)))
+                                           for k in r.drones))
     typer.echo(f"report: {r.out_dir / 'report.md'}")
     raise typer.Exit(0 if r.satisfied else 1)
 

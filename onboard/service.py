@@ -70,6 +70,10 @@ class FailsafePolicy(BaseModel):
     estimator_loss: Literal["hold", "land"] = "hold"
     estimator_timeout_s: float = Field(0.5, gt=0)
     estimator_gate_m: float = Field(0.5, gt=0, description="reject an estimate this far from the autopilot's")
+    # s: an estimate whose frame is this old at the tick is stale (not used); None: three
+    # control periods. A 10 Hz LiDAR's sweeps are up to 0.1 s old when they arrive and the
+    # next comes 0.1 s later: its flights need more (the SITL harness sets 0.25 s)
+    estimate_max_age_s: float | None = Field(None, gt=0)
     # s: after an invalid or gated estimate, restart the VO from the autopilot's pose, at most
     # this often (a VIO reset against EKF2); None: never (the VO restarts from its own last
     # valid pose, which after a loss is behind the drone)
@@ -328,7 +332,7 @@ class OnboardService:
                 est_age_s, est_compute_s = now - est.t_s, est.compute_s
                 if not est.valid:
                     missing, lost_track = f"invalid: {est.reason}", True
-                elif now - est.t_s >= 3 * h:
+                elif now - est.t_s >= (cfg.failsafe.estimate_max_age_s or 3 * h):
                     missing = f"stale: frame {1e3 * (now - est.t_s):.0f} ms old" + _error_note(worker)
                 else:
                     p_est = est.position_m + tel.velocity_mps * (tick - est.t_s)  # carried to the tick
@@ -366,7 +370,8 @@ class OnboardService:
                 self._log.write(json.dumps({"t": tick, "late_s": now - tick,
                                             "p_est": None if p_est is None else p_est.tolist(), "missing": missing,
                                             "p_ap": tel.position_m.tolist(), "u": d.u_mps2.tolist(),
-                                            "setting": d.setting, "fallback": d.fallback, "solve_s": d.solve_s,
+                                            "setting": d.setting, "admissible": d.admissible,
+                                            "fallback": d.fallback, "solve_s": d.solve_s,
                                             "est_cpu_s": None if worker is None else worker.cpu_s,
                                             "est_age_s": est_age_s, "est_compute_s": est_compute_s,
                                             "events": d.events}) + "\n")

@@ -14,9 +14,11 @@ model's filter of them), and the one-step residual is
 
 — exactly what the controller's disturbance set must cover, since the controller predicts
 from its estimate the same way. θ is searched on a 2.5 ms grid in [0, max_dead_time_s]
-(the controller needs δ + θ < h), τ and c by least squares (scipy) for each θ; the best
-θ wins. W is a stated quantile (default 99.9 %) of |r_k|, with its maximum reported beside
-it, and the fit quality as residual RMS and R² (of the measured one-step velocity change).
+(the controller needs δ + θ < h), τ, c and a constant acceleration b (a steady wind through the
+drag, which would otherwise bias c) by least squares (scipy) for each θ; the best θ wins.
+W is a stated quantile (default 99.9 %) of |r_k| of the model the controller flies — without
+b, so the steady part stays inside W — with its maximum reported beside it, and the fit
+quality as residual RMS and R² (of the measured one-step velocity change).
 Using the linearity of the model, v_predicted(k+1) = e^{−c h} v(k) + f(k+1) − e^{−c h} f(k),
 with f the model's response from rest to the whole log's setpoints (two ``lfilter`` passes
 at 1 ms).
@@ -219,13 +221,15 @@ def _free_response(u_fine: np.ndarray, dead_steps: int, lag_s: float, drag_per_s
 
 
 def _residuals(data: list[_AxisData], dead_steps: int, lag_s: float, drag_per_s: float,
-               period_s: float) -> np.ndarray:
-    """One-step residuals (m/s²) of every log's kept periods."""
+               period_s: float, bias_mps2: float = 0.0) -> np.ndarray:
+    """One-step residuals (m/s²) of every log's kept periods, less a constant acceleration
+    ``bias_mps2`` (a steady wind through the drag)."""
     decay = np.exp(-drag_per_s * period_s)
+    gain = (1.0 - decay) / drag_per_s if drag_per_s > 1e-9 else period_s  # Δv of 1 m/s² held over h
     out = []
     for d in data:
         f = _free_response(d.u_fine, dead_steps, lag_s, drag_per_s)[d.tick_index]
-        r = (d.v_ticks[1:] - decay * d.v_ticks[:-1] - (f[1:] - decay * f[:-1])) / period_s
+        r = (d.v_ticks[1:] - decay * d.v_ticks[:-1] - (f[1:] - decay * f[:-1]) - bias_mps2 * gain) / period_s
         out.append(r[d.valid])
     return np.concatenate(out)
 
@@ -244,21 +248,22 @@ def fit_axis(logs: list[FlightLog], axis: int, period_s: float = 0.05, quantile:
     best = None
     for dead_steps in np.unique(np.round(np.arange(0.0, max_dead_time_s + 1e-12, DEAD_TIME_STEP_S) / FINE_DT_S)).astype(int):
         if lag:
-            fit = least_squares(lambda x: _residuals(data, dead_steps, x[0], x[1], period_s), [0.08, 0.1],
-                                bounds=([0.002, 0.0], [2.0, 5.0]), x_scale=[0.05, 0.1])
-            lag_s, drag = float(fit.x[0]), float(fit.x[1])
+            fit = least_squares(lambda x: _residuals(data, dead_steps, x[0], x[1], period_s, x[2]), [0.08, 0.1, 0.0],
+                                bounds=([0.002, 0.0, -5.0], [2.0, 5.0, 5.0]), x_scale=[0.05, 0.1, 0.1])
+            lag_s, drag, bias = float(fit.x[0]), float(fit.x[1]), float(fit.x[2])
         else:
-            fit = least_squares(lambda x: _residuals(data, dead_steps, 0.0, x[0], period_s), [0.1],
-                                bounds=([0.0], [5.0]))
-            lag_s, drag = 0.0, float(fit.x[0])
+            fit = least_squares(lambda x: _residuals(data, dead_steps, 0.0, x[0], period_s, x[1]), [0.1, 0.0],
+                                bounds=([0.0, -5.0], [5.0, 5.0]))
+            lag_s, drag, bias = 0.0, float(fit.x[0]), float(fit.x[1])
         cost = float(np.sum(fit.fun ** 2))
         if best is None or cost < best[0]:
-            best = (cost, dead_steps * FINE_DT_S, lag_s, drag)
-    _, dead, lag_s, drag = best
+            best = (cost, dead_steps * FINE_DT_S, lag_s, drag, bias)
+    _, dead, lag_s, drag, bias = best
+    # W is of the model the controller flies, which has no bias: the steady part stays in it
     r = _residuals(data, int(round(dead / FINE_DT_S)), lag_s, drag, period_s)
     dv = np.concatenate([np.diff(d.v_ticks)[d.valid] for d in data]) / period_s
     r2 = 1.0 - float(np.sum(r ** 2) / max(np.sum((dv - dv.mean()) ** 2), 1e-12))
-    return AxisFit(dead_time_s=round(dead, 6), lag_s=lag_s, drag_per_s=drag,
+    return AxisFit(dead_time_s=round(dead, 6), lag_s=lag_s, drag_per_s=drag, bias_mps2=bias,
                    w_mps2=float(np.quantile(np.abs(r), quantile)), residual_max_mps2=float(np.abs(r).max()),
                    residual_rms_mps2=float(np.sqrt(np.mean(r ** 2))), r2=r2, samples=int(len(r)))
 
@@ -277,12 +282,12 @@ def identify(logs: list[FlightLog], period_s: float = 0.05, quantile: float = 0.
 
 def format_model(model: VehicleModel) -> str:
     """The fit as a small table (one row per axis)."""
-    lines = [f"{'axis':>4s} {'dead time':>10s} {'lag':>8s} {'drag':>7s} {'W':>9s} {'max':>9s} {'RMS':>9s} "
-             f"{'R²':>6s} {'periods':>7s}"]
+    lines = [f"{'axis':>4s} {'dead time':>10s} {'lag':>8s} {'drag':>7s} {'bias':>10s} {'W':>9s} {'max':>9s} "
+             f"{'RMS':>9s} {'R²':>6s} {'periods':>7s}"]
     for name in AXIS_NAMES:
         a = model.axes[name]
         lines.append(f"{name:>4s} {a.dead_time_s * 1e3:8.1f}ms {a.lag_s * 1e3:6.1f}ms {a.drag_per_s:5.3f}/s "
-                     f"{a.w_mps2:5.3f}m/s² {a.residual_max_mps2:5.3f}m/s² {a.residual_rms_mps2:5.3f}m/s² "
+                     f"{a.bias_mps2:+6.3f}m/s² {a.w_mps2:5.3f}m/s² {a.residual_max_mps2:5.3f}m/s² {a.residual_rms_mps2:5.3f}m/s² "
                      f"{a.r2:6.3f} {a.samples:7d}")
     lines.append(f"W = the {100 * model.w_quantile:g} % quantile of |one-step residual| at h = "
                  f"{model.control_period_s:g} s")

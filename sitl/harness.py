@@ -40,6 +40,7 @@ from groundstation.stl.trace import write_csv
 from onboard.control.config import ControllerConfig
 from onboard.control.rampc import ContractMPC
 from onboard.estimation.base import Camera
+from onboard.reference import Reference
 from sitl.faults import parse_faults
 from sitl.flight_log import write_flight_mcap
 from sitl.link_proxy import LinkProxy
@@ -122,6 +123,12 @@ its arena), measured by ``logicflight profile rendered --estimator lidar --knobs
 v1.0/r20,v0.5/r20,v0.4/r20 --repeat 3 -o sitl/contracts/lidar-arena.json``."""
 
 
+LIDAR_MAX_AGE_S = 0.25
+"""The oldest LiDAR estimate a SITL flight uses (``FailsafePolicy.estimate_max_age_s``): the
+simulated LiDAR sweeps at 10 Hz, so a sweep is 45–145 ms old at the tick (measured), and
+three control periods (0.15 s) dropped one estimate in six."""
+
+
 def flight_mission(mission: Mission, min_altitude_m: float) -> Mission:
     """The mission as planned for flight: the workspace floor raised to ``min_altitude_m``
     (the spec, and so the score of the flown trajectory, is the mission's own).
@@ -197,10 +204,21 @@ class FlightReport:
     exit_codes: dict[str, int | None]
     wall_s: float
     estimator_cpu_s: dict[str, float | None]
+    tube_excess_m: dict[str, float]  # max over the 20 Hz samples of |true − planned|∞ − tube (≤ 0: inside)
+    fallback_share: dict[str, float]  # share of control periods on the soft fallback or braking
+    periods: dict[str, int]  # control periods flown
 
     @property
     def satisfied(self) -> bool:
         return self.rho_flown > 0
+
+    @property
+    def tube_kept(self) -> bool:
+        """Every drone's true state inside its plan's tube at every sample."""
+        return all(v <= 0 for v in self.tube_excess_m.values())
+
+    def settings_used(self, drone: str) -> int:
+        return len(self.setting_share[drone])
 
 
 def _free_udp_block(n: int) -> int:
@@ -335,6 +353,7 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
                 "vo_tuning": SITL_VO_TUNING,
                 "control": SITL_CONTROL,
                 "model": None if calibration or not SITL_MODEL.exists() else str(SITL_MODEL),
+                "failsafe": {"estimate_max_age_s": LIDAR_MAX_AGE_S} if estimator == "lidar" else {},
                 "log_path": str(out / f"onboard_{vid}.jsonl")}))
             log = open(out / f"onboard_{vid}.log", "w")
             logs.append(log)
@@ -377,9 +396,10 @@ def _score(mission, result, out: Path, ids: list[str], codes: dict, wall_s: floa
         components[vid] = ("x", "y", "z")
     write_csv(out / "flight.csv", t, signals, components)
     rho = float(mission.spec.robustness(signals))
-    errors, fallbacks, shares = {}, {}, {}
+    errors, fallbacks, shares, excess, periods = {}, {}, {}, {}, {}
     for vid in ids:
         rows = per_drone_logs[vid]
+        periods[vid] = len(rows)
         fallbacks[vid] = sum(1 for r in rows if r["fallback"])
         counts: dict[str, int] = {}
         for r in rows:
@@ -388,14 +408,16 @@ def _score(mission, result, out: Path, ids: list[str], codes: dict, wall_s: floa
     doc = json.loads((out / "plan.json").read_text())
     write_flight_mcap(out / "flight.mcap", doc, t0, true_states, per_drone_logs)
     for d in doc["drones"]:
-        p_ref = np.array(d["reference"]["p_m"])
-        t_ref = np.array(d["reference"]["t_s"])
-        flown = signals[d["id"]]
-        planned = np.column_stack([np.interp(t, t_ref, p_ref[:, k]) for k in range(3)])
-        errors[d["id"]] = float(np.abs(flown - planned).max())
+        ref = Reference(*(np.array(d["reference"][k]) for k in ("t_s", "p_m", "v_mps", "a_mps2")),
+                        np.array(d["tube_m"]))
+        planned, _, _, tube = ref.at(t)
+        error = np.abs(signals[d["id"]] - planned).max(axis=1)
+        errors[d["id"]] = float(error.max())
+        excess[d["id"]] = float((error - tube).max())
     cpu = {vid: next((r["est_cpu_s"] for r in reversed(per_drone_logs[vid]) if r.get("est_cpu_s") is not None),
                      None) for vid in ids}
-    report = FlightReport(out, float(result.rho), rho, ids, errors, fallbacks, shares, codes, wall_s, cpu)
+    report = FlightReport(out, float(result.rho), rho, ids, errors, fallbacks, shares, codes, wall_s, cpu, excess,
+                          {vid: fallbacks[vid] / max(periods[vid], 1) for vid in ids}, periods)
     _write_report(report, doc, signals, t, per_drone_logs)
     return report
 
@@ -453,22 +475,21 @@ def _write_report(r: FlightReport, doc: dict, signals: dict, t: np.ndarray, logs
              f"- **flown robustness** (exact, true state at {1 / doc['sample_period_s']:g} Hz): {r.rho_flown:+.4f} "
              f"({'satisfied' if r.satisfied else 'VIOLATED'})",
              f"- wall time {r.wall_s:.0f} s; exit codes {r.exit_codes}", "",
-             "| drone | max tracking error m | narrowest tube m | controller fallbacks | setting share | "
-             f"estimator CPU s (energy J at {CORE_WATTS:g} W) |", "|---|---|---|---|---|---|"]
+             "| drone | max tracking error m | narrowest tube m | tube excess m (≤ 0: inside) | controller "
+             f"fallbacks | setting share | estimator CPU s (energy J at {CORE_WATTS:g} W) |",
+             "|---|---|---|---|---|---|---|"]
     for d in doc["drones"]:
         vid = d["id"]
         share = ", ".join(f"{k}: {v:.0%}" for k, v in sorted(r.setting_share[vid].items()))
         cpu = r.estimator_cpu_s.get(vid)
         energy = "-" if cpu is None else f"{cpu:.2f} ({CORE_WATTS * cpu:.1f})"
         lines.append(f"| {vid} | {r.max_tracking_error_m[vid]:.3f} | {np.min(d['tube_m']):.3f} | "
-                     f"{r.fallbacks[vid]} | {share} | {energy} |")
+                     f"{r.tube_excess_m[vid]:+.3f} | {r.fallbacks[vid]} of {r.periods[vid]} | {share} | {energy} |")
     lines += ["", "![flight](flight.png)", "", "## Events", ""]
     for d in doc["drones"]:
         log = r.out_dir / f"onboard_{d['id']}.log"
         events = [ln for ln in log.read_text().splitlines() if ln.startswith(f"[{d['id']}]")] if log.exists() else []
-        lines += [f"- {e}" for e in events if "not admissible" not in e]
-        lines += [f"- [{d['id']}] no setting admissible for this plan's tube (see the log)"] if any(
-            "not admissible" in e for e in events) else []
+        lines += [f"- {e}" for e in events]
     lines += ["", "Files: plan.json, flight.csv (`logicflight check` reads it), flight.mcap (plans, true and",
               "estimated states, contracts, events; opens in Foxglove), vehicles/*.csv (true state),",
               "onboard_*.jsonl (every period: estimate, autopilot position, setpoint, setting, fallback, solve",

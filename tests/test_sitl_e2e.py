@@ -41,10 +41,43 @@ def test_demo_flies_the_mission_end_to_end(tmp_path):
         assert received.get("ODOMETRY", 0) > 50, received
     report = (tmp_path / "report.md").read_text()
     assert "estimator CPU s (energy J" in report and "contract (setting) over time" in report
+    _assert_the_promise_was_kept(tmp_path)
     # nothing is left running
     left = subprocess.run(["pgrep", "-f", str(tmp_path)], capture_output=True, text=True).stdout.split()
     assert left == [], left
     assert wall < 120, wall  # the demo's budget: 2 minutes
+
+
+def _assert_the_promise_was_kept(out, fallback_share_max=0.05):
+    """The plan's tube is a promise: the true state inside it at every 20 Hz sample, the
+    robust MPC (not its fallback) in at least 95 % of the periods, and the controller really
+    choosing: more than one setting admissible at times, what it flies one of them, and at
+    least two settings flown where the tube has narrow and wide parts."""
+    import json
+
+    import numpy as np
+
+    from onboard.reference import Reference
+
+    plan = json.loads((out / "plan.json").read_text())
+    flown = np.genfromtxt(out / "flight.csv", delimiter=",", names=True)
+    used = set()
+    for d in plan["drones"]:
+        ref = Reference(*(np.array(d["reference"][k]) for k in ("t_s", "p_m", "v_mps", "a_mps2")),
+                        np.array(d["tube_m"]))
+        p_ref, _, _, tube = ref.at(flown["t"])
+        true = np.column_stack([flown[f"{d['id']}{axis}"] for axis in ("x", "y", "z")])
+        excess = np.abs(true - p_ref).max(axis=1) - tube
+        assert excess.max() <= 0, f"{d['id']} left its tube by {excess.max():.4f} m at t = {flown['t'][excess.argmax()]:.2f} s"
+        rows = [json.loads(line) for line in (out / f"onboard_{d['id']}.jsonl").read_text().splitlines()]
+        fallback = np.mean([bool(r["fallback"]) for r in rows])
+        assert fallback <= fallback_share_max, f"{d['id']}: {fallback:.0%} of the periods on the fallback"
+        chosen = [r for r in rows if not r["fallback"]]
+        assert all(r["setting"] in r["admissible"] for r in chosen)
+        assert any(len(r["admissible"]) >= 2 for r in chosen)
+        used |= {r["setting"] for r in chosen}
+        assert np.min(d["tube_m"]) < 0.5 * np.max(d["tube_m"])  # narrow and wide parts
+    assert len(used) >= 2, used
 
 
 def test_a_recorded_flight_replays_into_a_new_one(tmp_path):

@@ -7,6 +7,7 @@ controller (``OnboardConfig.model``), so the schema lives here, below both. JSON
      "source": "sitl emulator, 2 flights", "control_period_s": 0.05,
      "w_quantile": 0.999,                 # the quantile W is taken at
      "axes": {"x": {"dead_time_s": 0.03, "lag_s": 0.11, "drag_per_s": 0.25,
+                    "bias_mps2": 0.05,    # a steady acceleration (wind), reported; W covers it
                     "w_mps2": 0.07,       # W: that quantile of |one-step residual|
                     "residual_max_mps2": 0.09, "residual_rms_mps2": 0.02,
                     "r2": 0.998, "samples": 1200},
@@ -45,6 +46,7 @@ class AxisFit(BaseModel):
     dead_time_s: float = Field(ge=0, le=1)
     lag_s: float = Field(ge=0, le=5)
     drag_per_s: float = Field(ge=0, le=10)
+    bias_mps2: float = Field(0.0, ge=-50, le=50, description="steady acceleration (wind through the drag); inside W")
     w_mps2: float = Field(ge=0, le=50, description="W: the stated quantile of |one-step residual|")
     residual_max_mps2: float = Field(ge=0)
     residual_rms_mps2: float = Field(ge=0)
