@@ -8,15 +8,16 @@ home_enu_m: [-1.5, -1.5, 0.0]     # where this drone stands, in the mission's EN
 estimator: vo                     # vo (downward camera frames on <fleet>/v/<id>/camera), lidar (sweeps on .../lidar) or autopilot
 contracts: /etc/logicflight/contracts.json       # from logicflight profile; or "published" (VO only)
 controller: rampc                 # rampc | sampc | fixed:200
+model: /etc/logicflight/model.json              # from logicflight identify: dead time, lag, drag and W per axis
 forward_odometry: false           # true: also send each accepted VO estimate to PX4 as ODOMETRY (EKF2_EV_CTRL)
 tick_offset_s: 0.0                # s into each period the loop runs (SITL staggers co-hosted drones)
 opencv_threads: null              # the estimator process's OpenCV / kiss-icp threads (null: one per core)
 control:
   period_s: 0.05
   horizon: 20
-  lag_s: 0.06                     # attitude-loop lag of this airframe (onboard.control.model.identify_lag)
   a_max_mps2: [3.0, 3.0, 3.0]
-  alpha: 0.01                     # weight of the estimator's power in the setting choice
+  alpha: 1.0                      # per W: weight of the estimator's power in the setting choice
+  core_power_w: 2.0               # a busy core's power, for tables that give CPU time and no power
 failsafe:
   plan_loss: land
   link_loss: continue

@@ -166,13 +166,16 @@ class FleetPlan(SolverStats):
         """Where the floor binds: the drone, the time and the atom (for error messages)."""
         if self.floor_met:
             return ""
-        short = [step for step in self.floor_decided_by if step[2] <= 0]  # the chain down to its literal
-        atom, t, value = short[-1] if short else ("?", math.nan, self.rho_floor)
+        chain = self.floor_decided_by
+        least = min((v for _, _, v in chain), default=math.nan)
+        binding = [step for step in chain if step[2] <= least + 1e-12]  # the chain down to its literal
+        atom, t, value = binding[-1] if binding else ("?", math.nan, math.nan)
         atom = re.sub(r"@[+-]\d+\.\d+", "", atom)  # the floored copies of the sets, by their names
         drones = sorted(d for d in self.tube_floor_m if re.search(rf"\b{re.escape(d)}\b", atom))
         floors = ", ".join(f"{d} {self.tube_floor_m[d]:.3f} m" for d in drones) or "the asked floor"
-        return (f"the tube floor ({floors}) cannot be met: at t = {t:.2f} s, {atom} has {-value:.3f} m less "
-                f"margin than the floor needs (floored robustness {self.rho_floor:+.4f})")
+        return (f"the tube floor ({floors}) cannot be met: at t = {t:.2f} s, {atom} binds, its margin "
+                f"{value:+.3f} m beyond the room the floor needs (floored robustness {self.rho_floor:+.4f}, "
+                f"> 0 needed)")
 
 
 # --- the planner -------------------------------------------------------------------------

@@ -292,6 +292,10 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
     write_plan(result, out / "plan.json")
     progress(f"planned {mission.name}: {len(mission.drones)} drones, robustness {result.rho:+.4f}"
              + (f", every tube ≥ {floor:.3f} m (what the controller needs)" if floor > 0 else ""))
+    model_note = (f"the identified vehicle model sitl/models/{SITL_MODEL.name}" if not calibration and SITL_MODEL.exists()
+                  else f"a {control.lag_s[0]:g} s lag, no identified model (calibration)")
+    progress(f"controllers: {model_note}, contracts {Path(contracts).name}; vehicles: "
+             + ("calm" if calm else "wind, gusts, telemetry noise and latency (SITL_DISTURBANCES)"))
     keys = out / "keys"
     if not (keys / "groundstation.key").exists():
         generate_keys(keys, "groundstation")

@@ -28,9 +28,9 @@ import json
 import math
 from pathlib import Path
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-from wire.validation import describe
+from wire.validation import read_json_model
 
 SCHEMA = "logicflight.contracts"
 VERSION = 1
@@ -112,17 +112,7 @@ class ContractTable(BaseModel):
 
 def read_contracts(path: str | Path) -> ContractTable:
     """Load and validate a contract table; errors name the file and the field."""
-    path = Path(path)
-    try:
-        data = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise ContractError(f"{path}: no such contract table") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ContractError(f"{path}: not a JSON contract table ({exc})") from None
-    try:
-        return ContractTable.model_validate(data)
-    except ValidationError as exc:
-        raise ContractError(f"{path}: {describe(exc)}") from None
+    return read_json_model(path, ContractTable, ContractError, "contract table")
 
 
 def published_svo_table(control_period_s: float = 0.05) -> ContractTable:

@@ -25,9 +25,9 @@ import json
 import math
 from pathlib import Path
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from wire.validation import describe
+from wire.validation import read_json_model
 
 SCHEMA = "logicflight.vehicle_model"
 VERSION = 1
@@ -99,14 +99,4 @@ class VehicleModel(BaseModel):
 
 def read_vehicle_model(path: str | Path) -> VehicleModel:
     """Load and validate a vehicle model; errors name the file and the field."""
-    path = Path(path)
-    try:
-        data = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise VehicleModelError(f"{path}: no such vehicle model") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise VehicleModelError(f"{path}: not a JSON vehicle model ({exc})") from None
-    try:
-        return VehicleModel.model_validate(data)
-    except ValidationError as exc:
-        raise VehicleModelError(f"{path}: {describe(exc)}") from None
+    return read_json_model(path, VehicleModel, VehicleModelError, "vehicle model")

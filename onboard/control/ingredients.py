@@ -43,7 +43,7 @@ from scipy.signal import place_poles
 from scipy.stats import norm
 
 from onboard.control.config import ControllerConfig
-from onboard.control.model import AxisModel, DelayedDiscreteModel
+from onboard.control.model import DelayedDiscreteModel
 from wire.contracts import SettingContract
 
 AXES = 3

@@ -71,7 +71,7 @@ def test_a_floor_that_cannot_be_met_names_the_drone_the_time_and_the_atom():
     plan = FleetPlanner(mission, tube_floor_m={"d1": 0.2, "d2": 0.2}).plan()
     assert plan.satisfied and not plan.floor_met and plan.rho_floor <= 0
     message = plan.floor_failure()
-    assert "the tube floor (d" in message and "0.200 m" in message and "at t = " in message, message
+    assert "the tube floor (d" in message and "0.200 m" in message and "at t = " in message and "binds" in message
     assert any(f"{d} in {s}" in message or "dist(d1, d2)" in message for d in ("d1", "d2") for s in ("unsafe", "goal"))
     assert "@" not in message  # the sets by their own names
 

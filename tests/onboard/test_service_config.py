@@ -75,3 +75,23 @@ def test_the_contract_table_must_be_the_estimators(tmp_path):
     vo = OnboardConfig(vehicle="d1", public_key="/k.pub", estimator="vo", contracts=str(LIDAR_CONTRACTS))
     with pytest.raises(ValueError, match="a contract table of the lidar estimator, but this service flies vo"):
         contract_table(vo)
+
+
+def test_a_vehicle_model_sets_the_controllers_axes_and_a_bad_one_is_named(tmp_path):
+    from onboard.service import controller_config
+    from sitl.harness import SITL_MODEL
+    from wire.vehicle_model import read_vehicle_model
+
+    run("keys", str(tmp_path))
+    base = {"vehicle": "d1", "public_key": str(tmp_path / "groundstation.pub"), "contracts": "published"}
+    cfg = OnboardConfig.model_validate({**base, "model": str(SITL_MODEL)})
+    control, model = controller_config(cfg), read_vehicle_model(SITL_MODEL)
+    assert control.lag_s == model.per_axis("lag_s") and control.disturbance_accel_mps2 == model.per_axis("w_mps2")
+    path = tmp_path / "onboard.yaml"
+    path.write_text(yaml.safe_dump({**base, "model": str(tmp_path / "none.json")}))
+    r = run("onboard", "--config", str(path), "--check")
+    assert r.returncode == 2 and "none.json: no such vehicle model" in r.stderr, r.stderr
+    (tmp_path / "bad.json").write_text('{"schema": "logicflight.vehicle_model"}')
+    path.write_text(yaml.safe_dump({**base, "model": str(tmp_path / "bad.json")}))
+    r = run("onboard", "--config", str(path), "--check")
+    assert r.returncode == 2 and "bad.json: " in r.stderr and "control_period_s" in r.stderr, r.stderr

@@ -28,7 +28,9 @@ def test_other_estimators_plan_on_the_whole_workspace():
     mission = mission_from_dict(yaml.safe_load(yaml.safe_dump(reach_avoid_mission(2, seed=9))))
     assert flight_mission(mission, 0.0) is mission
     plan = plan_flight(mission, "autopilot")
-    assert plan.satisfied and min(d.p[:, 2].min() for d in plan.drones) < VO_MIN_ALTITUDE_M
+    # planned on the mission's own workspace (the VO's is raised to its floor)
+    assert plan.satisfied and plan.mission.workspace.lo[2] == mission.workspace.lo[2] == 0.0
+    assert plan_flight(mission, "vo").mission.workspace.lo[2] == VO_MIN_ALTITUDE_M
 
 
 def test_floor_above_a_start_or_the_workspace_is_named():
@@ -45,3 +47,18 @@ def test_mode_b_flight_plans_stop_at_the_first_verified_plan():
     plan = plan_flight(mission, "vo", mode="B")
     assert plan.mode == "B" and plan.satisfied and plan.starts == 1
     assert min(d.p[:, 2].min() for d in plan.drones) >= VO_MIN_ALTITUDE_M
+
+
+def test_flights_leave_the_controller_its_tube_or_say_where_they_cannot():
+    from sitl.harness import VO_CONTRACTS, flight_tube_floor_m
+
+    floor = flight_tube_floor_m(VO_CONTRACTS)
+    assert 0.03 < floor < 0.15  # the SITL VO and the emulator's model
+    assert flight_tube_floor_m(VO_CONTRACTS, "autopilot") == 0.0
+    mission = mission_from_dict(yaml.safe_load(yaml.safe_dump(reach_avoid_mission(2, seed=9))))
+    plan = plan_flight(mission, "vo", tube_floor_m=floor)
+    assert plan.floor_met and all(d.tube.min() >= floor for d in plan.drones)
+    with pytest.raises(RuntimeError, match=r"the tube floor \(d[12] 0\.245 m\) cannot be met: at t = \d"):
+        plan_flight(mission, "vo", tube_floor_m=0.245)  # the goal box is 0.5 m wide
+    with pytest.raises(ValueError, match="set 'goal' is narrower than the tube floor asks"):
+        plan_flight(mission, "vo", tube_floor_m=0.25)

@@ -1,0 +1,14 @@
+#!/usr/bin/env bash
+# Regenerates the tables SITL flights fly with, each measured on the component that uses it:
+#   sitl/contracts/vo-sitl.json  the OpenCV VO at the SITL camera's resolution and tuning
+#                                (rendered survey flights, every setting, 3 replays)
+#   sitl/models/emulator.json    the emulated vehicle's response and W, identified from a
+#                                calibration flight of the built-in mission on the autopilot's
+#                                position, under the default disturbances
+# (the LiDAR table, sitl/contracts/lidar-arena.json, is made as sitl/harness.py says).
+# About 3 minutes on 2 cores. Usage: bash scripts/sitl_tables.sh
+set -euo pipefail
+cd "$(dirname "$0")/.."
+./lf profile rendered --camera sitl --repeat 3 -o sitl/contracts/vo-sitl.json
+./lf sitl groundstation/missions/reach-avoid-2.yaml --estimator autopilot --calibration --out out/calibration
+./lf identify out/calibration -o sitl/models/emulator.json --plot out/calibration/fit.png
