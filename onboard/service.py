@@ -5,8 +5,8 @@
 1. connect to the fleet (Zenoh client of the ground station's router) and to the
    autopilot (MAVSDK, readiness gates); ask for the plan and verify it (the drone's Gate:
    signed by the configured key, addressed to this vehicle, newer, unexpired);
-2. arm, take off to the plan's first altitude, fly to its first point; build the controller
-   and start the estimator while hovering (restarted from the autopilot's pose just before t0),
+2. build the controller and start the estimator (restarted from the autopilot's pose just
+   before t0), then arm, take off to the plan's first altitude and fly to its first point,
    so that the first period is on time;
 3. from t0 on, time-triggered at the control period h (plus ``tick_offset_s``): the latest
    estimate (an anytime VO on the downward camera, or kiss-icp on the LiDAR, in its own
@@ -232,15 +232,17 @@ class OnboardService:
                 self._event(f"plan {plan.plan_id} v{plan.version} accepted, t0 in {plan.t0 - time.time():.1f} s")
                 ref = Reference.from_plan(plan)
                 start = plan.p_m[0]
-                await ap.arm()
-                await ap.takeoff(float(start[2] - cfg.home_enu_m[2]))
-                await ap.start_offboard(SetpointENU(position_m=start))
-                # Everything the loop needs is built while hovering, so the first period is on time.
+                # Everything the loop needs is built before take-off, so the first period is on
+                # time: the estimator's process starts now (its imports take seconds on a busy
+                # computer) and restarts from the autopilot's pose just before t0.
                 table = contract_table(cfg)
                 only = cfg.controller.split(":", 1)[1] if cfg.controller.startswith("fixed:") else None
                 ctl = self.ctl = ContractMPC(table, controller_config(cfg), only=only)
-                if cfg.estimator != "autopilot":  # its process starts while the hover setpoints stream on
+                if cfg.estimator != "autopilot":
                     worker = self._start_estimator(ctl, ap)
+                await ap.arm()
+                await ap.takeoff(float(start[2] - cfg.home_enu_m[2]))
+                await ap.start_offboard(SetpointENU(position_m=start))
                 anchored = worker is None  # the estimator ran while hovering; it restarts from the autopilot's pose
                 while time.time() < plan.t0 - cfg.control.period_s:
                     if worker is not None and not worker.ready:

@@ -484,7 +484,7 @@ def _write_report(r: FlightReport, doc: dict, signals: dict, t: np.ndarray, logs
              "|---|---|---|---|---|---|---|"]
     for d in doc["drones"]:
         vid = d["id"]
-        share = ", ".join(f"{k}: {v:.0%}" for k, v in sorted(r.setting_share[vid].items()))
+        share = ", ".join(f"{k}: {v:.0%}" for k, v in sorted(r.setting_share[vid].items(), key=lambda kv: (len(kv[0]), kv[0])))
         cpu = r.estimator_cpu_s.get(vid)
         energy = "-" if cpu is None else f"{cpu:.2f} ({CORE_WATTS * cpu:.1f})"
         lines.append(f"| {vid} | {r.max_tracking_error_m[vid]:.3f} | {np.min(d['tube_m']):.3f} | "

@@ -187,6 +187,8 @@ class ContractMPC:
         self._ticks = self._phase + h * np.arange(max(count, self.cfg.horizon + 3))
         self._xi_star, self._u_star = consistent_reference(self.ings, self.reference, self._ticks, self._drag,
                                                                  self._lag)
+        p, _, _, tube = self.reference.at(self._ticks, beyond="coast")
+        self._p_ticks, self._tube_ticks = p.T.copy(), tube  # (3, J), (J,): the plan at the ticks
 
     def _tick_index(self, t_s: float) -> int:
         """Index of t_s on the tick grid; the grid is rebuilt when t_s is off it or past it."""
@@ -321,11 +323,10 @@ class ContractMPC:
     def _windows(self, t_s: float) -> dict:
         """The plan at x_1..x_N (p_ref, tube), and per setting its model-consistent
         reference for x_1..x_N, the terminal ξ*_N and u* for v_0..v_{N−1}."""
-        h, N = self.cfg.period_s, self.cfg.horizon
+        N = self.cfg.horizon
         j = self._tick_index(t_s)
-        p, _, _, tube = self.reference.at(t_s + h * np.arange(1, N + 1), beyond="coast")
         xi = self._xi_star[:, j + 1:j + N + 1]  # (S, N, 3, m)
-        return {"p_ref": p.T, "tube": tube,
+        return {"p_ref": self._p_ticks[:, j + 1:j + N + 1], "tube": self._tube_ticks[j + 1:j + N + 1],
                 "x_ref": np.transpose(xi[..., :self.n], (0, 2, 1, 3)),  # (S, 3, N, n)
                 "xi_N": xi[:, -1],  # (S, 3, m)
                 "u_ref": np.transpose(self._u_star[:, j:j + N], (0, 2, 1))}  # (S, 3, N)
