@@ -88,9 +88,9 @@ class EstimatorProcess:
         child_conn.close()
         self._started = time.monotonic()
 
-    def check_ready(self) -> bool:
+    def check_ready(self, timeout_s: float = READY_TIMEOUT_S) -> bool:
         """Whether the child has processed its first sensor frame (non-blocking);
-        EstimatorError if it failed, ended, or saw no frame within READY_TIMEOUT_S."""
+        EstimatorError if it failed, ended, or saw no frame within ``timeout_s`` of its start."""
         self.poll()
         if self.ready:
             return True
@@ -98,8 +98,8 @@ class EstimatorProcess:
             raise EstimatorError(self._failure)
         if not self._process.is_alive():
             raise EstimatorError(f"the estimator process ended (exit code {self._process.exitcode})")
-        if time.monotonic() - self._started > READY_TIMEOUT_S:
-            raise EstimatorError(f"no {SENSOR_NAMES[self.kind][1]} reached the estimator within {READY_TIMEOUT_S:g} s"
+        if time.monotonic() - self._started > timeout_s:
+            raise EstimatorError(f"no {SENSOR_NAMES[self.kind][1]} reached the estimator within {timeout_s:g} s"
                                  + (f" (last error: {self.error})" if self.error else ""))
         return False
 

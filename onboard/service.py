@@ -42,7 +42,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 from onboard.control.config import ControllerConfig
 from onboard.control.rampc import ContractMPC
 from onboard.estimation.vo import VOConfig
-from onboard.estimator_process import EstimatorError, EstimatorProcess
+from onboard.estimator_process import READY_TIMEOUT_S, EstimatorError, EstimatorProcess
 from onboard.reference import Reference
 from onboard.vehicle.frames import body_pose, camera_pose, rotation_from_wxyz, rotation_ned_frd_to_enu_flu
 from onboard.vehicle.link import AutopilotLink, LinkConfig, LinkError, SetpointENU
@@ -57,6 +57,8 @@ from wire.validation import describe
 
 
 VO_ANCHOR_LEAD_S = 0.3  # s before t0: the VO restarts from the autopilot's pose (its first estimates are ready by t0)
+ESTIMATOR_FIRST_WAIT_S = 6.0  # s: a first estimator process with no sensor frame by then is started again
+ESTIMATOR_RESTART_LEAD_S = 2.0  # s before t0: the latest it is
 
 
 class ServiceError(RuntimeError):
@@ -244,12 +246,17 @@ class OnboardService:
                 await ap.takeoff(float(start[2] - cfg.home_enu_m[2]))
                 await ap.start_offboard(SetpointENU(position_m=start))
                 anchored = worker is None  # the estimator ran while hovering; it restarts from the autopilot's pose
+                restarted = False  # a silent sensor bus gets one new estimator process (a new session)
                 while time.time() < plan.t0 - cfg.control.period_s:
                     if worker is not None and not worker.ready:
                         try:
-                            worker.check_ready()
+                            worker.check_ready(ESTIMATOR_FIRST_WAIT_S if not restarted else READY_TIMEOUT_S)
                         except EstimatorError as exc:
-                            raise ServiceError(f"{self._sensor_key}: {exc}") from None
+                            if restarted or time.time() > plan.t0 - ESTIMATOR_RESTART_LEAD_S:
+                                raise ServiceError(f"{self._sensor_key}: {exc}") from None
+                            self._event(f"{self._sensor_key}: {exc}; the estimator starts again")
+                            worker.stop()
+                            worker, restarted = self._start_estimator(ctl, ap), True
                     if not anchored and time.time() >= plan.t0 - VO_ANCHOR_LEAD_S:
                         _reanchor(worker, ap.latest, cfg.estimator)
                         anchored = True
