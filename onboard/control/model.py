@@ -29,7 +29,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg import expm
-from scipy.optimize import minimize_scalar
 
 
 @dataclass(frozen=True)
@@ -110,42 +109,3 @@ class AxisModel:
         _, gamma_rest = self._gamma(period_s - total)
         return DelayedDiscreteModel(A=A, B1=gamma_h - gamma_rest, B2=gamma_rest,
                                     period_s=period_s, delay_s=total)
-
-
-def identify_lag(t_s: np.ndarray, accel_cmd_mps2: np.ndarray, velocity_mps: np.ndarray,
-                 max_lag_s: float = 0.5) -> float:
-    """Fit the attitude-loop lag τ (s) to a log of one axis.
-
-    Args:
-        t_s: (T,) sample times, s, increasing (e.g. a SITL log's true-state rows).
-        accel_cmd_mps2: (T,) acceleration setpoint held from each sample to the next.
-        velocity_mps: (T,) measured velocity on the same axis.
-        max_lag_s: the largest lag considered.
-
-    Returns the τ in [0, max_lag_s] whose model, driven by the logged setpoints from the
-    logged initial velocity, best reproduces the velocity (least squares). The acceleration
-    state starts at the first setpoint.
-    """
-    t = np.asarray(t_s, dtype=float)
-    u = np.asarray(accel_cmd_mps2, dtype=float)
-    v = np.asarray(velocity_mps, dtype=float)
-    if t.ndim != 1 or t.shape != u.shape or t.shape != v.shape or len(t) < 3:
-        raise ValueError("t_s, accel_cmd_mps2 and velocity_mps must be equally long 1-D arrays (≥ 3)")
-    dt = np.diff(t)
-    if np.any(dt <= 0):
-        raise ValueError("t_s must increase")
-
-    def residual(tau: float) -> float:
-        vel, acc, err = v[0], u[0], 0.0
-        for k, h in enumerate(dt):
-            if tau <= 1e-4:
-                vel += u[k] * h
-            else:
-                decay = np.exp(-h / tau)
-                vel += u[k] * h + (acc - u[k]) * tau * (1 - decay)
-                acc = u[k] + (acc - u[k]) * decay
-            err += (vel - v[k + 1]) ** 2
-        return err
-
-    return float(minimize_scalar(residual, bounds=(0.0, max_lag_s), method="bounded",
-                                 options={"xatol": 1e-4}).x)

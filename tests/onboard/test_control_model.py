@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from onboard.control.model import AxisModel, identify_lag
+from onboard.control.model import AxisModel
 
 
 def _integrate(model: AxisModel, x0, u_prev, u, h, delay):
@@ -21,10 +21,10 @@ def _integrate(model: AxisModel, x0, u_prev, u, h, delay):
     return x
 
 
-@pytest.mark.parametrize("lag", [0.0, 0.08])
+@pytest.mark.parametrize("lag, drag", [(0.0, 0.0), (0.08, 0.0), (0.0, 0.3), (0.11, 0.25)])
 @pytest.mark.parametrize("delay", [0.0, 0.012, 0.038])
-def test_discretisation_matches_fine_integration(lag, delay):
-    model = AxisModel(lag_s=lag)
+def test_discretisation_matches_fine_integration(lag, drag, delay):
+    model = AxisModel(lag_s=lag, drag_per_s=drag)
     h = 0.05
     d = model.discretize(h, delay)
     rng = np.random.default_rng(1)
@@ -54,31 +54,19 @@ def test_augmented_model_carries_the_held_input():
     assert nxt[2] == 1.5
 
 
+def test_dead_time_adds_to_the_actuation_delay():
+    with_dead = AxisModel(lag_s=0.1, drag_per_s=0.2, dead_time_s=0.02).discretize(0.05, 0.01)
+    plain = AxisModel(lag_s=0.1, drag_per_s=0.2).discretize(0.05, 0.03)
+    assert with_dead.delay_s == pytest.approx(0.03)
+    assert np.allclose(with_dead.B1, plain.B1) and np.allclose(with_dead.B2, plain.B2)
+
+
 def test_bad_model_arguments():
     with pytest.raises(ValueError, match="delay_s"):
         AxisModel().discretize(0.05, 0.05)
+    with pytest.raises(ValueError, match=r"delay_s \+ dead_time_s"):
+        AxisModel(dead_time_s=0.03).discretize(0.05, 0.03)
     with pytest.raises(ValueError, match="lag_s"):
         AxisModel(lag_s=-1.0)
-
-
-def test_identify_lag_from_a_log():
-    """A log of the lag model (what a SITL log's setpoints and velocities give) returns τ."""
-    tau, dt = 0.07, 0.01
-    rng = np.random.default_rng(3)
-    t = np.arange(0, 6, dt)
-    u = np.repeat(rng.uniform(-2, 2, len(t) // 50 + 1), 50)[:len(t)]
-    vel, acc, v = 0.0, u[0], [0.0]
-    for k in range(len(t) - 1):
-        decay = np.exp(-dt / tau)
-        vel += u[k] * dt + (acc - u[k]) * tau * (1 - decay)
-        acc = u[k] + (acc - u[k]) * decay
-        v.append(vel)
-    v = np.array(v) + rng.normal(0, 1e-3, len(t))
-    assert abs(identify_lag(t, u, v) - tau) < 0.005
-
-
-def test_identify_lag_rejects_bad_logs():
-    with pytest.raises(ValueError, match="increase"):
-        identify_lag(np.array([0.0, 0.0, 1.0]), np.zeros(3), np.zeros(3))
-    with pytest.raises(ValueError, match="equally long"):
-        identify_lag(np.arange(3.0), np.zeros(2), np.zeros(3))
+    with pytest.raises(ValueError, match="drag_per_s"):
+        AxisModel(drag_per_s=float("nan"))

@@ -162,6 +162,18 @@ def test_config_errors_name_the_field():
         ControllerConfig(poles_rad_s=(2.0, 2.0))
     with pytest.raises(ValueError, match="no setting"):
         ContractMPC(published_svo_table(), ControllerConfig(period_s=0.02))
+    with pytest.raises(ValueError, match="lag_s must be positive on every axis or zero on every axis"):
+        ControllerConfig(lag_s=(0.1, 0.1, 0.0))
+    with pytest.raises(ValueError, match="dead_time_s must be below the period"):
+        ControllerConfig(dead_time_s=0.05)
+    assert ControllerConfig(lag_s=0.1).lag_s == (0.1, 0.1, 0.1)  # one number for all three axes
+    from sitl.harness import SITL_MODEL
+    from wire.vehicle_model import read_vehicle_model
+
+    with pytest.raises(ValueError, match="identified at a 0.05 s period, the controller runs at 0.1 s"):
+        ControllerConfig(period_s=0.1).with_vehicle_model(read_vehicle_model(SITL_MODEL))
+    with pytest.raises(ValueError, match=r"delay \(plus the model's 0.03 s dead time\)"):
+        ContractMPC(published_svo_table(), ControllerConfig().with_vehicle_model(read_vehicle_model(SITL_MODEL)))
 
 
 def test_the_choice_follows_the_tube_ahead(table):
