@@ -10,7 +10,8 @@ Every control period k (a camera frame at t_k = k h, its estimate ready δ later
 3. a setting s is *admissible this period* when, over its horizon window, the deviation
    bound of all steps actually taken so far (carried by s from the next frame on), the
    new deviations under s, the terminal set and the model-consistent reference's offset fit
-   inside the tube ahead, and the input tightening fits a_max; the tightened QP
+   inside the tube ahead, and the input tightening fits a_max (a setting not flown last
+   period needs ``admit_margin_m`` of room, a hysteresis); the tightened QP
    (:mod:`onboard.control.qp`) of every admissible setting is solved from the nominal z_k;
 4. the setting minimising  J*_s + N·tr(Q Σ_dev,s) + α π_s  is chosen for the next frame
    and u_k = v_0 + K_σ (x̂_k − z_k) is applied from t_k + δ_σ on;
