@@ -88,9 +88,11 @@ class EstimatorProcess:
         child_conn.close()
         self._started = time.monotonic()
 
-    def check_ready(self, timeout_s: float = READY_TIMEOUT_S) -> bool:
+    def check_ready(self, timeout_s: float | None = None) -> bool:
         """Whether the child has processed its first sensor frame (non-blocking);
-        EstimatorError if it failed, ended, or saw no frame within ``timeout_s`` of its start."""
+        EstimatorError if it failed, ended, or saw no frame within ``timeout_s`` of its start
+        (default READY_TIMEOUT_S)."""
+        timeout_s = READY_TIMEOUT_S if timeout_s is None else timeout_s
         self.poll()
         if self.ready:
             return True

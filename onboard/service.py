@@ -42,7 +42,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 from onboard.control.config import ControllerConfig
 from onboard.control.rampc import ContractMPC
 from onboard.estimation.vo import VOConfig
-from onboard.estimator_process import READY_TIMEOUT_S, EstimatorError, EstimatorProcess
+from onboard.estimator_process import EstimatorError, EstimatorProcess
 from onboard.reference import Reference
 from onboard.vehicle.frames import body_pose, camera_pose, rotation_from_wxyz, rotation_ned_frd_to_enu_flu
 from onboard.vehicle.link import AutopilotLink, LinkConfig, LinkError, SetpointENU
@@ -250,7 +250,7 @@ class OnboardService:
                 while time.time() < plan.t0 - cfg.control.period_s:
                     if worker is not None and not worker.ready:
                         try:
-                            worker.check_ready(ESTIMATOR_FIRST_WAIT_S if not restarted else READY_TIMEOUT_S)
+                            worker.check_ready(None if restarted else ESTIMATOR_FIRST_WAIT_S)
                         except EstimatorError as exc:
                             if restarted or time.time() > plan.t0 - ESTIMATOR_RESTART_LEAD_S:
                                 raise ServiceError(f"{self._sensor_key}: {exc}") from None
