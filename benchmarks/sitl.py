@@ -80,8 +80,8 @@ def main() -> None:
     ap.add_argument("--drones", default="2,4")
     ap.add_argument("--controllers", default="rampc,fixed:400")
     ap.add_argument("--start-in", type=float, default=None,
-                    help="s from launch to t0 (default 24 + 6 per drone above 2: every process of a flight "
-                         "starts at once, and on a busy 2-core machine a 4-drone flight's take up to 20 s)")
+                    help="s from launch to t0 (default 30 + 6 per drone above 2: every process of a flight "
+                         "starts at once, and on a busy 2-core machine a 4-drone flight's take 20 s and more)")
     ap.add_argument("--json")
     args = ap.parse_args()
     controllers = args.controllers.split(",")
@@ -98,7 +98,7 @@ def main() -> None:
                 try:
                     with CpuSampler() as cpu:
                         r = fly_mission(mission, base / f"m{M}-s{seed}-{c.replace(':', '')}", controller=c,
-                                        start_in_s=args.start_in or 24.0 + 6.0 * (M - 2), progress=lambda *_: None)
+                                        start_in_s=args.start_in or 30.0 + 6.0 * (M - 2), progress=lambda *_: None)
                 except RuntimeError as e:  # a plan that does not satisfy, or nothing flew
                     print(f"  M={M} seed={seed} {c}: {e}")
                     a["flown"].append(float("-inf"))

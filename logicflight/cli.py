@@ -238,6 +238,7 @@ def _flight_floor(for_flight: Optional[tuple[Path, Path]]) -> float:
     return floor
 
 
+FLIGHT_START_IN_S = 30.0  # s from a SITL flight's launch to t0: on a busy 2-core machine the processes take 10–15 s
 FOR_FLIGHT_HELP = ("CONTRACTS MODEL: leave every drone the tube the onboard controller needs with this "
                    "contract table (logicflight profile) and vehicle model (logicflight identify).")
 
@@ -367,7 +368,8 @@ def demo(
         ok = _plan_and_report(m, mode=mode, out=out / "plan.json", csv=out / "reference.csv",
                               allow_violating=False, live=False, plot=out / "plan.png")
         raise typer.Exit(0 if ok else 1)
-    _fly(MISSIONS_DIR / "reach-avoid-2.yaml", out, controller, "vo", None, 18.0, 150.0, mode=mode, calm=calm)
+    _fly(MISSIONS_DIR / "reach-avoid-2.yaml", out, controller, "vo", None, FLIGHT_START_IN_S, 150.0, mode=mode,
+         calm=calm)
 
 
 def _wide_console():
@@ -680,7 +682,8 @@ def sitl(
                                      "model and tube floor (the flight logicflight identify learns it from)."),
     faults: Optional[str] = typer.Option(None, "--faults", help="Mission: DRONE:KIND@START+DURATION[:VALUE],... "
                                          "(link, camera-blackout, garbage-frames, mavlink-loss, gust, stall)."),
-    start_in: float = typer.Option(18.0, "--start-in", help="Mission: seconds from launch to the plan's t0."),
+    start_in: float = typer.Option(FLIGHT_START_IN_S, "--start-in", help="Mission: seconds from launch to the "
+                                   "plan's t0 (every process starts meanwhile: imports, MAVSDK, the estimator)."),
     timeout: float = typer.Option(150.0, "--timeout", help="Mission: stop everything after this many seconds."),
     drones: Optional[int] = typer.Option(None, "--drones", min=1, help="Mission: fly only its first N drones."),
     mode: str = typer.Option("R", "--mode", help="Mission: planner mode, R (maximise robustness, asking for "

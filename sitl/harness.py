@@ -252,7 +252,7 @@ def _kill(proc: subprocess.Popen) -> int | None:
 
 
 def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: str = "rampc",
-                contracts: str | None = None, estimator: str = "vo", start_in_s: float = 18.0,
+                contracts: str | None = None, estimator: str = "vo", start_in_s: float = 30.0,
                 timeout_s: float = 150.0, fleet: str = "fleet", faults: str | None = None,
                 drones: int | None = None, min_altitude_m: float | None = None, mode: str = "R",
                 camera: str = "render", record_camera: bool = False, calm: bool = False,
