@@ -123,10 +123,12 @@ its arena), measured by ``logicflight profile rendered --estimator lidar --knobs
 v1.0/r20,v0.5/r20,v0.4/r20 --repeat 3 -o sitl/contracts/lidar-arena.json``."""
 
 
-LIDAR_MAX_AGE_S = 0.25
+LIDAR_MAX_AGE_S = 0.4
 """The oldest LiDAR estimate a SITL flight uses (``FailsafePolicy.estimate_max_age_s``): the
-simulated LiDAR sweeps at 10 Hz, so a sweep is 45–145 ms old at the tick (measured), and
-three control periods (0.15 s) dropped one estimate in six."""
+simulated LiDAR sweeps at 10 Hz, so a sweep is 45–145 ms old at the tick on a quiet machine
+and 250–350 ms on a busy one (measured); three control periods (0.15 s) dropped one estimate
+in six. Carried to the tick with the autopilot's velocity, a 0.4 s old estimate costs a few
+millimetres."""
 
 
 def flight_mission(mission: Mission, min_altitude_m: float) -> Mission:

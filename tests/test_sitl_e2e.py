@@ -72,7 +72,7 @@ def _assert_the_promise_was_kept(out, fallback_share_max=0.05):
         rows = [json.loads(line) for line in (out / f"onboard_{d['id']}.jsonl").read_text().splitlines()]
         fallback = np.mean([bool(r["fallback"]) for r in rows])
         assert fallback <= fallback_share_max, f"{d['id']}: {fallback:.0%} of the periods on the fallback"
-        chosen = [r for r in rows if not r["fallback"]]
+        chosen = [r for r in rows if not r["fallback"] and r["p_est"] is not None]  # the periods that decided
         assert all(r["setting"] in r["admissible"] for r in chosen)
         assert any(len(r["admissible"]) >= 2 for r in chosen)
         used |= {r["setting"] for r in chosen}

@@ -9,9 +9,9 @@ from scipy.linalg import expm
 
 from profiling.identify import FlightLog, IdentifyError, fit_axis, identify, read_logs, read_ulog_flight
 from sitl.calibration import emulator_log, emulator_truth, smooth_excitation
+from tests.data import ULOG, data
 from wire.vehicle_model import VehicleModel, VehicleModelError, read_vehicle_model
 
-SHARED = __import__("pathlib").Path(__file__).resolve().parents[3] / "shared"
 
 
 def _model_log(theta, tau, c, seconds=40.0, seed=0, noise=0.002):
@@ -97,8 +97,5 @@ def test_bad_logs_are_named(tmp_path):
 
 
 def test_a_ulog_without_acceleration_setpoints_is_named():
-    sample = SHARED / "data" / "px4_ulog_pyulog_sample_log_small" / "sample_log_small.ulg"
-    if not sample.exists():
-        pytest.skip(f"{sample} is not here")
     with pytest.raises(IdentifyError, match="no acceleration setpoints"):
-        read_ulog_flight(sample)
+        read_ulog_flight(data(ULOG))  # a real VTOL landing: velocities, no acceleration setpoints

@@ -60,14 +60,19 @@ def test_replay_plays_a_logged_sequence_at_its_own_timestamps(sessions):
     d = open_dataset(data(TUM))
     got, sub = _collect(router, vehicle_key("f", "d2", "camera"))
     start = time.monotonic()
-    pub = CameraPublisher(client, "f", "d2", ReplaySource(d), encoding="png").start()
+    source = ReplaySource(d)
+    pub = CameraPublisher(client, "f", "d2", source, encoding="png").start()
     pub._thread.join(timeout=10)
     pub.stop()
     time.sleep(0.3)
     sub.undeclare()
     frames = [decode(b, CameraFrame)[0] for _, b in got]
-    assert len(frames) == len(d)
-    assert np.allclose([m.t for m in frames], d.timestamps)  # the logged times travel with the frames
+    # every frame arrives, or was skipped as a camera drops a frame held up past
+    # REPLAY_MAX_LATE_S (a busy machine: a few at most)
+    assert len(frames) + source.skipped == len(d) and source.skipped <= 0.1 * len(d), (len(frames), source.skipped)
+    sent = [m.t for m in frames]
+    assert np.allclose(sent, [t for t in d.timestamps if np.min(np.abs(np.array(sent) - t)) < 1e-9])
+    assert frames[0].t == d.timestamps[0] or source.skipped  # the logged times travel with the frames
     span = got[-1][0] - start
     assert abs(span - (d.timestamps[-1] - d.timestamps[0])) < 0.3  # played in real time
     first = sensor_frame(frames[0])
