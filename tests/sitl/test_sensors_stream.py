@@ -61,7 +61,7 @@ def test_replay_plays_a_logged_sequence_at_its_own_timestamps(sessions):
     got, sub = _collect(router, vehicle_key("f", "d2", "camera"))
     start = time.monotonic()
     source = ReplaySource(d)
-    pub = CameraPublisher(client, "f", "d2", source, encoding="png").start()
+    pub = CameraPublisher(client, "f", "d2", source).start()  # raw mono8, as the flights publish
     pub._thread.join(timeout=10)
     pub.stop()
     time.sleep(0.3)
@@ -76,7 +76,7 @@ def test_replay_plays_a_logged_sequence_at_its_own_timestamps(sessions):
     span = got[-1][0] - start
     assert abs(span - (d.timestamps[-1] - d.timestamps[0])) < 0.3  # played in real time
     first = sensor_frame(frames[0])
-    assert np.array_equal(first.image, d.load(0).image)  # png: lossless
+    assert np.array_equal(first.image, d.load(0).image)  # raw: lossless
     assert first.camera.distortion[0] == pytest.approx(0.2624)
 
 
