@@ -219,8 +219,7 @@ def test_the_nominal_reference_satisfies_the_model_exactly(table):
     t = 0.05 * np.arange(300)
     xi, u = consistent_reference(ctl.ings, ref, t, np.array(cfg.drag_per_s), np.array(cfg.lag_s))
     for s, g in enumerate(ctl.ings):
-        nxt = np.einsum("aij,jaj->jai", g.A_aug, xi[s, :-1]) if False else \
-            np.stack([np.einsum("aij,aj->ai", g.A_aug, xi[s, j]) + g.B_aug * u[s, j][:, None] for j in range(len(t) - 1)])
+        nxt = np.einsum("aik,jak->jai", g.A_aug, xi[s, :-1]) + g.B_aug * u[s, :-1][..., None]
         assert np.abs(nxt - xi[s, 1:]).max() < 1e-12
         p_ref = ref.at(t)[0]
         assert np.abs(xi[s, :, :, 0] - p_ref).max() < 0.005  # the lag's lead keeps it on the plan
