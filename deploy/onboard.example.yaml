@@ -26,4 +26,6 @@ failsafe:
   estimator_gate_m: 0.5        # an estimate this far from the autopilot's is rejected
   estimator_reanchor_s: 0.2    # after a lost track or a gated estimate, restart the VO from the autopilot's pose (null: never)
   plan_wait_s: 30
+  telemetry_max_age_s: 0.5     # autopilot telemetry older than this: hold, then land
 log_path: /var/log/logicflight/onboard.jsonl
+state_dir: /var/lib/logicflight   # the gate's memory: a restarted service flies no plan (and obeys no command) it accepted before

@@ -27,6 +27,7 @@ Example (all keys; ``origin``, ``separation``, ``tube``, ``sysid`` and per-drone
 
 from __future__ import annotations
 
+import os
 import re
 from pathlib import Path
 from typing import Literal
@@ -39,6 +40,7 @@ from groundstation.stl import (
     Always, And, Distance, Forall, Formula, STLSyntaxError, Spec, SpecError, parse,
 )
 from groundstation.stl.sets import Box, Set, set_from_dict
+from wire.validation import YAMLLimitError, load_yaml_file
 
 DRONE_ID = r"^[A-Za-z_][A-Za-z0-9_]*$"
 POSITION = ("x", "y", "z")
@@ -48,8 +50,20 @@ class MissionError(ValueError):
     """A mission that cannot be used; the message names the file, key path and problem."""
 
 
+def _limit(name: str, default: int) -> int:
+    """A size limit, raised by the environment variable LOGICFLIGHT_<name>."""
+    value = os.environ.get(f"LOGICFLIGHT_{name}")
+    return int(value) if value and value.isdigit() else default
+
+
+MAX_DRONES = 255  # MAVLink system ids 1..255
+MAX_SAMPLES = _limit("MAX_SAMPLES", 20_000)  # samples of one drone's plan (horizon × sample_rate)
+MAX_WAYPOINTS = _limit("MAX_WAYPOINTS", 2_000)  # waypoint periods of the horizon
+MAX_PAIR_SAMPLES = _limit("MAX_PAIR_SAMPLES", 5_000_000)  # separation: drone pairs × samples
+
+
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)  # numbers are finite
 
 
 class Origin(_Strict):
@@ -101,7 +115,7 @@ class MissionFile(_Strict):
     tube: TubeFloor | None = None
     trajectory: Literal["free-velocity", "stop-and-go"] = "free-velocity"
     sets: dict[str, dict] = Field(default_factory=dict)
-    drones: list[DroneConfig] = Field(min_length=1)
+    drones: list[DroneConfig] = Field(min_length=1, max_length=MAX_DRONES)
     spec: str
 
     @field_validator("sets")
@@ -187,6 +201,15 @@ def mission_from_dict(doc: object, source: str = "<mission>") -> Mission:
         problems.append(f"{source}: {path}: {msg}")
 
     sample_period = 1.0 / raw.sample_rate
+    samples = raw.horizon * raw.sample_rate
+    pairs = len(raw.drones) * (len(raw.drones) - 1) // 2 if raw.separation is not None else 0
+    for what, value, limit, name in (
+            ("horizon × sample_rate", samples, MAX_SAMPLES, "MAX_SAMPLES"),
+            ("horizon / period", raw.horizon / raw.period, MAX_WAYPOINTS, "MAX_WAYPOINTS"),
+            ("drone pairs kept apart × samples", pairs * samples, MAX_PAIR_SAMPLES, "MAX_PAIR_SAMPLES")):
+        if value > limit:
+            raise MissionError(f"{source}: {what} is {value:.6g}, more than the limit {limit} "
+                               f"(raise it with the environment variable LOGICFLIGHT_{name})")
     if not _multiple(raw.period, sample_period):
         problem("period", f"{raw.period:g} s must be a whole number of samples at {raw.sample_rate:g} Hz")
     if not _multiple(raw.horizon, raw.period):
@@ -256,11 +279,13 @@ def load_mission(path: str | Path, drones: int | None = None) -> Mission:
     (the spec's ``forall`` then ranges over those)."""
     path = Path(path)
     try:
-        text = path.read_text()
+        doc = load_yaml_file(path)
     except OSError as e:
         raise MissionError(f"{path}: cannot read ({e.strerror})") from None
-    try:
-        doc = yaml.safe_load(text)
+    except UnicodeDecodeError:
+        raise MissionError(f"{path}: not a text file (UTF-8)") from None
+    except YAMLLimitError as e:
+        raise MissionError(str(e)) from None
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None)
         where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""

@@ -23,9 +23,10 @@ app = typer.Typer(
 )
 
 
-def _fail(message: str) -> None:
+def _fail(message: str, code: int = 2) -> None:
+    """Print ``error: message`` on stderr and exit (2: bad input; 3: an internal error)."""
     typer.echo(f"error: {message}", err=True)
-    raise typer.Exit(2)
+    raise typer.Exit(code)
 
 
 def _load_spec_text(spec: str, sets_file: Optional[Path]):
@@ -63,10 +64,14 @@ def _load_spec_text(spec: str, sets_file: Optional[Path]):
 def _read_yaml(path: Path) -> dict:
     import yaml
 
+    from wire.validation import YAMLLimitError, load_yaml_file
+
     try:
-        doc = yaml.safe_load(path.read_text())
+        doc = load_yaml_file(path)
     except OSError as e:
         _fail(f"{path}: cannot read ({e.strerror})")
+    except (YAMLLimitError, UnicodeDecodeError) as e:
+        _fail(f"{path}: {e}" if isinstance(e, UnicodeDecodeError) else str(e))
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None)
         where = f" line {mark.line + 1}, column {mark.column + 1}" if mark else ""
@@ -398,11 +403,14 @@ def groundstation(
     duration: Optional[float] = typer.Option(None, "--duration", help="Stop after this many seconds."),
     for_flight: Optional[tuple[Path, Path]] = typer.Option(None, "--for-flight", help="With a mission: "
                                                             + FOR_FLIGHT_HELP),
+    mission_path: Optional[Path] = typer.Option(None, "--mission", help="With a plan JSON: the mission it "
+                                                "was planned from, so that 'replan' can re-solve it."),
 ) -> None:
     """Run the ground station as the fleet's Zenoh router: publish the plan, answer late
     joiners, show the live fleet table, and take commands on standard input:
     'hold d1', 'land all', 'resume d2', 'replan' (re-solve the rest of the mission from the
-    drones' reported states with the shrinking-horizon planner; needs a mission file), 'quit'."""
+    drones' reported states with the shrinking-horizon planner; needs the mission: a mission
+    file as SOURCE, or --mission with a plan JSON), 'quit'."""
     import queue
     import sys
     import threading
@@ -410,7 +418,7 @@ def groundstation(
 
     from groundstation.fleet_service import plans_to_wire, replan_from_states
     from groundstation.mission import MissionError, load_mission
-    from groundstation.plan_file import PlanFileError, plan_to_dict, read_plan, validate_plan
+    from groundstation.plan_file import PlanFileError, plan_to_dict, read_plan, trajectories, validate_plan
     from wire.links import GroundLink
     from wire.session import open_session
     from wire.signing import load_private_key
@@ -420,6 +428,16 @@ def groundstation(
         signing_key = load_private_key(key)
         if source.suffix == ".json":
             doc = read_plan(source)
+            if mission_path is not None:
+                from groundstation.planner import FleetPlanner
+
+                mission = load_mission(mission_path)
+                by_id = trajectories(doc)
+                if sorted(by_id) != sorted(d.id for d in mission.drones):
+                    _fail(f"--mission {mission_path}: its drones ({', '.join(d.id for d in mission.drones)}) "
+                          f"are not the plan's ({', '.join(sorted(by_id))})")
+                planner = FleetPlanner(mission)
+                current = [by_id[d.id] for d in mission.drones]
         else:
             from groundstation.planner import FleetPlanner
 
@@ -681,7 +699,11 @@ def sitl(
     calibration: bool = typer.Option(False, "--calibration", help="Mission: fly without the identified vehicle "
                                      "model and tube floor (the flight logicflight identify learns it from)."),
     faults: Optional[str] = typer.Option(None, "--faults", help="Mission: DRONE:KIND@START+DURATION[:VALUE],... "
-                                         "(link, camera-blackout, garbage-frames, mavlink-loss, gust, stall)."),
+                                         "(link, camera-blackout, garbage-frames, mavlink-loss, gust, stall, "
+                                         "stall-blocking, loop-exception)."),
+    commands: Optional[str] = typer.Option(None, "--commands", help="Mission: operator commands typed on the "
+                                           "ground station during the flight, SECONDS:COMMAND,... from t0 "
+                                           "(hold|land|resume ID|all, replan), e.g. 2:hold d1,4:resume d1."),
     start_in: float = typer.Option(FLIGHT_START_IN_S, "--start-in", help="Mission: seconds from launch to the "
                                    "plan's t0 (every process starts meanwhile: imports, MAVSDK, the estimator)."),
     timeout: float = typer.Option(150.0, "--timeout", help="Mission: stop everything after this many seconds."),
@@ -712,7 +734,8 @@ def sitl(
         if mode not in ("R", "B"):
             _fail(f"--mode must be R or B, got {mode!r}")
         _fly(Path(target), out, controller, estimator, contracts, start_in, timeout, faults, drones, min_altitude,
-             mode=mode, camera=camera_source, record_camera=record_camera, calm=calm, calibration=calibration)
+             mode=mode, camera=camera_source, record_camera=record_camera, calm=calm, calibration=calibration,
+             commands=commands)
         return
     import time
 
@@ -739,7 +762,8 @@ def sitl(
 def _fly(mission: Path, out: Path, controller: str, estimator: str, contracts: Optional[str], start_in: float,
          timeout: float, faults: Optional[str] = None, drones: Optional[int] = None,
          min_altitude: Optional[float] = None, mode: str = "R", camera: str = "render",
-         record_camera: bool = False, calm: bool = False, calibration: bool = False) -> None:
+         record_camera: bool = False, calm: bool = False, calibration: bool = False,
+         commands: Optional[str] = None) -> None:
     from groundstation.mission import MissionError
     from sitl.harness import fly_mission
 
@@ -747,7 +771,7 @@ def _fly(mission: Path, out: Path, controller: str, estimator: str, contracts: O
         r = fly_mission(mission, out, controller=controller, estimator=estimator, contracts=contracts,
                         start_in_s=start_in, timeout_s=timeout, faults=faults, drones=drones,
                         min_altitude_m=min_altitude, mode=mode, camera=camera, record_camera=record_camera,
-                        calm=calm, calibration=calibration, progress=typer.echo)
+                        calm=calm, calibration=calibration, commands=commands, progress=typer.echo)
     except (MissionError, RuntimeError, ValueError) as e:
         _fail(str(e))
     typer.echo(f"flown robustness {r.rho_flown:+.4f} ({'satisfied' if r.satisfied else 'VIOLATED'}), "
@@ -774,6 +798,7 @@ def onboard(
     import asyncio
 
     from onboard.service import OnboardService, ServiceError, contract_table, controller_config, load_config
+    from onboard.vehicle.link import LinkError
 
     try:
         cfg = load_config(config)
@@ -796,19 +821,24 @@ def onboard(
             typer.echo(f"{config}: configuration, key, contract table, vehicle model and autopilot link are fine")
             return
         code = asyncio.run(OnboardService(cfg).run())
-    except (ServiceError, ValueError, OSError) as e:
+    except (ServiceError, ValueError, OSError, LinkError) as e:
         _fail(str(e))
-    except Exception as e:  # noqa: BLE001 — LinkError and the like: say it, exit 2
-        _fail(f"{type(e).__name__}: {e}")
+    except Exception as e:  # noqa: BLE001 — a fault of the service itself: say it short, exit 3
+        _fail(f"internal error ({type(e).__name__}: {e}); see the service log for what it did", 3)
     raise typer.Exit(code)
 
 
 def main() -> None:
-    """Console-script entry point."""
+    """Console-script entry point: exit 0 success, 1 a computed "no", 2 bad input, 3 an
+    internal error (a one-line message, never a traceback), 130 interrupted."""
     try:
-        app()
+        app()  # usage errors and typer.Exit end here with their codes (SystemExit)
     except KeyboardInterrupt:
         sys.exit(130)
+    except Exception as e:  # noqa: BLE001 — the last guard: a short message and exit 3
+        message = str(e).splitlines()[0][:300] if str(e) else ""
+        print(f"error: internal error ({type(e).__name__}: {message}); please report it", file=sys.stderr)
+        sys.exit(3)
 
 
 if __name__ == "__main__":

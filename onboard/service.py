@@ -14,15 +14,32 @@
    run at the setting the controller chose last period, carried forward to the tick with
    the autopilot's velocity) → the contract-driven MPC → an acceleration setpoint through
    the autopilot link (ENU → NED there);
-4. publish State (10 Hz), Contract and Health (2 Hz); at the plan's end hold, then land.
+4. publish State (10 Hz, with the plan version flown), Contract and Health (2 Hz); at the
+   plan's end hold, then land.
 
-Failsafes (``FailsafePolicy``): plan loss (none arrives in time) → land or hold; ground
+Operator commands and replans (signed, through the drone's Gate) act at the next period:
+``hold`` (PX4 Hold; no setpoints), ``resume`` (offboard again, the controller restarted from
+the present state on the plan as it stands now), ``land``; a new plan version is taken over
+when it has the flown plan's t0 and its reference now lies within its tube of the flown
+one's (a replan keeps the elapsed part), else refused with an event. Periods are timed on
+``time.monotonic``; a late loop skips to the present period, never catches up in a burst.
+
+Failsafes (``FailsafePolicy``): plan loss (none arrives in time) → land or hold; a plan
+whose t0 has passed is refused (so is, after a restart, every plan version the gate's
+memory in ``state_dir`` has seen: a restarted service never re-flies on its own); ground
 station loss → continue within the tube (the plan is on board) or hold; estimator loss
 (no valid estimate for ``estimator_timeout_s``) → hold or land, and before that, after an
 invalid or gated estimate, the estimator restarts from the autopilot's pose (at most every
-``estimator_reanchor_s``; each restart is an event); controller fallback
-(soft/brake) is reported in Health and flying continues. The autopilot link's watchdog
-brakes, holds and lands on its own if this loop dies.
+``estimator_reanchor_s``; each restart is an event); autopilot telemetry older than
+``telemetry_max_age_s`` → hold, then land; controller fallback (soft/brake) is reported in
+Health and flying continues; any exception in flight → hold, then land, then the error.
+The autopilot link's watchdog (its own thread) brakes, holds and lands on its own if this
+loop hangs or dies.
+
+Exit codes: ``EXIT_FLOWN`` 0, ``EXIT_NO_PLAN`` 1, ``EXIT_ESTIMATOR_LOST`` 4, ``EXIT_WATCHDOG`` 5,
+``EXIT_LANDED_ON_COMMAND`` 6, ``EXIT_TELEMETRY_LOST`` 7, ``EXIT_CLOCK`` 8 (the clock offset to the
+ground station beyond ``max_clock_offset_s``, or not measurable: not flown); a configuration or
+start-up error 2, an internal error 3 (with its message).
 """
 
 from __future__ import annotations
@@ -30,7 +47,8 @@ from __future__ import annotations
 import asyncio
 import json
 import math
-import threading
+import os
+import queue
 import time
 from pathlib import Path
 from typing import Literal
@@ -46,19 +64,32 @@ from onboard.estimator_process import EstimatorError, EstimatorProcess
 from onboard.reference import Reference
 from onboard.vehicle.frames import body_pose, camera_pose, rotation_from_wxyz, rotation_ned_frd_to_enu_flu
 from onboard.vehicle.link import AutopilotLink, LinkConfig, LinkError, SetpointENU
+from wire.clock import ClockUnmeasured
 from wire.contracts import published_svo_table, read_contracts
 from wire.keys import vehicle_key
 from wire.messages import Contract, Health, Plan, State
 from wire.session import SessionConfig, open_session
 from wire.signing import Gate, load_public_key
 from wire.vehicle_model import read_vehicle_model
-from wire.validation import describe
+from wire.validation import YAMLLimitError, describe, load_yaml_file
 
 
 
 VO_ANCHOR_LEAD_S = 0.3  # s before t0: the VO restarts from the autopilot's pose (its first estimates are ready by t0)
 ESTIMATOR_FIRST_WAIT_S = 6.0  # s: a first estimator process with no sensor frame by then is started again
 ESTIMATOR_RESTART_LEAD_S = 2.0  # s before t0: the latest it is
+CLOCK_ATTEMPTS = 3  # rounds of clock queries before the offset counts as unmeasurable
+
+
+# How a flight ended: the process's exit code (2 and 3 are the command line's bad input and
+# internal error)
+EXIT_FLOWN, EXIT_NO_PLAN = 0, 1
+EXIT_ESTIMATOR_LOST, EXIT_WATCHDOG, EXIT_LANDED_ON_COMMAND, EXIT_TELEMETRY_LOST, EXIT_CLOCK = 4, 5, 6, 7, 8
+
+
+def default_state_dir() -> Path:
+    """$XDG_STATE_HOME/logicflight (default ~/.local/state/logicflight)."""
+    return Path(os.environ.get("XDG_STATE_HOME") or Path.home() / ".local" / "state") / "logicflight"
 
 
 class ServiceError(RuntimeError):
@@ -81,6 +112,25 @@ class FailsafePolicy(BaseModel):
     # valid pose, which after a loss is behind the drone)
     estimator_reanchor_s: float | None = Field(0.2, gt=0)
     plan_wait_s: float = Field(30.0, gt=0)
+    # s: autopilot telemetry (its position) older than this at a tick → hold, then land (the
+    # MAVLink stream ended or froze: nothing may steer on its last value)
+    telemetry_max_age_s: float = Field(0.5, gt=0)
+    # s: the drone's clock may differ from the ground station's by at most this (measured over
+    # Zenoh before take-off, reported in Health); beyond it, or with no answer, it does not fly.
+    # The plan's times are the ground station's: 0.1 s at 0.75 m/s is 7.5 cm of tube. None: not checked
+    max_clock_offset_s: float | None = Field(0.1, gt=0)
+
+
+class LoopFault(BaseModel):
+    """SITL fault injection into the control loop, ``start_s`` after t0: ``stall`` stops it for
+    ``duration_s`` cooperatively (an ``await``: other coroutines run), ``stall-blocking`` holds
+    the event loop itself (as a C call or a blocking write would), ``exception`` raises in it
+    (a bug)."""
+
+    model_config = ConfigDict(extra="forbid")
+    kind: Literal["stall", "stall-blocking", "exception"] = "stall"
+    start_s: float = Field(ge=0)
+    duration_s: float = Field(0.0, ge=0)
 
 
 class OnboardConfig(BaseModel):
@@ -107,7 +157,10 @@ class OnboardConfig(BaseModel):
     control: ControllerConfig = Field(default_factory=ControllerConfig)
     failsafe: FailsafePolicy = Field(default_factory=FailsafePolicy)
     log_path: Path | None = None  # JSON lines: every period's estimate, decision, setpoint
-    stall_faults: list[tuple[float, float]] = []  # SITL fault injection: (start s from t0, duration s)
+    # the gate's memory: the last accepted plan version and command id survive a restart, so
+    # that a restarted service flies no plan it accepted before and obeys no captured command
+    state_dir: Path = Field(default_factory=lambda: default_state_dir())
+    loop_faults: list[LoopFault] = []  # SITL fault injection
     forward_odometry: bool = False  # also send each accepted VO estimate to PX4 as ODOMETRY (EKF2)
     # s after t0 + k·h at which period k runs (0 ≤ offset < h): services sharing a computer
     # (SITL) are staggered so that they do not all wake at once; the reference is continuous
@@ -149,9 +202,11 @@ class OnboardConfig(BaseModel):
 def load_config(path: str | Path) -> OnboardConfig:
     path = Path(path)
     try:
-        data = yaml.safe_load(path.read_text())
+        data = load_yaml_file(path)
     except FileNotFoundError:
         raise ServiceError(f"{path}: no such config file") from None
+    except (YAMLLimitError, UnicodeDecodeError) as exc:
+        raise ServiceError(f"{path}: {exc}" if isinstance(exc, UnicodeDecodeError) else str(exc)) from None
     except yaml.YAMLError as exc:
         raise ServiceError(f"{path}: not YAML ({exc})") from None
     try:
@@ -201,93 +256,178 @@ def _error_note(worker: EstimatorProcess | None) -> str:
 class OnboardService:
     def __init__(self, cfg: OnboardConfig) -> None:
         self.cfg = cfg
-        self.plan: Plan | None = None
-        self._plan_event = threading.Event()
+        self.plan: Plan | None = None  # the newest accepted plan (from the link's thread)
+        self._commands: queue.SimpleQueue = queue.SimpleQueue()  # accepted Commands (from the link's thread)
         self.events: list[str] = []
         self._log = open(cfg.log_path, "w") if cfg.log_path else None
+        self._worker: EstimatorProcess | None = None
+        self.clock_offset_s = 0.0  # s: the ground station's clock minus this one's (Health)
 
     def _event(self, text: str) -> None:
         self.events.append(text)
         print(f"[{self.cfg.vehicle}] {text}", flush=True)
 
+    def _link_event(self, text: str) -> None:
+        if text.startswith(("watchdog", "owner back", "link closed", "land on close")):
+            self._event(text)  # what the link does on its own (the rest is the service's own doing)
+
     def _on_plan(self, plan: Plan) -> None:
         self.plan = plan
-        self._plan_event.set()
+
+    @property
+    def gate_memory_path(self) -> Path:
+        return self.cfg.state_dir / f"{self.cfg.fleet}-{self.cfg.vehicle}.gate.json"
+
+    async def _wait_for_plan(self) -> Plan | None:
+        """The first accepted plan whose t0 is still ahead; None after ``plan_wait_s``. A plan
+        whose t0 has passed is refused (a late or restarted service never catches up)."""
+        deadline = time.monotonic() + self.cfg.failsafe.plan_wait_s
+        refused = 0
+        while time.monotonic() < deadline:
+            plan = self.plan
+            if plan is not None and plan.version > refused:
+                if plan.t0 > time.time():
+                    return plan
+                self._event(f"plan {plan.plan_id} v{plan.version} refused: its t0 passed "
+                            f"{time.time() - plan.t0:.1f} s ago (never caught up); waiting for a newer version")
+                refused = plan.version
+            await asyncio.sleep(0.05)
+        return None
+
+    async def _clock_ok(self, fleet_link) -> bool:
+        """Measure the clock offset to the ground station (kept for Health); False (with an
+        event) when it is beyond ``max_clock_offset_s`` or cannot be measured."""
+        limit = self.cfg.failsafe.max_clock_offset_s
+        for _ in range(CLOCK_ATTEMPTS):  # a busy ground station may miss a round
+            try:
+                measured = await asyncio.to_thread(fleet_link.clock_offset)
+                break
+            except ClockUnmeasured as exc:
+                why = str(exc)
+                await asyncio.sleep(0.5)
+        else:
+            self._event(f"clock offset to the ground station not measured ({why})"
+                        + (": not flying" if limit is not None else ""))
+            return limit is None
+        self.clock_offset_s = measured.offset_s
+        self._event(f"clock offset to the ground station {1e3 * measured.offset_s:+.1f} ms "
+                    f"(± {1e3 * measured.rtt_s / 2:.1f} ms)")
+        if limit is not None and abs(measured.offset_s) > limit:
+            self._event(f"clock offset {measured.offset_s:+.3f} s beyond failsafe.max_clock_offset_s ({limit:g} s): "
+                        "not flying (synchronise the clocks, e.g. chrony against the ground station)")
+            return False
+        return True
+
+    async def _hold_then_land(self, ap: AutopilotLink) -> None:
+        """The end of every failure in flight: Hold (brake to a stop), then Land, each tried,
+        and wait for the landing."""
+        if not ap.latest.armed:
+            return
+        for what, call in (("holding", ap.hold), ("landing", ap.land)):
+            try:
+                await call()
+                self._event(what)
+            except Exception as exc:  # noqa: BLE001 — try the next step whatever this one did
+                self._event(f"{what} failed: {exc}")
+            if what == "holding":
+                await asyncio.sleep(1.0)
+        await self._wait_landed(ap)
+
+    async def _wait_landed(self, ap: AutopilotLink, timeout_s: float = 20.0) -> None:
+        end = time.monotonic() + timeout_s
+        while ap.latest.armed and time.monotonic() < end:
+            await asyncio.sleep(0.2)
+        self._event("landed" if not ap.latest.armed else f"land did not finish in {timeout_s:g} s")
 
     async def run(self) -> int:
         from wire.links import VehicleLink
 
         cfg = self.cfg
-        gate = Gate(cfg.fleet, cfg.vehicle, load_public_key(cfg.public_key))
+        gate = Gate(cfg.fleet, cfg.vehicle, load_public_key(cfg.public_key), memory=self.gate_memory_path)
+        if gate.plan_version:
+            self._event(f"plan versions up to {gate.plan_version} were accepted before this start "
+                        f"({self.gate_memory_path}): only a newer one is flown")
         session = open_session(SessionConfig(mode="client", connect=cfg.connect))
-        fleet_link = VehicleLink(session, gate, on_plan=self._on_plan)
-        worker = None
+        fleet_link = VehicleLink(session, gate, on_plan=self._on_plan, on_command=self._commands.put)
         try:
             async with AutopilotLink(LinkConfig(url=cfg.mavlink_url, home_enu_m=cfg.home_enu_m,
                                                 period_s=cfg.control.period_s,
-                                                expected_params={})) as ap:
+                                                expected_params={}),
+                                     on_event=self._link_event) as ap:
                 self._event("autopilot ready")
-                if not await asyncio.to_thread(self._plan_event.wait, cfg.failsafe.plan_wait_s):
+                plan = await self._wait_for_plan()
+                if plan is None:
                     self._event(f"no plan within {cfg.failsafe.plan_wait_s} s: {cfg.failsafe.plan_loss}")
-                    return 1
-                plan = self.plan
-                self._event(f"plan {plan.plan_id} v{plan.version} accepted, t0 in {plan.t0 - time.time():.1f} s")
-                ref = Reference.from_plan(plan)
-                start = plan.p_m[0]
-                # Everything the loop needs is built before take-off, so the first period is on
-                # time: the estimator's process starts now (its imports take seconds on a busy
-                # computer) and restarts from the autopilot's pose just before t0.
-                table = contract_table(cfg)
-                only = cfg.controller.split(":", 1)[1] if cfg.controller.startswith("fixed:") else None
-                ctl = self.ctl = ContractMPC(table, controller_config(cfg), only=only)
-                if cfg.estimator != "autopilot":
-                    worker = self._start_estimator(ctl, ap)
-                await ap.arm()
-                await ap.takeoff(float(start[2] - cfg.home_enu_m[2]))
-                await ap.start_offboard(SetpointENU(position_m=start))
-                anchored = worker is None  # the estimator ran while hovering; it restarts from the autopilot's pose
-                restarted = False  # a silent sensor bus gets one new estimator process (a new session)
-                while time.time() < plan.t0 - cfg.control.period_s:
-                    if worker is not None and not worker.ready:
-                        try:
-                            worker.check_ready(None if restarted else ESTIMATOR_FIRST_WAIT_S)
-                        except EstimatorError as exc:
-                            if restarted or time.time() > plan.t0 - ESTIMATOR_RESTART_LEAD_S:
-                                raise ServiceError(f"{self._sensor_key}: {exc}") from None
-                            self._event(f"{self._sensor_key}: {exc}; the estimator starts again")
-                            worker.stop()
-                            worker, restarted = self._start_estimator(ctl, ap), True
-                    if not anchored and time.time() >= plan.t0 - VO_ANCHOR_LEAD_S:
-                        _reanchor(worker, ap.latest, cfg.estimator)
-                        anchored = True
-                    await ap.setpoint(SetpointENU(position_m=start))
-                    await asyncio.sleep(min(cfg.control.period_s, max(0.0, plan.t0 - cfg.control.period_s - time.time())))
-                if not anchored:
-                    _reanchor(worker, ap.latest, cfg.estimator)
-                tel = ap.latest
-                notes = ctl.start(ref, tel.position_m, tel.velocity_mps, phase_s=cfg.tick_offset_s)
-                for n in notes:
-                    self._event(n)
-                if worker is not None:
-                    worker.setting = ctl.ings[ctl.sigma].name
-                code = await self._fly(ap, ctl, ref, plan, fleet_link, gate, worker)
+                    return EXIT_NO_PLAN
+                if not await self._clock_ok(fleet_link):
+                    return EXIT_CLOCK
                 try:
-                    await ap.stop_offboard()
-                except Exception as exc:  # noqa: BLE001 — not in offboard any more (a failsafe acted)
-                    self._event(f"offboard stop: {exc}")
-                await ap.land()
-                end = time.monotonic() + 20
-                while ap.latest.armed and time.monotonic() < end:
-                    await asyncio.sleep(0.2)
-                self._event("landed" if not ap.latest.armed else "land did not finish in 20 s")
-                return code
+                    return await self._take_off_and_fly(ap, plan, fleet_link, gate)
+                except Exception as exc:
+                    self._event(f"failure in flight ({type(exc).__name__}: {exc}): hold, then land")
+                    await self._hold_then_land(ap)
+                    raise
         finally:
-            if worker is not None:
-                worker.stop()
+            if self._worker is not None:
+                self._worker.stop()
             fleet_link.close()
             session.close()
             if self._log:
                 self._log.close()
+
+    async def _take_off_and_fly(self, ap: AutopilotLink, plan: Plan, fleet_link, gate) -> int:
+        """Build the controller, start the estimator, take off to the plan's start, fly it, land."""
+        cfg = self.cfg
+        worker = None
+        self._event(f"plan {plan.plan_id} v{plan.version} accepted, t0 in {plan.t0 - time.time():.1f} s")
+        ref = Reference.from_plan(plan)
+        start = plan.p_m[0]
+        # Everything the loop needs is built before take-off, so the first period is on
+        # time: the estimator's process starts now (its imports take seconds on a busy
+        # computer) and restarts from the autopilot's pose just before t0.
+        table = contract_table(cfg)
+        only = cfg.controller.split(":", 1)[1] if cfg.controller.startswith("fixed:") else None
+        ctl = self.ctl = ContractMPC(table, controller_config(cfg), only=only)
+        if cfg.estimator != "autopilot":
+            worker = self._worker = self._start_estimator(ctl, ap)
+        await ap.arm()
+        await ap.takeoff(float(start[2] - cfg.home_enu_m[2]))
+        await ap.start_offboard(SetpointENU(position_m=start))
+        anchored = worker is None  # the estimator ran while hovering; it restarts from the autopilot's pose
+        restarted = False  # a silent sensor bus gets one new estimator process (a new session)
+        while time.time() < plan.t0 - cfg.control.period_s:
+            if worker is not None and not worker.ready:
+                try:
+                    worker.check_ready(None if restarted else ESTIMATOR_FIRST_WAIT_S)
+                except EstimatorError as exc:
+                    if restarted or time.time() > plan.t0 - ESTIMATOR_RESTART_LEAD_S:
+                        raise ServiceError(f"{self._sensor_key}: {exc}") from None
+                    self._event(f"{self._sensor_key}: {exc}; the estimator starts again")
+                    worker.stop()
+                    worker = self._worker = self._start_estimator(ctl, ap)
+                    restarted = True
+            if not anchored and time.time() >= plan.t0 - VO_ANCHOR_LEAD_S:
+                _reanchor(worker, ap.latest, cfg.estimator)
+                anchored = True
+            await ap.setpoint(SetpointENU(position_m=start))
+            await asyncio.sleep(min(cfg.control.period_s, max(0.0, plan.t0 - cfg.control.period_s - time.time())))
+        if not anchored:
+            _reanchor(worker, ap.latest, cfg.estimator)
+        tel = ap.latest
+        notes = ctl.start(ref, tel.position_m, tel.velocity_mps, phase_s=cfg.tick_offset_s)
+        for n in notes:
+            self._event(n)
+        if worker is not None:
+            worker.setting = ctl.ings[ctl.sigma].name
+        code = await self._fly(ap, ctl, ref, plan, fleet_link, gate, worker)
+        if code != EXIT_LANDED_ON_COMMAND:
+            try:
+                await ap.stop_offboard()
+            except Exception as exc:  # noqa: BLE001 — not in offboard any more (a failsafe acted)
+                self._event(f"offboard stop: {exc}")
+            await ap.land()
+        await self._wait_landed(ap)
+        return code
 
     @property
     def _sensor_key(self) -> str:
@@ -302,31 +442,84 @@ class OnboardService:
                                 kind=cfg.estimator)
 
     async def _fly(self, ap, ctl: ContractMPC, ref: Reference, plan: Plan, fleet_link, gate, worker) -> int:
+        """Fly ``plan`` from t0 to its end; the exit code says how it ended (``EXIT_*``).
+
+        Periods are timed on ``time.monotonic`` (a wall-clock step moves nothing); a loop that
+        falls more than a period behind skips to the present period, never catches up in a
+        burst. Commands and new plan versions are taken at the start of the next period."""
         sigma = {s.setting: np.array(s.sigma_m) for s in ctl.table.settings}  # for ODOMETRY
         odometry_lost = 0  # ODOMETRY is best effort: a refused one never stops the flight
         cfg, h = self.cfg, self.cfg.control.period_s
-        k, misses, last_valid, rejected = 0, 0, time.monotonic(), 0
+        k, misses, skipped, last_valid, rejected = 0, 0, 0, time.monotonic(), 0
         reanchors, last_reanchor = 0, -math.inf  # VO restarts from the autopilot's pose (monotonic s)
         restarted_after = ""  # why the VO was last restarted, until its next estimate
         fallback_count = 0
-        end_t = plan.t0 + ref.duration_s
-        stalls = list(cfg.stall_faults)
+        holding = False  # an operator's hold: PX4 holds, no setpoints until resume
+        refused = plan.version  # the newest version not to take over
+        t0_mono = plan.t0 - time.time() + time.monotonic()  # t0 on the monotonic clock
+        faults = sorted(cfg.loop_faults, key=lambda f: f.start_s)
         while True:
-            if stalls and time.time() - plan.t0 >= stalls[0][0]:  # SITL: the control loop stalls
-                start, duration = stalls.pop(0)
-                self._event(f"fault: control loop stalls for {duration:g} s")
-                await asyncio.sleep(duration)
+            if faults and time.monotonic() - t0_mono >= faults[0].start_s:  # SITL: the control loop fails
+                fault = faults.pop(0)
+                if fault.kind == "exception":
+                    self._event("fault: the control loop raises")
+                    raise RuntimeError("injected fault: the control loop raised")
+                self._event(f"fault: control loop stalls for {fault.duration_s:g} s"
+                            + (" (blocking the event loop)" if fault.kind == "stall-blocking" else ""))
+                if fault.kind == "stall-blocking":
+                    time.sleep(fault.duration_s)
+                else:
+                    await asyncio.sleep(fault.duration_s)
                 if ap.watchdog_stage in ("hold", "land"):
                     self._event(f"the autopilot link's watchdog commanded {ap.watchdog_stage}")
-                    return 3
-            tick = plan.t0 + cfg.tick_offset_s + k * h
-            await asyncio.sleep(max(0.0, tick - time.time()))
+                    return EXIT_WATCHDOG
+            await asyncio.sleep(max(0.0, t0_mono + cfg.tick_offset_s + k * h - time.monotonic()))
+            behind = int((time.monotonic() - t0_mono - cfg.tick_offset_s) / h) - k
+            if behind >= 1:  # this loop itself was late by more than a period: on to the present one
+                misses += behind
+                skipped += behind
+                k += behind
+            t_s = cfg.tick_offset_s + k * h  # this period's frame, s since t0
+            tick = plan.t0 + t_s  # ... as UNIX time (the estimates' stamps are)
             now = time.time()
-            if now > end_t:
+            if t_s > ref.duration_s:
                 break
-            if now - tick > h:
-                misses += 1  # this loop itself was late
             tel = ap.latest
+            if time.monotonic() - tel.stamp > cfg.failsafe.telemetry_max_age_s:
+                self._event(f"autopilot telemetry {time.monotonic() - tel.stamp:.2f} s old "
+                            f"(limit {cfg.failsafe.telemetry_max_age_s} s): hold, then land")
+                await self._hold_then_land(ap)
+                return EXIT_TELEMETRY_LOST
+            while not self._commands.empty():
+                kind = self._commands.get_nowait().kind
+                if kind == "land":
+                    self._event("command land: landing")
+                    await ap.land()
+                    return EXIT_LANDED_ON_COMMAND
+                if kind == "hold" and not holding:
+                    self._event("command hold: holding (resume continues the plan)")
+                    await ap.hold()
+                    holding = True
+                elif kind == "resume" and holding:
+                    self._event(f"command resume: back on the plan at t = {t_s:.2f} s")
+                    await ap.start_offboard(SetpointENU(position_m=tel.position_m), stream_s=2 * h)
+                    ctl.start(ref, tel.position_m, tel.velocity_mps, setting=ctl.ings[ctl.sigma].name,
+                              phase_s=cfg.tick_offset_s)
+                    holding, last_valid = False, time.monotonic()
+                else:
+                    self._event(f"command {kind} ignored while {'holding' if holding else 'flying'}")
+            new = self.plan
+            if new is not None and new.version > refused:
+                refused = new.version
+                taken = self._take_over(ref, plan, new, tick)
+                if taken is not None:
+                    ref, plan = taken, new
+                    ctl.retarget(ref)
+            if holding:
+                if k % 2 == 0:
+                    self._publish(fleet_link, gate, tel, None, None, plan, misses)
+                k += 1
+                continue
             p_est, missing = None, ""  # missing: why there is no estimate this period
             lost_track = False  # an invalid or gated estimate: the VO restarts from the autopilot's pose
             est_age_s = est_compute_s = None  # s: the estimate's frame age at the tick, its compute time
@@ -369,14 +562,14 @@ class OnboardService:
                 if cfg.failsafe.estimator_loss == "hold":
                     await ap.hold()
                     await asyncio.sleep(2.0)  # hold where it is, then land (the caller lands)
-                return 2
-            d = ctl.step(tick - plan.t0, p_est, tel.velocity_mps)
+                return EXIT_ESTIMATOR_LOST
+            d = ctl.step(t_s, p_est, tel.velocity_mps)
             if worker is not None:
                 worker.setting = d.setting
             fallback_count += bool(d.fallback)
             await ap.setpoint(SetpointENU(acceleration_mps2=d.u_mps2))
             if self._log:
-                self._log.write(json.dumps({"t": tick, "late_s": now - tick,
+                self._log.write(json.dumps({"t": tick, "late_s": now - tick, "plan_version": plan.version,
                                             "p_est": None if p_est is None else p_est.tolist(), "missing": missing,
                                             "p_ap": tel.position_m.tolist(), "u": d.u_mps2.tolist(),
                                             "setting": d.setting, "admissible": d.admissible,
@@ -387,13 +580,33 @@ class OnboardService:
             if k % 2 == 0:
                 self._publish(fleet_link, gate, tel, p_est, d, plan, misses)
             k += 1
-        self._event(f"plan flown: {k} periods, {misses} late, {fallback_count} fallback decisions, "
-                    f"{ctl.misses} estimates missed, {rejected} rejected by the gate, "
+        self._event(f"plan flown: {k} periods, {misses} late ({skipped} skipped), {fallback_count} fallback "
+                    f"decisions, {ctl.misses} estimates missed, {rejected} rejected by the gate, "
                     f"{reanchors} estimator restarts, "
                     f"{odometry_lost} ODOMETRY not forwarded")
-        return 0
+        return EXIT_FLOWN
+
+    def _take_over(self, ref: Reference, plan: Plan, new: Plan, tick: float) -> Reference | None:
+        """The new plan version's reference if it can be flown on from this period (the same
+        t0, and its position now within its tube of the flown one's); None, with an event
+        saying why, if not."""
+        if abs(new.t0 - plan.t0) > 1e-6:
+            self._event(f"plan v{new.version} not taken over in flight: its t0 differs from the flown "
+                        f"plan's by {new.t0 - plan.t0:+.2f} s (land, then fly it from its start)")
+            return None
+        new_ref = Reference.from_plan(new)
+        t = np.array([tick - plan.t0])
+        p_old, p_new, tube = ref.at(t)[0][0], new_ref.at(t)[0][0], new_ref.at(t)[3][0]
+        gap = float(np.abs(p_new - p_old).max())
+        if gap > tube:
+            self._event(f"plan v{new.version} not taken over: at t = {t[0]:.2f} s its reference is {gap:.3f} m "
+                        f"from the flown one's, beyond its tube ({tube:.3f} m)")
+            return None
+        self._event(f"plan v{new.version} taken over at t = {t[0]:.2f} s (reference moved {gap:.3f} m)")
+        return new_ref
 
     def _publish(self, link, gate, tel, p_est, d, plan, misses) -> None:
+        """State, Contract and Health of this period (``d`` None: holding, no decision; no Contract)."""
         cfg, now = self.cfg, time.time()
         p = tel.position_m if p_est is None else p_est
         try:
@@ -401,13 +614,15 @@ class OnboardService:
                                v_est_mps=tel.velocity_mps, p_ap_m=tel.position_m, v_ap_mps=tel.velocity_mps,
                                attitude_q=np.nan_to_num(tel.attitude_wxyz_ned), mode=tel.flight_mode or "?",
                                armed=tel.armed, plan_version=plan.version))
-            error_m = next(g.contract.error_m for g in self.ctl.ings if g.name == d.setting)
-            link.publish(Contract(fleet=cfg.fleet, vehicle=cfg.vehicle, t=now, setting=d.setting,
-                                  delay_s=d.delay_s, error_m=error_m, solve_s=d.solve_s,
-                                  tube_margin_m=float(np.nan_to_num(d.tube_margin_m, neginf=-1.0))))
+            if d is not None:
+                error_m = next(g.contract.error_m for g in self.ctl.ings if g.name == d.setting)
+                link.publish(Contract(fleet=cfg.fleet, vehicle=cfg.vehicle, t=now, setting=d.setting,
+                                      delay_s=d.delay_s, error_m=error_m, solve_s=d.solve_s,
+                                      tube_margin_m=float(np.nan_to_num(d.tube_margin_m, neginf=-1.0))))
             link.publish(Health(fleet=cfg.fleet, vehicle=cfg.vehicle, t=now, link_ok=link.ground_station_alive,
                                 estimator_ok=p_est is not None, deadline_misses=misses,
                                 battery_frac=float(np.clip(np.nan_to_num(tel.battery_frac, nan=1.0), 0, 1)),
-                                failsafe=d.failsafe, plan_version=plan.version, rejected=dict(gate.rejected)))
+                                failsafe="operator hold" if d is None else d.failsafe, plan_version=plan.version,
+                                rejected=dict(gate.rejected), clock_offset_s=self.clock_offset_s))
         except Exception as exc:  # noqa: BLE001 — telemetry must never stop the control loop
             self._event(f"telemetry not sent: {exc}")

@@ -10,8 +10,12 @@ Spec: comma-separated ``DRONE:KIND@START+DURATION[:VALUE]``, e.g.
 * ``mavlink-loss`` — the vehicle drops that share (VALUE, default 0.3) of its MAVLink
   datagrams both ways (vehicle process);
 * ``gust`` — a gust of VALUE m/s (default 3) from the west (vehicle process);
-* ``stall`` — the onboard control loop stalls (onboard service; the autopilot link's
-  watchdog must act).
+* ``stall`` — the onboard control loop stalls cooperatively (an ``await``; onboard service:
+  the autopilot link's watchdog must act);
+* ``stall-blocking`` — the onboard control loop blocks its event loop (as a C call or a
+  blocking write would; the watchdog's own thread must act);
+* ``loop-exception`` — the onboard control loop raises (a bug; the service must hold, then
+  land; DURATION is ignored).
 """
 
 from __future__ import annotations
@@ -19,7 +23,8 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
-KINDS = ("link", "camera-blackout", "garbage-frames", "mavlink-loss", "gust", "stall")
+KINDS = ("link", "camera-blackout", "garbage-frames", "mavlink-loss", "gust", "stall", "stall-blocking",
+         "loop-exception")
 _ITEM = re.compile(r"^(?P<drone>[A-Za-z_][A-Za-z0-9_]*):(?P<kind>[a-z-]+)@(?P<start>[0-9.]+)\+(?P<dur>[0-9.]+)"
                    r"(?::(?P<value>[0-9.]+))?$")
 

@@ -31,6 +31,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 from groundstation.mission import Mission, load_mission
 from groundstation.plan_file import write_plan
@@ -44,6 +45,7 @@ from onboard.reference import Reference
 from sitl.faults import parse_faults
 from sitl.flight_log import write_flight_mcap
 from sitl.link_proxy import LinkProxy
+from sitl.operator import OperatorScript, parse_commands
 from sitl.ports import free_port, free_tcp_endpoint
 from sitl.recordings import parse_camera, replay_sources, write_recording_index
 from sitl.sensors.lidar import arena_boxes
@@ -258,7 +260,7 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
                 timeout_s: float = 150.0, fleet: str = "fleet", faults: str | None = None,
                 drones: int | None = None, min_altitude_m: float | None = None, mode: str = "R",
                 camera: str = "render", record_camera: bool = False, calm: bool = False,
-                calibration: bool = False, progress=print) -> FlightReport:
+                calibration: bool = False, commands: str | None = None, progress=print) -> FlightReport:
     """Plan and fly a mission (``drones`` = N: only its first N drones; ``min_altitude_m`` and
     the planner's ``mode``: see :func:`plan_flight`; ``camera`` ``render`` or ``replay:DIR``,
     ``record_camera``: see :mod:`sitl.recordings`); see the module. ``estimator``: ``vo``
@@ -268,7 +270,9 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
     :data:`VO_CONTRACTS` for VO, :data:`LIDAR_CONTRACTS` for LiDAR. The vehicles feel
     :data:`SITL_DISTURBANCES` unless ``calm``; the controllers fly :data:`SITL_MODEL`
     (``calibration``: without it, the flight that identifies it) and the plan leaves every
-    drone the tube its controller needs (:func:`flight_tube_floor_m`).
+    drone the tube its controller needs (:func:`flight_tube_floor_m`). ``commands``: operator
+    commands typed on the ground station's stdin during the flight (:mod:`sitl.operator`;
+    with ``replan`` the ground station gets the mission as flown, ``mission.yaml``).
 
     Raises:
         RecordingError: ``camera`` is neither, or DIR is not a recording of these drones.
@@ -304,6 +308,10 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
     router_port = free_port(socket.SOCK_STREAM)
     endpoint = f"tcp/127.0.0.1:{router_port}"
     injected = parse_faults(faults, ids)
+    operator = parse_commands(commands, ids)
+    gs_args = []
+    if any(line == "replan" for _, line in operator):
+        gs_args = ["--mission", str(_write_flight_mission(mission_path, out, ids, result, floor))]
     t0 = time.time() + start_in_s
 
     def window(f):
@@ -325,7 +333,7 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
     logs = []
     starts = [tuple(float(x) for x in d.start) for d in mission.drones]
     template = VehicleConfig(**({} if calm else SITL_DISTURBANCES))
-    recording = None
+    recording = script = None
     if record_camera:
         recording = [str(out / "camera" / vid) for vid in ids]
         write_recording_index(out / "camera", t0, ids, mission.name)
@@ -341,8 +349,11 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
         logs.append(gs_log)
         procs["groundstation"] = subprocess.Popen(
             py + ["groundstation", str(out / "plan.json"), "--key", str(keys / "groundstation.key"), "--fleet", fleet,
-                  "--listen", endpoint, "--t0", repr(t0), "--duration", str(timeout_s)],
-            stdout=gs_log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env)
+                  "--listen", endpoint, "--t0", repr(t0), "--duration", str(timeout_s)] + gs_args,
+            stdout=gs_log, stderr=subprocess.STDOUT, stdin=subprocess.PIPE if operator else subprocess.DEVNULL,
+            env=env, text=True)
+        if operator:
+            script = OperatorScript(procs["groundstation"].stdin, t0, operator)
         time.sleep(1.0)
         fleet_runner.__enter__()
         for i, (vid, s) in enumerate(zip(ids, starts)):
@@ -350,7 +361,9 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
             cfg.write_text(json.dumps({
                 "vehicle": vid, "fleet": fleet, "public_key": str(keys / "groundstation.pub"),
                 "connect": [proxies[vid].endpoint], "sensor_connect": [cameras[i]],
-                "stall_faults": [[f.start_s, f.duration_s] for f in injected if f.drone == vid and f.kind == "stall"],
+                "loop_faults": [{"kind": {"loop-exception": "exception"}.get(f.kind, f.kind), "start_s": f.start_s,
+                                 "duration_s": f.duration_s} for f in injected if f.drone == vid and f.kind in
+                                ("stall", "stall-blocking", "loop-exception")],
                 "mavlink_url": f"udpin://127.0.0.1:{base + i}", "home_enu_m": [s[0], s[1], 0.0],
                 "estimator": estimator, "contracts": contracts, "controller": controller,
                 "forward_odometry": estimator != "autopilot",
@@ -360,7 +373,7 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
                 "control": SITL_CONTROL,
                 "model": None if calibration or not SITL_MODEL.exists() else str(SITL_MODEL),
                 "failsafe": {"estimate_max_age_s": LIDAR_MAX_AGE_S} if estimator == "lidar" else {},
-                "log_path": str(out / f"onboard_{vid}.jsonl")}))
+                "log_path": str(out / f"onboard_{vid}.jsonl"), "state_dir": str(out / "state")}))
             log = open(out / f"onboard_{vid}.log", "w")
             logs.append(log)
             procs[vid] = subprocess.Popen(py + ["onboard", "--config", str(cfg)], stdout=log,
@@ -370,6 +383,8 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
         while time.monotonic() < deadline and any(procs[v].poll() is None for v in ids):
             time.sleep(0.5)
     finally:
+        if script is not None:
+            script.stop()
         codes = {name: _kill(p) for name, p in procs.items()}
         fleet_runner.stop()
         for proxy in proxies.values():
@@ -378,6 +393,19 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
             f.close()
     progress("all processes stopped; scoring the flight")
     return _score(mission, result, out, ids, codes, time.monotonic() - started)
+
+
+def _write_flight_mission(mission_path: str | Path, out: Path, ids: list[str], result: FleetPlan,
+                          floor_m: float) -> Path:
+    """``out/mission.yaml``: the mission as this flight planned it (its drones, the workspace
+    floor of the plan, every tube at least ``floor_m``), for the ground station's replans."""
+    raw = yaml.safe_load(Path(mission_path).read_text())
+    raw["drones"] = [d for d in raw["drones"] if d["id"] in ids]
+    raw["workspace"]["min"][2] = max(float(raw["workspace"]["min"][2]), float(result.mission.workspace.lo[2]))
+    raw["tube"] = {"min": max(floor_m, float((raw.get("tube") or {}).get("min", 0.0)))}
+    path = out / "mission.yaml"
+    path.write_text(yaml.safe_dump(raw, sort_keys=False))
+    return path
 
 
 def _score(mission, result, out: Path, ids: list[str], codes: dict, wall_s: float) -> FlightReport:

@@ -21,7 +21,13 @@ def _fly(tmp_path, faults):
     ("d1:camera-blackout@1+4", r"estimator lost for 0\.5 s \(stale: frame \d+ ms old\): hold"),
     ("d1:garbage-frames@1+4",  # the VO restarts from the autopilot's pose, and loses track again
      r"estimator lost for 0\.5 s \(((restarting after )?(invalid: .+|rejected by the gate))\): hold"),
-    ("d1:stall@2+2", r"the autopilot link's watchdog commanded"),
+    ("d1:stall@2+2", r"watchdog: deadline missed by \d+ ms: braking(.|\n)*the autopilot link's watchdog commanded"),
+    ("d1:stall-blocking@2+3",  # the event loop itself is held: the watchdog's thread acts during it
+     r"blocking the event loop\)(.|\n)*watchdog: deadline missed by \d+ ms: braking(.|\n)*watchdog: \d+ periods "
+     r"missed: hold(.|\n)*watchdog: \d+ periods missed: land(.|\n)*the autopilot link's watchdog commanded land"),
+    ("d1:loop-exception@2+0",
+     r"fault: the control loop raises\n.*failure in flight \(RuntimeError: injected fault: the control loop raised\): "
+     r"hold, then land\n(.|\n)*holding\n(.|\n)*landing\n(.|\n)*landed"),
 ])
 def test_fault_triggers_its_action(tmp_path, fault, expect):
     r, logs = _fly(tmp_path, fault)

@@ -2,7 +2,8 @@
 
 :class:`GroundLink` (ground station): signed plans and commands out; State, Contract and
 Health in (latest per vehicle), liveliness of every drone, and which drones have not
-confirmed the plan version they were sent. :class:`VehicleLink` (drone): plan and commands
+confirmed the plan version they were sent; it answers the drones' clock queries
+(:mod:`wire.clock`). :class:`VehicleLink` (drone): plan and commands
 in through its :class:`~wire.signing.Gate`; State, Contract and Health out; its liveliness
 token; and a fresh request for the plan whenever the ground station (re)appears, so a
 drone that reconnects resumes with the current plan.
@@ -22,6 +23,7 @@ from typing import Callable
 import zenoh
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
 
+from wire.clock import ClockOffset, ClockServer, measure_clock_offset
 from wire.keys import gcs_key, vehicle_key, vehicle_of
 from wire.messages import Command, Contract, Health, Message, Plan, State, decode, encode
 from wire.plans import PlanClient, PlanServer
@@ -37,6 +39,7 @@ class GroundLink:
     def __init__(self, session: zenoh.Session, fleet: str, key: Ed25519PrivateKey | None):
         self.session, self.fleet, self.key = session, fleet, key
         self.plans = PlanServer(session, fleet, key) if key is not None else None
+        self.clock = ClockServer(session, fleet, key) if key is not None else None
         self.latest: dict[tuple[str, str], Message] = {}  # (vehicle, topic) -> message
         self.alive: set[str] = set()
         self.rejected: Counter[str] = Counter()
@@ -118,6 +121,8 @@ class GroundLink:
             p.undeclare()
         if self.plans is not None:
             self.plans.close()
+        if self.clock is not None:
+            self.clock.close()
 
 
 class VehicleLink:
@@ -164,6 +169,11 @@ class VehicleLink:
             cmd = self.gate.accept_command(sample.payload.to_bytes())
         if cmd is not None and self.on_command is not None:
             self.on_command(cmd)
+
+    def clock_offset(self, samples: int = 5, timeout_s: float = 1.0) -> ClockOffset:
+        """The ground station's clock minus this drone's (signed answers only); ClockUnmeasured
+        if it does not answer. Blocks for up to ``samples`` × ``timeout_s``."""
+        return measure_clock_offset(self.session, self.fleet, self.gate.trusted, samples, timeout_s)
 
     def publish(self, message: State | Contract | Health) -> None:
         """Send telemetry (never blocks the control loop: Zenoh drops under congestion)."""

@@ -243,10 +243,11 @@ class Health(Message):
     failsafe: str
     plan_version: int
     rejected: dict = field(default_factory=dict)  # reason -> count
+    clock_offset_s: float = 0.0  # the ground station's clock minus the drone's, as measured before flight
     KINDS: ClassVar[dict] = {
         "fleet": _name, "vehicle": _name, "t": _real, "link_ok": _flag, "estimator_ok": _flag,
         "deadline_misses": _count, "battery_frac": _real, "failsafe": _text,
-        "plan_version": _count, "rejected": _counters,
+        "plan_version": _count, "rejected": _counters, "clock_offset_s": _real,
     }
 
     def check(self) -> None:

@@ -4,7 +4,10 @@ A signed message is ``msgpack({"key": <8-byte key id>, "msg": <encoded message>,
 the signature over the encoded message. :class:`Gate` (one per drone) accepts a Plan or
 Command only if it is signed by the configured ground-station key, addressed to this fleet
 and vehicle, newer than what it already has (plan ``version``, ``command_id``: no replay)
-and not expired; everything else is dropped with a counted reason. It never raises.
+and not expired; everything else is dropped with a counted reason. It never raises. With a
+``memory`` file it starts from the plan version and command id it accepted before (a drone
+restarted or rebooted accepts no superseded plan and no captured command again) and writes
+them there, atomically, before it lets a message through.
 
 Keys: :func:`generate_keys` writes ``<name>.key`` (private, PEM, mode 0600) and
 ``<name>.pub`` (public, PEM); ``logicflight keys DIR`` calls it.
@@ -13,6 +16,7 @@ Keys: :func:`generate_keys` writes ``<name>.key`` (private, PEM, mode 0600) and
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 import time
 from collections import Counter
@@ -85,15 +89,18 @@ class Gate:
         trusted: the ground station's public key.
         clock: UNIX time source (tests pass their own).
 
+        memory: a JSON file with the last accepted plan version and command id (read at
+            start if it exists, rewritten on every acceptance, mode 0600); None: in memory only.
+
     ``rejected`` counts drops by reason (reported in Health); ``last_reason`` is the latest.
     """
 
     def __init__(self, fleet: str, vehicle: str, trusted: Ed25519PublicKey,
-                 clock: Callable[[], float] = time.time):
+                 clock: Callable[[], float] = time.time, memory: str | Path | None = None):
         self.fleet, self.vehicle, self.trusted, self.clock = fleet, vehicle, trusted, clock
         self._key_id = key_id(trusted)
-        self.plan_version = 0
-        self.command_id = 0
+        self.memory = None if memory is None else Path(memory)
+        self.plan_version, self.command_id = read_gate_memory(self.memory) if self.memory else (0, 0)
         self.rejected: Counter[str] = Counter()
         self.last_reason: str | None = None
 
@@ -147,4 +154,34 @@ class Gate:
         if n <= seen:
             return self._drop(f"replayed: {number} {n} <= {seen}")
         setattr(self, latest, n)
+        if self.memory is not None:
+            write_gate_memory(self.memory, self.plan_version, self.command_id)
         return message
+
+
+def read_gate_memory(path: Path) -> tuple[int, int]:
+    """(plan version, command id) a gate accepted last, from its memory file; (0, 0) if the file
+    does not exist. ValueError names a file that is not a gate memory (never guessed past)."""
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        return 0, 0
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"{path}: not a readable gate memory ({exc}); remove it only if no plan was "
+                         "ever accepted with it") from None
+    if not (isinstance(data, dict) and all(isinstance(data.get(k), int) and data[k] >= 0
+                                           for k in ("plan_version", "command_id"))):
+        raise ValueError(f"{path}: not a gate memory (expected plan_version and command_id, integers ≥ 0)")
+    return data["plan_version"], data["command_id"]
+
+
+def write_gate_memory(path: Path, plan_version: int, command_id: int) -> None:
+    """Write the gate memory atomically (a temporary file, fsync, rename), mode 0600."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    with os.fdopen(fd, "w") as f:
+        json.dump({"plan_version": plan_version, "command_id": command_id}, f)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)

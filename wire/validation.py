@@ -1,12 +1,15 @@
-"""One way to say what a pydantic validation error is about (``key.path: message``), and
-one way to load a versioned JSON file into its pydantic model."""
+"""One way to say what a pydantic validation error is about (``key.path: message``), one
+way to load a versioned JSON file into its pydantic model, and one way to read a YAML
+file a user wrote (:func:`load_yaml`: bounded in size, nesting and alias expansion)."""
 
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 from typing import TypeVar
 
+import yaml
 from pydantic import BaseModel, ValidationError
 
 M = TypeVar("M", bound=BaseModel)
@@ -33,3 +36,88 @@ def read_json_model(path: str | Path, model: type[M], error: type[ValueError], w
         return model.model_validate(data)
     except ValidationError as exc:
         raise error(f"{path}: {describe(exc)}") from None
+
+
+def _limit(name: str, default: int) -> int:
+    """A size limit, raised by the environment variable LOGICFLIGHT_<name>."""
+    value = os.environ.get(f"LOGICFLIGHT_{name}")
+    return int(value) if value and value.isdigit() else default
+
+
+YAML_MAX_BYTES = _limit("YAML_MAX_BYTES", 4_000_000)  # bytes of one YAML file
+YAML_MAX_DEPTH = _limit("YAML_MAX_DEPTH", 64)  # nested mappings and sequences
+YAML_MAX_NODES = _limit("YAML_MAX_NODES", 1_000_000)  # nodes once every alias is expanded
+
+
+class YAMLLimitError(ValueError):
+    """A YAML document beyond a size limit; the message names the limit and how to raise it."""
+
+
+def _expanded_size(root: yaml.Node, limit: int) -> int:
+    """Nodes of the document with every alias expanded (shared nodes counted at each use),
+    without expanding it: each node's size once, from its children's. Iterative; stops
+    counting past ``limit``."""
+    size: dict[int, int] = {}
+    stack = [(root, False)]
+    while stack:
+        node, done = stack.pop()
+        if id(node) in size:
+            continue
+        children = [c for pair in node.value for c in pair] if isinstance(node, yaml.MappingNode) else \
+            (node.value if isinstance(node, yaml.SequenceNode) else [])
+        if not done:
+            stack.append((node, True))
+            stack.extend((c, False) for c in children if id(c) not in size)
+            continue
+        size[id(node)] = min(limit + 1, 1 + sum(size.get(id(c), 0) for c in children))
+    return size[id(root)]
+
+
+def load_yaml(text: str, source: str) -> object:
+    """Parse one YAML document a user wrote (a mission, a config), refusing what would
+    exhaust the tool: more than YAML_MAX_BYTES, nesting deeper than YAML_MAX_DEPTH, more
+    than YAML_MAX_NODES nodes with aliases expanded (an alias bomb). Raises
+    :class:`YAMLLimitError` naming the limit and its environment variable, or
+    ``yaml.YAMLError`` for a text that is not YAML."""
+    if len(text.encode("utf-8", "replace")) > YAML_MAX_BYTES:
+        raise YAMLLimitError(f"{source}: larger than {YAML_MAX_BYTES} bytes "
+                             "(raise LOGICFLIGHT_YAML_MAX_BYTES if it really is this big)")
+    loader = _DepthLimitedLoader(text)
+    loader.source = source
+    try:
+        node = loader.get_single_node()
+        if node is None:
+            return None
+        if _expanded_size(node, YAML_MAX_NODES) > YAML_MAX_NODES:
+            raise YAMLLimitError(f"{source}: more than {YAML_MAX_NODES} values once its aliases (*name) are "
+                                 "expanded (raise LOGICFLIGHT_YAML_MAX_NODES if it really is this big)")
+        return loader.construct_document(node)
+    finally:
+        loader.dispose()
+
+
+class _DepthLimitedLoader(yaml.SafeLoader):
+    """SafeLoader that refuses collections nested deeper than YAML_MAX_DEPTH while composing."""
+
+    source = "<yaml>"
+    _depth = 0
+
+    def compose_node(self, parent, index):
+        self._depth += 1
+        try:
+            if self._depth > YAML_MAX_DEPTH:
+                mark = self.peek_event().start_mark
+                raise YAMLLimitError(f"{self.source}: line {mark.line + 1}: nested deeper than {YAML_MAX_DEPTH} "
+                                     "levels (raise LOGICFLIGHT_YAML_MAX_DEPTH if it really is this deep)")
+            return super().compose_node(parent, index)
+        finally:
+            self._depth -= 1
+
+
+def load_yaml_file(path: str | Path) -> object:
+    """:func:`load_yaml` of a file, its size checked before it is read (OSError if it cannot be)."""
+    path = Path(path)
+    if path.stat().st_size > YAML_MAX_BYTES:
+        raise YAMLLimitError(f"{path}: larger than {YAML_MAX_BYTES} bytes "
+                             "(raise LOGICFLIGHT_YAML_MAX_BYTES if it really is this big)")
+    return load_yaml(path.read_text(), str(path))

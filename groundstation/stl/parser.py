@@ -16,10 +16,16 @@ Grammar (loosest binding first; ``->`` is right-associative, ``U`` left-associat
     CMP      := '>=' | '<=' | '>' | '<'
 
 ``#`` starts a comment that runs to the end of the line.
+
+Limits: formulas nest at most :data:`MAX_DEPTH` deep (parentheses, ``!``, ``G``, ``F``,
+``->``, ``forall``) and are at most :data:`MAX_TEXT_CHARS` long; numbers must be finite.
+Parsing takes time linear in the text.
 """
 
 from __future__ import annotations
 
+import bisect
+import math
 import re
 from dataclasses import dataclass
 
@@ -43,6 +49,8 @@ from groundstation.stl.syntax import (
 )
 
 KEYWORDS = {"G", "F", "U", "forall", "in", "dist", "true", "false"}
+MAX_DEPTH = 50  # nested operators; deeper formulas are refused (raise it here if ever needed)
+MAX_TEXT_CHARS = 1_000_000  # characters of formula text
 
 
 class STLSyntaxError(ValueError):
@@ -50,9 +58,13 @@ class STLSyntaxError(ValueError):
 
     def __init__(self, message: str, text: str, line: int, column: int):
         self.message, self.line, self.column = message, line, column
-        source_line = text.splitlines()[line - 1] if text.splitlines() else ""
+        lines = text.split("\n")
+        source_line = lines[line - 1] if 0 < line <= len(lines) else ""
+        if len(source_line) > 120:  # a window around the column, not a line of megabytes
+            start = max(0, column - 60)
+            source_line, column = source_line[start:start + 120], column - start
         caret = " " * (column - 1) + "^"
-        super().__init__(f"line {line}, column {column}: {message}\n  {source_line}\n  {caret}")
+        super().__init__(f"line {line}, column {self.column}: {message}\n  {source_line}\n  {caret}")
 
 
 @dataclass(frozen=True)
@@ -68,28 +80,35 @@ _TOKEN_RE = re.compile(
   | (?P<number>[-+]?(?:\d+\.\d*|\.\d+|\d+)(?:[eE][-+]?\d+)?)
   | (?P<ident>[A-Za-z_][A-Za-z0-9_]*)
   | (?P<op>->|>=|<=|[!&|()\[\],:.<>])
+  | (?P<bad>.)
     """,
-    re.VERBOSE,
+    re.VERBOSE | re.DOTALL,
 )
 
 
 def _tokenize(text: str) -> list[_Token]:
-    tokens, offset = [], 0
-    while offset < len(text):
-        m = _TOKEN_RE.match(text, offset)
-        if m is None:
-            raise _error(text, offset, f"unexpected character {text[offset]!r}")
-        if m.lastgroup != "space":
-            tokens.append(_Token(m.lastgroup, m.group(), offset))
-        offset = m.end()
+    tokens = []
+    for m in _TOKEN_RE.finditer(text):
+        kind = m.lastgroup
+        if kind == "bad":
+            raise _error(text, m.start(), f"unexpected character {m.group()!r}")
+        if kind != "space":
+            tokens.append(_Token(kind, m.group(), m.start()))
     tokens.append(_Token("end", "", len(text)))
     return tokens
 
 
-def _line_col(text: str, offset: int) -> tuple[int, int]:
-    line = text.count("\n", 0, offset) + 1
-    column = offset - (text.rfind("\n", 0, offset) + 1) + 1
-    return line, column
+def _line_col(text: str, offset: int, line_starts: list[int] | None = None) -> tuple[int, int]:
+    """1-based (line, column) of ``offset``; ``line_starts`` (offsets of every line's start)
+    makes it O(log n)."""
+    if line_starts is None:
+        line_starts = _line_starts(text)
+    line = bisect.bisect_right(line_starts, offset)
+    return line, offset - line_starts[line - 1] + 1
+
+
+def _line_starts(text: str) -> list[int]:
+    return [0] + [m.end() for m in re.finditer("\n", text)]
 
 
 def _error(text: str, offset: int, message: str) -> STLSyntaxError:
@@ -102,9 +121,25 @@ def _describe(tok: _Token) -> str:
 
 class _Parser:
     def __init__(self, text: str):
+        if len(text) > MAX_TEXT_CHARS:
+            raise STLSyntaxError(f"the formula is {len(text)} characters long, more than "
+                                 f"groundstation.stl.parser.MAX_TEXT_CHARS = {MAX_TEXT_CHARS}", "", 1, 1)
         self.text = text
         self.tokens = _tokenize(text)
+        self.line_starts = _line_starts(text)
         self.i = 0
+        self.depth = 0
+
+    def nested(self, parse_inner, tok: _Token):
+        """parse_inner() one level deeper; refused past MAX_DEPTH."""
+        if self.depth >= MAX_DEPTH:
+            raise self.fail(f"the formula nests deeper than {MAX_DEPTH} operators "
+                            "(groundstation.stl.parser.MAX_DEPTH)", tok)
+        self.depth += 1
+        try:
+            return parse_inner()
+        finally:
+            self.depth -= 1
 
     # helpers ---------------------------------------------------------------------------
     @property
@@ -112,7 +147,7 @@ class _Parser:
         return self.tokens[self.i]
 
     def pos(self, tok: _Token | None = None) -> Position:
-        return _line_col(self.text, (tok or self.tok).offset)
+        return _line_col(self.text, (tok or self.tok).offset, self.line_starts)
 
     def at(self, text: str) -> bool:
         return self.tok.text == text and self.tok.kind in ("op", "ident")
@@ -125,7 +160,7 @@ class _Parser:
         return tok
 
     def fail(self, message: str, tok: _Token | None = None) -> STLSyntaxError:
-        return _error(self.text, (tok or self.tok).offset, message)
+        return STLSyntaxError(message, self.text, *self.pos(tok))
 
     def ident(self, what: str) -> str:
         tok = self.tok
@@ -138,8 +173,11 @@ class _Parser:
         tok = self.tok
         if tok.kind != "number":
             raise self.fail(f"expected {what} (a number), found {_describe(tok)}")
+        value = float(tok.text)
+        if not math.isfinite(value):
+            raise self.fail(f"{what}: {tok.text} is too large for a number")
         self.i += 1
-        return float(tok.text)
+        return value
 
     # grammar ---------------------------------------------------------------------------
     def parse(self) -> Formula:
@@ -159,7 +197,7 @@ class _Parser:
                 if names[0] == names[1]:
                     raise self.fail("the two variables of 'forall' must differ", start)
             self.expect(":", "':' after the forall variables")
-            return Forall(tuple(names), self.formula(), pos=self.pos(start))
+            return Forall(tuple(names), self.nested(self.formula, start), pos=self.pos(start))
         return self.implies()
 
     def implies(self) -> Formula:
@@ -167,7 +205,7 @@ class _Parser:
         left = self.disjunction()
         if self.at("->"):
             self.i += 1
-            return Implies(left, self.implies(), pos=self.pos(start))
+            return Implies(left, self.nested(self.implies, start), pos=self.pos(start))
         return left
 
     def disjunction(self) -> Formula:
@@ -187,7 +225,12 @@ class _Parser:
     def until(self) -> Formula:
         start = self.tok
         left = self.unary()
+        chained = 0  # each U nests the formula so far one level deeper
         while self.at("U"):
+            if self.depth + chained >= MAX_DEPTH:
+                raise self.fail(f"the formula nests deeper than {MAX_DEPTH} operators "
+                                "(groundstation.stl.parser.MAX_DEPTH)")
+            chained += 1
             self.i += 1
             lo, hi = self.interval("U")
             left = Until(lo, hi, left, self.unary(), pos=self.pos(start))
@@ -197,13 +240,13 @@ class _Parser:
         start = self.tok
         if self.at("!"):
             self.i += 1
-            return Not(self.unary(), pos=self.pos(start))
+            return Not(self.nested(self.unary, start), pos=self.pos(start))
         if self.at("G") or self.at("F"):
             op = self.tok.text
             self.i += 1
             lo, hi = self.interval(op)
             node = Always if op == "G" else Eventually
-            return node(lo, hi, self.unary(), pos=self.pos(start))
+            return node(lo, hi, self.nested(self.unary, start), pos=self.pos(start))
         return self.primary()
 
     def interval(self, op: str) -> tuple[float, float]:
@@ -228,7 +271,7 @@ class _Parser:
         tok = self.tok
         if self.at("("):
             self.i += 1
-            f = self.formula()
+            f = self.nested(self.formula, tok)
             self.expect(")", "')'")
             return f
         if self.at("true") or self.at("false"):

@@ -7,6 +7,7 @@ The layout is the one the planner (``--csv``) and the SITL harness write, e.g.
 from __future__ import annotations
 
 import csv
+from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -34,26 +35,39 @@ class Trace:
     t0: float
 
 
+MAX_TRACE_BYTES = 512_000_000  # a trace file larger than this is refused before it is read
+
+
 def read_csv(path: str | Path) -> Trace:
     """Read a trace CSV; raises TraceError naming the file, row and column on bad input."""
     path = Path(path)
     try:
+        if path.stat().st_size > MAX_TRACE_BYTES:
+            raise TraceError(f"{path}: larger than {MAX_TRACE_BYTES} bytes "
+                             "(groundstation.stl.trace.MAX_TRACE_BYTES)")
         with path.open(newline="") as fh:
             rows = list(csv.reader(fh))
     except OSError as e:
         raise TraceError(f"{path}: cannot read ({e.strerror})") from None
+    except UnicodeDecodeError:
+        raise TraceError(f"{path}: not a text file (UTF-8)") from None
+    except csv.Error as e:  # a field beyond csv's limit, a NUL byte, ...
+        raise TraceError(f"{path}: not a CSV file ({e})") from None
     if not rows:
         raise TraceError(f"{path}: empty file, expected a header line with a 't' column")
     header = [h.strip() for h in rows[0]]
     if "t" not in header:
-        raise TraceError(f"{path}: header has no 't' column (found {', '.join(header)})")
+        raise TraceError(f"{path}: header has no 't' column (found {', '.join(header)[:200]})")
+    duplicated = sorted(h for h, n in Counter(header).items() if n > 1)
+    if duplicated:
+        raise TraceError(f"{path}: duplicate column(s) {', '.join(duplicated)[:200]} in the header")
     columns: dict[str, list[tuple[str, int]]] = {}
     for j, name in enumerate(header):
         if name == "t":
             continue
         signal, dot, component = name.partition(".")
         if not dot or not signal or not component:
-            raise TraceError(f"{path}: column {j + 1} '{name}' is not of the form signal.component")
+            raise TraceError(f"{path}: column {j + 1} '{name[:60]}' is not of the form signal.component")
         columns.setdefault(signal, []).append((component, j))
     if not columns:
         raise TraceError(f"{path}: no signal columns besides 't'")

@@ -180,6 +180,15 @@ class ContractMPC:
         self.fallbacks = 0
         return notes
 
+    def retarget(self, reference: Reference) -> None:
+        """Track ``reference`` from the next period on: a new version of the plan being flown
+        (the same t0, continuous at the present). The nominal state, the deviation bound and
+        the setting carry over; only the plan ahead changes."""
+        if self.reference is None:
+            raise RuntimeError("call start() with a reference first")
+        self.reference = reference
+        self._grid(self._phase, reference.duration_s)
+
     def _grid(self, phase_s: float, until_s: float) -> None:
         """Model-consistent references of every setting on the ticks phase_s + j h up to until_s + N h."""
         h = self.cfg.period_s

@@ -12,10 +12,14 @@ One connection per vehicle, URL from the config (``udpin://0.0.0.0:14540``;
   before ``offboard.start()``;
 * setpoints in the mission's ENU frame, converted to NED here and only here, relative to
   the vehicle's home given in that frame;
-* a deadline watchdog: MAVSDK re-sends the last setpoint forever, so a dead control loop
-  would never trip PX4's offboard-loss failsafe. If the owner misses its deadline the link
-  sends a braking setpoint (zero velocity); after ``hold_after_misses`` missed periods it
-  commands Hold, after ``land_after_misses`` Land, explicitly. Every step is an event.
+* a deadline watchdog in its own thread (:mod:`onboard.vehicle.watchdog`): MAVSDK re-sends
+  the last setpoint forever, so a dead or hung control loop would never trip PX4's
+  offboard-loss failsafe. If the owner misses its deadline the watchdog sends a braking
+  setpoint (zero velocity); after ``hold_after_misses`` missed periods it commands Hold,
+  after ``land_after_misses`` Land. A blocked event loop cannot stop it. Every step is an
+  event;
+* the last resort: closing the link while offboard is still active (an exception left the
+  owner's ``async with``) commands Land before MAVSDK goes.
 """
 
 from __future__ import annotations
@@ -24,11 +28,13 @@ import asyncio
 import math
 import time
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from onboard.vehicle.frames import enu_to_ned, ned_to_enu, rotation_from_wxyz, yaw_enu_to_ned
+from onboard.vehicle.watchdog import SetpointWatchdog
 
 
 class LinkError(RuntimeError):
@@ -49,7 +55,9 @@ class LinkConfig(BaseModel):
     takeoff_altitude_m: float = Field(2.0, gt=0)
     offboard_stream_s: float = Field(1.2, gt=1.0, description="initial setpoint stream before offboard.start()")
     period_s: float = Field(0.05, gt=0, description="the owner's setpoint period")
-    deadline_s: float = Field(0.1, gt=0, description="a setpoint older than this is a missed deadline")
+    # s: a setpoint older than this is a missed deadline (the watchdog brakes). Four periods:
+    # a loaded companion computer's Python loop is late by two now and then
+    deadline_s: float = Field(0.2, gt=0, description="a setpoint older than this is a missed deadline")
     hold_after_misses: int = Field(10, ge=1)
     land_after_misses: int = Field(40, ge=2)
 
@@ -82,8 +90,10 @@ class Telemetry:
 class AutopilotLink:
     """One vehicle through MAVSDK (see the module docstring). Use ``async with``."""
 
-    def __init__(self, config: LinkConfig | None = None) -> None:
+    def __init__(self, config: LinkConfig | None = None, on_event: Callable[[str], None] | None = None) -> None:
+        """``on_event``: also called with every event's text (from the watchdog's thread, too)."""
         self.cfg = config or LinkConfig()
+        self._on_event = on_event
         self.home = np.array(self.cfg.home_enu_m, float)
         self.latest = Telemetry()
         self.events: list[tuple[float, str]] = []
@@ -91,10 +101,17 @@ class AutopilotLink:
         self._tasks: list[asyncio.Task] = []
         self._mavsdk = None
         self.system = None
-        self._last_setpoint_t: float | None = None
-        self._watch: asyncio.Task | None = None
-        self.misses = 0
-        self.watchdog_stage = ""  # "", "brake", "hold", "land"
+        self.watchdog: SetpointWatchdog | None = None  # from the first offboard start
+
+    @property
+    def watchdog_stage(self) -> str:
+        """"" (the owner flies or offboard is off), "brake", "hold" or "land"."""
+        return "" if self.watchdog is None else self.watchdog.stage
+
+    @property
+    def offboard_active(self) -> bool:
+        """Offboard was started and not stopped by the owner (the watchdog is watching)."""
+        return self.watchdog is not None and self.watchdog.watching
 
     # ------------------------------------------------------------------ connection
     async def __aenter__(self) -> "AutopilotLink":
@@ -110,6 +127,8 @@ class AutopilotLink:
 
     def _event(self, text: str) -> None:
         self.events.append((time.monotonic(), text))
+        if self._on_event is not None:
+            self._on_event(text)
 
     async def connect(self) -> None:
         """Connect and pass the gates: connected, healthy, home known."""
@@ -193,10 +212,18 @@ class AutopilotLink:
         return q
 
     async def close(self) -> None:
-        for task in self._tasks + ([self._watch] if self._watch else []):
+        if self.offboard_active and self.watchdog_stage != "land":
+            self._event("link closed while in offboard: land")
+            try:
+                await asyncio.wait_for(asyncio.to_thread(self.action._plugin.land), self.cfg.command_timeout_s)
+            except Exception as exc:  # noqa: BLE001 — the watchdog and PX4's failsafe are what is left
+                self._event(f"land on close failed: {exc}")
+        if self.watchdog is not None:
+            self.watchdog.stop()
+        for task in self._tasks:
             task.cancel()
-        await asyncio.gather(*self._tasks, *([self._watch] if self._watch else []), return_exceptions=True)
-        self._tasks, self._watch = [], None
+        await asyncio.gather(*self._tasks, return_exceptions=True)
+        self._tasks = []
         # MAVSDK aborts the process if a plugin or System outlives its Mavsdk instance:
         # destroy the plugins and drop every reference first.
         for name in ("telemetry", "action", "offboard", "param", "mocap"):
@@ -254,9 +281,15 @@ class AutopilotLink:
                              self.cfg.command_timeout_s + alt / 0.5)
 
     async def land(self) -> None:
+        """Land (PX4 Land mode); offboard is left on purpose, so the watchdog stops watching."""
+        if self.watchdog is not None:
+            self.watchdog.stop()
         await self._call("land", self.action.land())
 
     async def hold(self) -> None:
+        """Hold (PX4 Hold/Loiter); offboard is left on purpose, so the watchdog stops watching."""
+        if self.watchdog is not None:
+            self.watchdog.stop()
         await self._call("hold", self.action.hold())
 
     async def disarm(self) -> None:
@@ -294,27 +327,28 @@ class AutopilotLink:
         else:
             raise LinkError(f"unsupported setpoint combination {sorted(p)} (p, p+v, p+v+a, v or a)")
 
-    async def start_offboard(self, initial: SetpointENU) -> None:
-        """Stream ``initial`` for ``offboard_stream_s``, then enter OFFBOARD; start the watchdog."""
-        end = time.monotonic() + self.cfg.offboard_stream_s
+    async def start_offboard(self, initial: SetpointENU, stream_s: float | None = None) -> None:
+        """Stream ``initial`` for ``stream_s`` (default ``offboard_stream_s``), then enter
+        OFFBOARD; start the watchdog. Re-entering (after Hold) needs only a short stream:
+        MAVSDK has kept the setpoint stream alive."""
+        end = time.monotonic() + (self.cfg.offboard_stream_s if stream_s is None else stream_s)
         while time.monotonic() < end:
             await self._send(initial)
             await asyncio.sleep(self.cfg.period_s)
         await self._call("offboard start", self.offboard.start())
-        self._last_setpoint_t = time.monotonic()
-        self.misses, self.watchdog_stage = 0, ""
-        if self._watch is None:
-            self._watch = asyncio.create_task(self._watchdog())
+        if self.watchdog is None:
+            c = self.cfg
+            self.watchdog = SetpointWatchdog(self.offboard._plugin, self.action._plugin, c.period_s, c.deadline_s,
+                                             c.hold_after_misses, c.land_after_misses, self._event)
+        self.watchdog.start()
 
     async def setpoint(self, sp: SetpointENU) -> None:
         """The owner's setpoint for this period (ENU); also feeds the watchdog."""
         if self.watchdog_stage in ("hold", "land"):
             raise LinkError(f"the watchdog commanded {self.watchdog_stage}: enter offboard again first")
         await self._send(sp)
-        self._last_setpoint_t = time.monotonic()
-        if self.watchdog_stage:
-            self._event("owner back: setpoints resumed")
-        self.misses, self.watchdog_stage = 0, ""
+        if self.watchdog is not None:
+            self.watchdog.feed()
 
     async def send_odometry(self, t_s: float, position_m: np.ndarray, velocity_mps: np.ndarray | None = None,
                             sigma_m: np.ndarray | None = None) -> None:
@@ -359,36 +393,7 @@ class AutopilotLink:
             raise LinkError(f"odometry refused: {exc}") from None
 
     async def stop_offboard(self) -> None:
-        if self._watch is not None:
-            self._watch.cancel()
-            await asyncio.gather(self._watch, return_exceptions=True)
-            self._watch = None
+        """Leave offboard on purpose (the watchdog stops watching first)."""
+        if self.watchdog is not None:
+            self.watchdog.stop()
         await self._call("offboard stop", self.offboard.stop())
-
-    async def _watchdog(self) -> None:
-        """Brake, then Hold, then Land when the owner misses its deadlines."""
-        from mavsdk.asyncio.plugins.offboard import VelocityNedYaw
-
-        while True:
-            await asyncio.sleep(self.cfg.period_s)
-            if self._last_setpoint_t is None or self.watchdog_stage in ("land",):
-                continue
-            late = time.monotonic() - self._last_setpoint_t
-            if late <= self.cfg.deadline_s:
-                continue
-            self.misses = int((late - self.cfg.deadline_s) / self.cfg.period_s) + 1
-            try:
-                if self.watchdog_stage == "":
-                    self.watchdog_stage = "brake"
-                    self._event(f"watchdog: deadline missed by {late * 1e3:.0f} ms: braking")
-                    await self.offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, float("nan")))
-                elif self.watchdog_stage == "brake" and self.misses >= self.cfg.hold_after_misses:
-                    self.watchdog_stage = "hold"
-                    self._event(f"watchdog: {self.misses} periods missed: hold")
-                    await self.action.hold()
-                elif self.watchdog_stage == "hold" and self.misses >= self.cfg.land_after_misses:
-                    self.watchdog_stage = "land"
-                    self._event(f"watchdog: {self.misses} periods missed: land")
-                    await self.action.land()
-            except Exception as exc:  # noqa: BLE001 — keep watching; the next stage may work
-                self._event(f"watchdog: {self.watchdog_stage} failed: {exc}")

@@ -1,5 +1,7 @@
 """Parser, printer and grounding: round trips, precedence, positioned errors."""
 
+import re
+
 import numpy as np
 import pytest
 
@@ -108,3 +110,27 @@ def test_signals_are_renamed_everywhere_and_alike_formulas_share_a_template():
     assert signal_template(parse("G[0,6] dist(d2, d9) >= 0.3"))[0] != signal_template(
         parse("G[0,6] dist(d1, d5) >= 0.2"))[0]
     assert is_temporal(f) and not is_temporal(parse("dist(a, b) >= 1 | !(a in A)"))
+
+
+@pytest.mark.parametrize("text, words", [
+    ("(" * 110 + "true" + ")" * 110, "nests deeper than 50 operators"),
+    ("!" * 2000 + "true", "nests deeper than 50 operators"),
+    ("G[0,1] " * 60 + "x.z >= 1", "nests deeper than 50 operators"),
+    ("x.z >= 0 U[0,1] " * 60 + "x.z >= 1", "nests deeper than 50 operators"),
+    ("G[0,1] x.z >= 1 &\n", "line 2, column 1: expected a formula, found end of input"),
+    ("F[0,1e400] x.z >= 1", "the interval end: 1e400 is too large for a number"),
+    ("x.z >= -1e999", "a value: -1e999 is too large"),
+    ("x.z >= 1 $", "unexpected character '$'"),
+])
+def test_hostile_formulas_get_a_positioned_error_not_a_crash(text, words):
+    with pytest.raises(STLSyntaxError, match=re.escape(words)):
+        parse(text)
+
+
+def test_a_huge_formula_is_refused_by_size_and_a_long_one_parses_in_linear_time():
+    from groundstation.stl.parser import MAX_TEXT_CHARS
+
+    with pytest.raises(STLSyntaxError, match="MAX_TEXT_CHARS"):
+        parse("x.z >= 1 & " * (MAX_TEXT_CHARS // 11 + 1) + "true")
+    f = parse(" & ".join(f"x.z >= {i}" for i in range(20000)))  # flat: no recursion per term
+    assert len(f.args) == 20000

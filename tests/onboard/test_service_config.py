@@ -95,3 +95,50 @@ def test_a_vehicle_model_sets_the_controllers_axes_and_a_bad_one_is_named(tmp_pa
     path.write_text(yaml.safe_dump({**base, "model": str(tmp_path / "bad.json")}))
     r = run("onboard", "--config", str(path), "--check")
     assert r.returncode == 2 and "bad.json: " in r.stderr and "control_period_s" in r.stderr, r.stderr
+
+
+def _service(tmp_path):
+    from onboard.service import OnboardService
+
+    return OnboardService(OnboardConfig(vehicle="d1", public_key=tmp_path / "gs.pub", state_dir=tmp_path))
+
+
+def _plan(version: int, t0: float, shift_m: float = 0.0, from_s: float = 0.0):
+    """A 6 s plan along x (tube 0.1 m), moved ``shift_m`` in y from ``from_s`` on."""
+    import dataclasses
+
+    from tests.wire.test_messages import make_plan
+
+    plan = make_plan(version=version)
+    p = plan.p_m.copy()
+    p[plan.t_s >= from_s, 1] += shift_m
+    return dataclasses.replace(plan, t0=t0, p_m=p)
+
+
+def test_a_new_plan_version_is_taken_over_only_where_it_joins_the_flown_one(tmp_path):
+    from onboard.reference import Reference
+
+    svc = _service(tmp_path)
+    flown = _plan(1, t0=1000.0)
+    ref = Reference.from_plan(flown)
+    later_change = _plan(2, t0=1000.0, shift_m=0.5, from_s=4.0)  # a replan: the same up to 4 s
+    assert svc._take_over(ref, flown, later_change, tick=1002.0) is not None
+    jump = _plan(3, t0=1000.0, shift_m=0.5)  # 0.5 m away now, against a 0.1 m tube
+    assert svc._take_over(ref, flown, jump, tick=1002.0) is None
+    assert "beyond its tube (0.100 m)" in svc.events[-1]
+    moved_t0 = _plan(4, t0=1003.0)
+    assert svc._take_over(ref, flown, moved_t0, tick=1002.0) is None
+    assert "its t0 differs" in svc.events[-1]
+
+
+def test_a_plan_whose_t0_has_passed_is_refused(tmp_path):
+    import asyncio
+    import time
+
+    svc = _service(tmp_path)
+    svc.cfg.failsafe.plan_wait_s = 0.5
+    svc.plan = _plan(1, t0=time.time() - 3.0)
+    assert asyncio.run(svc._wait_for_plan()) is None
+    assert "its t0 passed 3.0 s ago" in svc.events[-1]
+    svc.plan = _plan(2, t0=time.time() + 10.0)
+    assert asyncio.run(svc._wait_for_plan()).version == 2

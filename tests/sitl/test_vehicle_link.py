@@ -108,6 +108,7 @@ def test_offboard_loss_triggers_the_configured_action_and_params_are_checked():
             await link.arm()
             await link.takeoff(1.5)
             await link.start_offboard(SetpointENU(position_m=v.quad.p.copy()))
+            link.watchdog.stop()  # as if the process died: no watchdog, no land on close
         # the link is gone (and MAVSDK's re-sending with it): the vehicle must act on its own
         await _until(lambda: v.mode_name == "AUTO.LAND", 3, "COM_OBL_RC_ACT = 4 (land)")
         await _until(lambda: not v.armed, 15, "landed and disarmed")
@@ -146,6 +147,55 @@ def test_watchdog_brakes_then_holds_then_lands():
     finally:
         v.stop()
     assert [s.split(": ")[-1] for s in stages] == ["braking", "hold", "land"]
+
+
+def test_watchdog_brakes_a_blocked_event_loop():
+    # An acceleration setpoint, then the event loop blocks for 3 s (a C call, a blocking
+    # write): MAVSDK keeps re-sending the acceleration; the watchdog's own thread must brake.
+    v, cfg = _vehicle()
+
+    async def go():
+        async with AutopilotLink(cfg) as link:
+            await link.arm()
+            await link.takeoff(1.5)
+            await link.start_offboard(SetpointENU(position_m=v.quad.p.copy()))
+            for _ in range(10):
+                await link.setpoint(SetpointENU(acceleration_mps2=np.array([0.8, 0.0, 0.0])))
+                await asyncio.sleep(0.05)
+            stalled_at, p_stall = time.monotonic(), v.quad.p.copy()
+            path = []
+            end = stalled_at + 3.0
+            while time.monotonic() < end:  # blocking: no await in here
+                path.append(v.quad.p.copy())
+                time.sleep(0.02)
+            return link.watchdog.acted_at, stalled_at, p_stall, np.array(path), v.mode_name
+
+    try:
+        acted, stalled_at, p_stall, path, mode = asyncio.run(go())
+    finally:
+        v.stop()
+    assert acted["brake"] - stalled_at < 0.3  # braking within 0.3 s of the stall
+    travel = float(np.linalg.norm(path[:, :2] - p_stall[:2], axis=1).max())
+    assert travel < 0.3, f"{travel:.2f} m travelled past the stall point"
+    assert "hold" in acted and "land" in acted and mode == "AUTO.LAND"  # the stall outlived both
+
+
+def test_closing_the_link_in_offboard_lands():
+    v, cfg = _vehicle()
+
+    async def go():
+        async with AutopilotLink(cfg) as link:
+            await link.arm()
+            await link.takeoff(1.5)
+            await link.start_offboard(SetpointENU(position_m=v.quad.p.copy()))
+            raise RuntimeError("the owner fails")
+
+    try:
+        with pytest.raises(RuntimeError, match="the owner fails"):
+            asyncio.run(go())
+        assert v.mode_name == "AUTO.LAND"
+    finally:
+        v.stop()
 
 
 def test_four_vehicles_with_four_links():

@@ -140,6 +140,32 @@ def test_replayed_plans_and_commands_are_dropped(keys):
     assert g.accept_command(sign(make_plan(version=9), keys[0])) is None  # a plan is no command
 
 
+def test_a_restarted_gate_remembers_what_it_accepted(keys, tmp_path):
+    memory = tmp_path / "state" / "alpha-d1.gate.json"
+    g = Gate("alpha", "d1", keys[1], clock=lambda: NOW, memory=memory)
+    plan, superseded, cmd = (sign(make_plan(version=5), keys[0]), sign(make_plan(version=4), keys[0]),
+                             sign(make_command(7, "land"), keys[0]))
+    assert g.accept_plan(plan) is not None and g.accept_command(cmd) is not None
+    assert memory.stat().st_mode & 0o777 == 0o600
+    rebooted = Gate("alpha", "d1", keys[1], clock=lambda: NOW, memory=memory)
+    assert (rebooted.plan_version, rebooted.command_id) == (5, 7)
+    for replay in (plan, superseded):  # neither the plan it flew nor an older one
+        assert rebooted.accept_plan(replay) is None
+    assert rebooted.accept_command(cmd) is None  # a captured land within its life
+    assert rebooted.rejected["replayed"] == 3
+    assert rebooted.accept_plan(sign(make_plan(version=6), keys[0])).version == 6
+
+
+@pytest.mark.parametrize("content, words", [("{not json", "not a readable gate memory"),
+                                            ('{"plan_version": -1, "command_id": 0}', "not a gate memory"),
+                                            ('[1, 2]', "not a gate memory")])
+def test_a_damaged_gate_memory_is_an_error_not_a_fresh_start(keys, tmp_path, content, words):
+    memory = tmp_path / "gate.json"
+    memory.write_text(content)
+    with pytest.raises(ValueError, match=words):
+        Gate("alpha", "d1", keys[1], memory=memory)
+
+
 def test_keys_are_not_overwritten(tmp_path):
     generate_keys(tmp_path)
     with pytest.raises(FileExistsError):
