@@ -46,6 +46,8 @@ def fleet_table(link: GroundLink, plans: dict[str, Plan], now: float | None = No
     for col in ("drone", "link", "mode", "error m", "tube left m", "contract", "misses", "failsafe", "plan"):
         table.add_column(col, justify="right")
     vehicles = sorted(set(plans) | {v for v, _ in link.latest} | link.alive)
+    if link.unknown_drones:
+        table.caption = f"{link.unknown_drones} unknown drone(s) ignored (no key for them)"
     for v in vehicles:
         state, health = link.latest.get((v, "state")), link.latest.get((v, "health"))
         contract = link.latest.get((v, "contract"))

@@ -27,7 +27,6 @@ Example (all keys; ``origin``, ``separation``, ``tube``, ``sysid`` and per-drone
 
 from __future__ import annotations
 
-import os
 import re
 from pathlib import Path
 from typing import Literal
@@ -40,7 +39,7 @@ from groundstation.stl import (
     Always, And, Distance, Forall, Formula, STLSyntaxError, Spec, SpecError, parse,
 )
 from groundstation.stl.sets import Box, Set, set_from_dict
-from wire.validation import YAMLLimitError, load_yaml_file
+from wire.validation import YAMLLimitError, load_yaml_file, size_limit
 
 DRONE_ID = r"^[A-Za-z_][A-Za-z0-9_]*$"
 POSITION = ("x", "y", "z")
@@ -50,16 +49,10 @@ class MissionError(ValueError):
     """A mission that cannot be used; the message names the file, key path and problem."""
 
 
-def _limit(name: str, default: int) -> int:
-    """A size limit, raised by the environment variable LOGICFLIGHT_<name>."""
-    value = os.environ.get(f"LOGICFLIGHT_{name}")
-    return int(value) if value and value.isdigit() else default
-
-
 MAX_DRONES = 255  # MAVLink system ids 1..255
-MAX_SAMPLES = _limit("MAX_SAMPLES", 20_000)  # samples of one drone's plan (horizon × sample_rate)
-MAX_WAYPOINTS = _limit("MAX_WAYPOINTS", 2_000)  # waypoint periods of the horizon
-MAX_PAIR_SAMPLES = _limit("MAX_PAIR_SAMPLES", 5_000_000)  # separation: drone pairs × samples
+MAX_SAMPLES = size_limit("MAX_SAMPLES", 20_000)  # samples of one drone's plan (horizon × sample_rate)
+MAX_WAYPOINTS = size_limit("MAX_WAYPOINTS", 2_000)  # waypoint periods of the horizon
+MAX_PAIR_SAMPLES = size_limit("MAX_PAIR_SAMPLES", 1_000_000)  # separation: drone pairs × samples
 
 
 class _Strict(BaseModel):

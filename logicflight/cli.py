@@ -405,6 +405,9 @@ def groundstation(
                                                             + FOR_FLIGHT_HELP),
     mission_path: Optional[Path] = typer.Option(None, "--mission", help="With a plan JSON: the mission it "
                                                 "was planned from, so that 'replan' can re-solve it."),
+    drone_keys: Optional[Path] = typer.Option(None, "--drone-keys", help="A folder of the drones' public keys "
+                                              "(<id>.pub): believe State, Contract and Health only when signed "
+                                              "by the drone they name (without it: unauthenticated)."),
 ) -> None:
     """Run the ground station as the fleet's Zenoh router: publish the plan, answer late
     joiners, show the live fleet table, and take commands on standard input:
@@ -421,11 +424,12 @@ def groundstation(
     from groundstation.plan_file import PlanFileError, plan_to_dict, read_plan, trajectories, validate_plan
     from wire.links import GroundLink
     from wire.session import open_session
-    from wire.signing import load_private_key
+    from wire.signing import load_keyring, load_private_key
 
     planner = current = None
     try:
         signing_key = load_private_key(key)
+        keyring = None if drone_keys is None else load_keyring(drone_keys)
         if source.suffix == ".json":
             doc = read_plan(source)
             if mission_path is not None:
@@ -457,7 +461,10 @@ def groundstation(
     t0 = time.time() + start_in if t0_unix is None else t0_unix
     version = time.time_ns() // 1000
     wire_plans = {p.vehicle: p for p in plans_to_wire(doc, fleet, t0, version=version)}
-    link = GroundLink(session, fleet, signing_key)
+    link = GroundLink(session, fleet, signing_key, keyring)
+    if keyring is None:
+        typer.echo("warning: no --drone-keys: the drones' telemetry is not authenticated (anyone on the "
+                   "network can report a State for any drone)", err=True)
     for p in wire_plans.values():
         link.publish_plan(p)
     typer.echo(f"fleet {fleet}: {len(wire_plans)} plan(s) published, t0 in {t0 - time.time():.1f} s, "
@@ -539,16 +546,20 @@ def monitor(
     fleet: str = typer.Option("fleet", "--fleet", help="Fleet id."),
     connect: list[str] = typer.Option(["tcp/127.0.0.1:7447"], "--connect", help="Zenoh endpoints."),
     duration: Optional[float] = typer.Option(None, "--duration", help="Stop after this many seconds."),
+    drone_keys: Optional[Path] = typer.Option(None, "--drone-keys", help="A folder of the drones' public keys "
+                                              "(<id>.pub): show only telemetry they signed."),
 ) -> None:
     """Attach to a running fleet read-only and show the live fleet table."""
     from wire.links import GroundLink
     from wire.session import open_session
+    from wire.signing import load_keyring
 
     try:
+        keyring = None if drone_keys is None else load_keyring(drone_keys)
         session = open_session(_session_config("client", [], connect))
     except ValueError as e:
         _fail(str(e))
-    _run_live(GroundLink(session, fleet, None), session, {}, duration)
+    _run_live(GroundLink(session, fleet, None, keyring), session, {}, duration)
 
 
 @app.command()

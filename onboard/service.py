@@ -69,7 +69,7 @@ from wire.contracts import published_svo_table, read_contracts
 from wire.keys import vehicle_key
 from wire.messages import Contract, Health, Plan, State
 from wire.session import SessionConfig, open_session
-from wire.signing import Gate, load_public_key
+from wire.signing import Gate, load_private_key, load_public_key
 from wire.vehicle_model import read_vehicle_model
 from wire.validation import YAMLLimitError, describe, load_yaml_file
 
@@ -140,6 +140,10 @@ class OnboardConfig(BaseModel):
     vehicle: str
     fleet: str = "fleet"
     public_key: Path
+    # the drone's own private key (logicflight keys DIR --name d1): its State, Contract and
+    # Health are signed with it, so that the ground station believes them only from this drone
+    # (its --drone-keys holds d1.pub); None: unsigned telemetry
+    private_key: Path | None = None
     connect: list[str] = ["tcp/127.0.0.1:7447"]  # the ground station's router
     sensor_connect: list[str] = []  # the drone's local bus with the camera or LiDAR (empty: the fleet session)
     mavlink_url: str = "udpin://0.0.0.0:14540"
@@ -348,7 +352,8 @@ class OnboardService:
             self._event(f"plan versions up to {gate.plan_version} were accepted before this start "
                         f"({self.gate_memory_path}): only a newer one is flown")
         session = open_session(SessionConfig(mode="client", connect=cfg.connect))
-        fleet_link = VehicleLink(session, gate, on_plan=self._on_plan, on_command=self._commands.put)
+        fleet_link = VehicleLink(session, gate, on_plan=self._on_plan, on_command=self._commands.put,
+                                 signing_key=None if cfg.private_key is None else load_private_key(cfg.private_key))
         try:
             async with AutopilotLink(LinkConfig(url=cfg.mavlink_url, home_enu_m=cfg.home_enu_m,
                                                 period_s=cfg.control.period_s,

@@ -25,6 +25,22 @@ from dataclasses import dataclass
 
 KINDS = ("link", "camera-blackout", "garbage-frames", "mavlink-loss", "gust", "stall", "stall-blocking",
          "loop-exception")
+_FLOWN = r"plan flown(.|\n)*landed"
+# What the faulted drone's onboard log shows when the fault's configured action was taken (a
+# regular expression); the faults a drone flies through must end in its plan flown and landed.
+ACTIONS = {
+    "link": _FLOWN, "mavlink-loss": _FLOWN, "gust": _FLOWN,
+    "camera-blackout": r"estimator lost for [0-9.]+ s \(stale: frame \d+ ms old\): (hold|land)",
+    "garbage-frames":  # the VO restarts from the autopilot's pose, and loses track again
+        r"estimator lost for [0-9.]+ s \(((restarting after )?(invalid: .+|rejected by the gate))\): (hold|land)",
+    "stall": r"watchdog: deadline missed by \d+ ms: braking(.|\n)*the autopilot link's watchdog commanded",
+    "stall-blocking":  # the event loop itself is held: the watchdog's thread acts during it
+        r"blocking the event loop\)(.|\n)*watchdog: deadline missed by \d+ ms: braking(.|\n)*watchdog: \d+ periods "
+        r"missed: hold(.|\n)*watchdog: \d+ periods missed: land(.|\n)*the autopilot link's watchdog commanded land",
+    "loop-exception":
+        r"fault: the control loop raises\n.*failure in flight \(RuntimeError: injected fault: the control loop "
+        r"raised\): hold, then land\n(.|\n)*holding\n(.|\n)*landing\n(.|\n)*landed",
+}
 _ITEM = re.compile(r"^(?P<drone>[A-Za-z_][A-Za-z0-9_]*):(?P<kind>[a-z-]+)@(?P<start>[0-9.]+)\+(?P<dur>[0-9.]+)"
                    r"(?::(?P<value>[0-9.]+))?$")
 

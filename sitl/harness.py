@@ -303,8 +303,9 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
     progress(f"controllers: {model_note}, contracts {Path(contracts).name}; vehicles: "
              + ("calm" if calm else "wind, gusts, telemetry noise and latency (SITL_DISTURBANCES)"))
     keys = out / "keys"
-    if not (keys / "groundstation.key").exists():
-        generate_keys(keys, "groundstation")
+    for name in ["groundstation"] + [d.id for d in mission.drones]:  # each drone signs its own telemetry
+        if not (keys / f"{name}.key").exists():
+            generate_keys(keys, name)
     router_port = free_port(socket.SOCK_STREAM)
     endpoint = f"tcp/127.0.0.1:{router_port}"
     injected = parse_faults(faults, ids)
@@ -349,7 +350,8 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
         logs.append(gs_log)
         procs["groundstation"] = subprocess.Popen(
             py + ["groundstation", str(out / "plan.json"), "--key", str(keys / "groundstation.key"), "--fleet", fleet,
-                  "--listen", endpoint, "--t0", repr(t0), "--duration", str(timeout_s)] + gs_args,
+                  "--listen", endpoint, "--t0", repr(t0), "--duration", str(timeout_s),
+                  "--drone-keys", str(keys)] + gs_args,
             stdout=gs_log, stderr=subprocess.STDOUT, stdin=subprocess.PIPE if operator else subprocess.DEVNULL,
             env=env, text=True)
         if operator:
@@ -360,6 +362,7 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
             cfg = out / f"onboard_{vid}.yaml"
             cfg.write_text(json.dumps({
                 "vehicle": vid, "fleet": fleet, "public_key": str(keys / "groundstation.pub"),
+                "private_key": str(keys / f"{vid}.key"),
                 "connect": [proxies[vid].endpoint], "sensor_connect": [cameras[i]],
                 "loop_faults": [{"kind": {"loop-exception": "exception"}.get(f.kind, f.kind), "start_s": f.start_s,
                                  "duration_s": f.duration_s} for f in injected if f.drone == vid and f.kind in

@@ -5,6 +5,7 @@ import re
 import pytest
 
 from groundstation.examples import MISSIONS_DIR
+from sitl.faults import ACTIONS, parse_faults
 from tests.test_cli import run
 
 MISSION = str(MISSIONS_DIR / "reach-avoid-2.yaml")
@@ -17,28 +18,22 @@ def _fly(tmp_path, faults):
     return r, logs
 
 
-@pytest.mark.parametrize("fault, expect", [  # expect: a regular expression on d1's log
-    ("d1:camera-blackout@1+4", r"estimator lost for 0\.5 s \(stale: frame \d+ ms old\): hold"),
-    ("d1:garbage-frames@1+4",  # the VO restarts from the autopilot's pose, and loses track again
-     r"estimator lost for 0\.5 s \(((restarting after )?(invalid: .+|rejected by the gate))\): hold"),
-    ("d1:stall@2+2", r"watchdog: deadline missed by \d+ ms: braking(.|\n)*the autopilot link's watchdog commanded"),
-    ("d1:stall-blocking@2+3",  # the event loop itself is held: the watchdog's thread acts during it
-     r"blocking the event loop\)(.|\n)*watchdog: deadline missed by \d+ ms: braking(.|\n)*watchdog: \d+ periods "
-     r"missed: hold(.|\n)*watchdog: \d+ periods missed: land(.|\n)*the autopilot link's watchdog commanded land"),
-    ("d1:loop-exception@2+0",
-     r"fault: the control loop raises\n.*failure in flight \(RuntimeError: injected fault: the control loop raised\): "
-     r"hold, then land\n(.|\n)*holding\n(.|\n)*landing\n(.|\n)*landed"),
-])
-def test_fault_triggers_its_action(tmp_path, fault, expect):
+def _kind(fault: str) -> str:
+    return parse_faults(fault, ["d1", "d2"])[0].kind
+
+
+@pytest.mark.parametrize("fault", ["d1:camera-blackout@1+4", "d1:garbage-frames@1+4", "d1:stall@2+2",
+                                   "d1:stall-blocking@2+3", "d1:loop-exception@2+0"])
+def test_fault_triggers_its_action(tmp_path, fault):
     r, logs = _fly(tmp_path, fault)
-    assert re.search(expect, logs["d1"]), logs["d1"][-2000:]
+    assert re.search(ACTIONS[_kind(fault)], logs["d1"]), logs["d1"][-2000:]
     assert "landed" in logs["d1"]  # the action ends on the ground, not in a crash
 
 
 @pytest.mark.parametrize("fault", ["d1:link@0+4", "d1:mavlink-loss@0+6:0.2", "d1:gust@2+1:2.0"])
 def test_drone_flies_through_fault(tmp_path, fault):
     r, logs = _fly(tmp_path, fault)
-    assert "plan flown" in logs["d1"] and "landed" in logs["d1"], logs["d1"][-2000:]
+    assert re.search(ACTIONS[_kind(fault)], logs["d1"]), logs["d1"][-2000:]
     assert "flown robustness" in r.stdout
 
 

@@ -21,13 +21,13 @@ from collections import Counter
 from typing import Callable
 
 import zenoh
-from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
+from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey, Ed25519PublicKey
 
 from wire.clock import ClockOffset, ClockServer, measure_clock_offset
 from wire.keys import gcs_key, vehicle_key, vehicle_of
 from wire.messages import Command, Contract, Health, Message, Plan, State, decode, encode
 from wire.plans import PlanClient, PlanServer
-from wire.signing import Gate, sign
+from wire.signing import Gate, TelemetryGate, sign
 
 TELEMETRY = {"state": State, "contract": Contract, "health": Health}
 
@@ -36,8 +36,14 @@ class GroundLink:
     """Ground-station side of one fleet; with ``key=None`` a read-only monitor (no plans,
     no commands, no ground-station liveliness token)."""
 
-    def __init__(self, session: zenoh.Session, fleet: str, key: Ed25519PrivateKey | None):
+    def __init__(self, session: zenoh.Session, fleet: str, key: Ed25519PrivateKey | None,
+                 drone_keys: dict[str, Ed25519PublicKey] | None = None):
+        """``drone_keys`` (drone id → its public key): take only telemetry signed by the drone
+        it names (:class:`~wire.signing.TelemetryGate`), and table only those drones; None:
+        unsigned telemetry, from anyone (not authenticated)."""
         self.session, self.fleet, self.key = session, fleet, key
+        self.telemetry_gate = TelemetryGate(fleet, drone_keys) if drone_keys is not None else None
+        self.unknown_alive: set[str] = set()  # liveliness of drones it has no key for
         self.plans = PlanServer(session, fleet, key) if key is not None else None
         self.clock = ClockServer(session, fleet, key) if key is not None else None
         self.latest: dict[tuple[str, str], Message] = {}  # (vehicle, topic) -> message
@@ -58,19 +64,35 @@ class GroundLink:
                        if key is not None else None)
 
     def _on_telemetry(self, topic: str, sample: zenoh.Sample) -> None:
-        message, reason = decode(sample.payload.to_bytes(), TELEMETRY[topic])
+        data, vehicle = sample.payload.to_bytes(), vehicle_of(sample.key_expr)
         with self._lock:
+            if self.telemetry_gate is not None:
+                message = self.telemetry_gate.accept(data, TELEMETRY[topic], vehicle)
+                if message is not None:
+                    self.latest[(message.vehicle, topic)] = message
+                return
+            message, reason = decode(data, TELEMETRY[topic])
             if message is None:
                 self.rejected[reason.split(":")[0]] += 1
-            elif message.fleet != self.fleet or message.vehicle != vehicle_of(sample.key_expr):
+            elif message.fleet != self.fleet or message.vehicle != vehicle:
                 self.rejected["misaddressed"] += 1
             else:
                 self.latest[(message.vehicle, topic)] = message
 
+    @property
+    def unknown_drones(self) -> int:
+        """Drones heard of (telemetry or liveliness) that it has no key for: counted, not tabled."""
+        if self.telemetry_gate is None:
+            return 0
+        return len(set(self.telemetry_gate.unknown) | self.unknown_alive)
+
     def _on_alive(self, sample: zenoh.Sample) -> None:
         vehicle = vehicle_of(sample.key_expr)
         with self._lock:
-            if vehicle and sample.kind == zenoh.SampleKind.PUT:
+            if vehicle and self.telemetry_gate is not None and vehicle not in self.telemetry_gate.vehicles:
+                if len(self.unknown_alive) < 100_000:
+                    self.unknown_alive.add(vehicle)
+            elif vehicle and sample.kind == zenoh.SampleKind.PUT:
                 self.alive.add(vehicle)
             elif vehicle:
                 self.alive.discard(vehicle)
@@ -130,8 +152,12 @@ class VehicleLink:
 
     def __init__(self, session: zenoh.Session, gate: Gate,
                  on_plan: Callable[[Plan], None] | None = None,
-                 on_command: Callable[[Command], None] | None = None):
+                 on_command: Callable[[Command], None] | None = None,
+                 signing_key: Ed25519PrivateKey | None = None):
+        """``signing_key``: the drone's own key; its telemetry is signed with it (the ground
+        station then believes it only from this drone); None: unsigned."""
         self.session, self.gate, self.on_command = session, gate, on_command
+        self.signing_key = signing_key
         self.fleet, self.vehicle = gate.fleet, gate.vehicle
         self.plans = PlanClient(session, gate, on_plan)
         self.ground_station_alive = False
@@ -178,7 +204,7 @@ class VehicleLink:
     def publish(self, message: State | Contract | Health) -> None:
         """Send telemetry (never blocks the control loop: Zenoh drops under congestion)."""
         topic = {State: "state", Contract: "contract", Health: "health"}[type(message)]
-        self._pubs[topic].put(encode(message))
+        self._pubs[topic].put(encode(message) if self.signing_key is None else sign(message, self.signing_key))
 
     def close(self) -> None:
         self._work.put(None)

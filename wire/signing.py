@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
 import time
 from collections import Counter
@@ -74,11 +75,90 @@ def load_public_key(path: str | Path) -> Ed25519PublicKey:
     return key
 
 
+def load_keyring(folder: str | Path) -> dict[str, Ed25519PublicKey]:
+    """Every ``<name>.pub`` in ``folder`` as name → public key (the drones' keys, for the
+    ground station); ValueError names a folder without keys or a key that does not load."""
+    paths = sorted(Path(folder).glob("*.pub"))
+    if not paths:
+        raise ValueError(f"{folder}: no public keys (<drone id>.pub; logicflight keys DIR --name d1)")
+    return {p.stem: load_public_key(p) for p in paths}
+
+
 def sign(message: Message, key: Ed25519PrivateKey) -> bytes:
-    """Encode and sign a message (Plan or Command)."""
+    """Encode and sign a message (a Plan or Command with the ground station's key; State,
+    Contract or Health with the drone's own)."""
     data = encode(message)
     return msgpack.packb({"key": key_id(key.public_key()), "msg": data, "sig": key.sign(data)},
                          use_bin_type=True)
+
+
+def open_signed(data: object, expect: type, trusted: dict[bytes, Ed25519PublicKey]
+                ) -> tuple[Message | None, bytes | None, str]:
+    """(message, the id of the key that signed it, "") of a signed envelope whose key is one
+    of ``trusted`` (key id → public key), or (None, None, the reason). Never raises."""
+    if not isinstance(data, (bytes, bytearray, memoryview)):
+        return None, None, "malformed: not bytes"
+    if len(data) > MAX_MESSAGE_BYTES + 256:
+        return None, None, "too large"
+    try:
+        env = msgpack.unpackb(bytes(data), raw=False, max_bin_len=MAX_MESSAGE_BYTES + 256)
+    except Exception:  # garbage in many shapes
+        return None, None, "malformed: not msgpack"
+    if not isinstance(env, dict) or set(env) != {"key", "msg", "sig"} or not all(
+            isinstance(env[k], bytes) for k in env):
+        return None, None, "unsigned"
+    public = trusted.get(env["key"])
+    if public is None:
+        return None, None, "unknown key"
+    try:
+        public.verify(env["sig"], env["msg"])
+    except InvalidSignature:
+        return None, None, "bad signature"
+    message, reason = decode(env["msg"], expect)
+    if message is None:
+        return None, None, f"invalid: {reason}"
+    return message, env["key"], ""
+
+
+class TelemetryGate:
+    """What the ground station lets in of the drones' State, Contract and Health: signed by
+    the key of the drone the message names (each drone has its own key pair), of this fleet,
+    on that drone's own key, and newer than the last one of its kind (no replay). Drops are
+    counted by reason (``rejected``); messages on the keys of drones it has no key for are
+    counted per drone (``unknown``), not let in. Never raises.
+
+    Args:
+        fleet: the fleet id.
+        drone_keys: drone id → its public key (``logicflight keys DIR --name d1`` writes d1.pub).
+    """
+
+    def __init__(self, fleet: str, drone_keys: dict[str, Ed25519PublicKey]) -> None:
+        self.fleet = fleet
+        self._by_id = {key_id(k): k for k in drone_keys.values()}
+        self._owner = {key_id(k): v for v, k in drone_keys.items()}
+        self.vehicles = set(drone_keys)
+        self.rejected: Counter[str] = Counter()
+        self.unknown: Counter[str] = Counter()
+        self._last_t: dict[tuple[str, type], float] = {}
+
+    def accept(self, data: object, expect: type, vehicle: str | None) -> Message | None:
+        """The message if it may be believed, else None; ``vehicle``: the drone whose key it came on."""
+        if vehicle not in self.vehicles:
+            self.unknown[str(vehicle)[:64]] += 1
+            return None
+        message, signer, reason = open_signed(data, expect, self._by_id)
+        if message is None:
+            self.rejected[reason.split(":")[0]] += 1
+            return None
+        if message.fleet != self.fleet or message.vehicle != vehicle or self._owner[signer] != vehicle:
+            self.rejected["not its own drone's"] += 1
+            return None
+        last = self._last_t.get((vehicle, expect), -math.inf)
+        if not message.t > last:
+            self.rejected["replayed"] += 1
+            return None
+        self._last_t[(vehicle, expect)] = message.t
+        return message
 
 
 class Gate:
@@ -110,26 +190,9 @@ class Gate:
         return None
 
     def _open(self, data: object, expect: type) -> Message | None:
-        if not isinstance(data, (bytes, bytearray, memoryview)):
-            return self._drop("malformed: not bytes")
-        if len(data) > MAX_MESSAGE_BYTES + 256:
-            return self._drop("too large")
-        try:
-            env = msgpack.unpackb(bytes(data), raw=False, max_bin_len=MAX_MESSAGE_BYTES + 256)
-        except Exception:  # garbage in many shapes
-            return self._drop("malformed: not msgpack")
-        if not isinstance(env, dict) or set(env) != {"key", "msg", "sig"} or not all(
-                isinstance(env[k], bytes) for k in env):
-            return self._drop("unsigned")
-        if env["key"] != self._key_id:
-            return self._drop("unknown key")
-        try:
-            self.trusted.verify(env["sig"], env["msg"])
-        except InvalidSignature:
-            return self._drop("bad signature")
-        message, reason = decode(env["msg"], expect)
+        message, _, reason = open_signed(data, expect, {self._key_id: self.trusted})
         if message is None:
-            return self._drop(f"invalid: {reason}")
+            return self._drop(reason)
         if message.fleet != self.fleet:
             return self._drop("other fleet")
         if message.vehicle != self.vehicle:

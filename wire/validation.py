@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 from pathlib import Path
 from typing import TypeVar
 
@@ -38,39 +39,61 @@ def read_json_model(path: str | Path, model: type[M], error: type[ValueError], w
         raise error(f"{path}: {describe(exc)}") from None
 
 
-def _limit(name: str, default: int) -> int:
+def size_limit(name: str, default: int) -> int:
     """A size limit, raised by the environment variable LOGICFLIGHT_<name>."""
     value = os.environ.get(f"LOGICFLIGHT_{name}")
     return int(value) if value and value.isdigit() else default
 
 
-YAML_MAX_BYTES = _limit("YAML_MAX_BYTES", 4_000_000)  # bytes of one YAML file
-YAML_MAX_DEPTH = _limit("YAML_MAX_DEPTH", 64)  # nested mappings and sequences
-YAML_MAX_NODES = _limit("YAML_MAX_NODES", 1_000_000)  # nodes once every alias is expanded
+YAML_MAX_BYTES = size_limit("YAML_MAX_BYTES", 4_000_000)  # bytes of one YAML file
+YAML_MAX_DEPTH = size_limit("YAML_MAX_DEPTH", 64)  # nested mappings and sequences
+YAML_MAX_NODES = size_limit("YAML_MAX_NODES", 1_000_000)  # nodes once every alias is expanded
 
 
 class YAMLLimitError(ValueError):
     """A YAML document beyond a size limit; the message names the limit and how to raise it."""
 
 
-def _expanded_size(root: yaml.Node, limit: int) -> int:
-    """Nodes of the document with every alias expanded (shared nodes counted at each use),
-    without expanding it: each node's size once, from its children's. Iterative; stops
-    counting past ``limit``."""
-    size: dict[int, int] = {}
+def _shape(root: yaml.Node, limit: int) -> tuple[int, int, yaml.Node]:
+    """(nesting depth, nodes with every alias expanded, the deepest node) of a composed
+    document, without expanding it: each node's once, from its children's (shared nodes
+    count at each use). Iterative; sizes stop counting past ``limit``."""
+    shape: dict[int, tuple[int, int, yaml.Node]] = {}
     stack = [(root, False)]
     while stack:
         node, done = stack.pop()
-        if id(node) in size:
+        if id(node) in shape:
             continue
         children = [c for pair in node.value for c in pair] if isinstance(node, yaml.MappingNode) else \
             (node.value if isinstance(node, yaml.SequenceNode) else [])
         if not done:
             stack.append((node, True))
-            stack.extend((c, False) for c in children if id(c) not in size)
+            stack.extend((c, False) for c in children if id(c) not in shape)
             continue
-        size[id(node)] = min(limit + 1, 1 + sum(size.get(id(c), 0) for c in children))
-    return size[id(root)]
+        below = [shape[id(c)] for c in children]
+        deepest = max(below, key=lambda d: d[0], default=(0, 0, node))
+        shape[id(node)] = (1 + deepest[0], min(limit + 1, 1 + sum(b[1] for b in below)), deepest[2])
+    return shape[id(root)]
+
+
+_BRACKETS = re.compile(r"[\[\]{}]")
+_INDENT = re.compile(r"^[ \t\-?:]*", re.M)
+
+
+def _guard_nesting(text: str, source: str) -> None:
+    """Refuse, cheaply and before composing, a text nested deep enough to exhaust a
+    recursive composer: flow brackets deeper than YAML_MAX_DEPTH (quoted brackets count too),
+    or lines indented more than 8 × YAML_MAX_DEPTH columns."""
+    depth = 0
+    for m in _BRACKETS.finditer(text):
+        depth += 1 if m.group() in "[{" else -1
+        if depth > YAML_MAX_DEPTH:
+            line = text.count("\n", 0, m.start()) + 1
+            raise YAMLLimitError(f"{source}: line {line}: nested deeper than {YAML_MAX_DEPTH} levels "
+                                 "(raise LOGICFLIGHT_YAML_MAX_DEPTH if it really is this deep)")
+    if max((m.end() - m.start() for m in _INDENT.finditer(text)), default=0) > 8 * YAML_MAX_DEPTH:
+        raise YAMLLimitError(f"{source}: indented more than {8 * YAML_MAX_DEPTH} columns "
+                             "(raise LOGICFLIGHT_YAML_MAX_DEPTH if it really is this deep)")
 
 
 def load_yaml(text: str, source: str) -> object:
@@ -78,40 +101,26 @@ def load_yaml(text: str, source: str) -> object:
     exhaust the tool: more than YAML_MAX_BYTES, nesting deeper than YAML_MAX_DEPTH, more
     than YAML_MAX_NODES nodes with aliases expanded (an alias bomb). Raises
     :class:`YAMLLimitError` naming the limit and its environment variable, or
-    ``yaml.YAMLError`` for a text that is not YAML."""
+    ``yaml.YAMLError`` for a text that is not YAML. Uses libyaml when PyYAML has it."""
     if len(text.encode("utf-8", "replace")) > YAML_MAX_BYTES:
         raise YAMLLimitError(f"{source}: larger than {YAML_MAX_BYTES} bytes "
                              "(raise LOGICFLIGHT_YAML_MAX_BYTES if it really is this big)")
-    loader = _DepthLimitedLoader(text)
-    loader.source = source
+    _guard_nesting(text, source)
+    loader = (yaml.CSafeLoader if yaml.__with_libyaml__ else yaml.SafeLoader)(text)
     try:
         node = loader.get_single_node()
         if node is None:
             return None
-        if _expanded_size(node, YAML_MAX_NODES) > YAML_MAX_NODES:
+        depth, size, deepest = _shape(node, YAML_MAX_NODES)
+        if depth > YAML_MAX_DEPTH:
+            raise YAMLLimitError(f"{source}: line {deepest.start_mark.line + 1}: nested deeper than {YAML_MAX_DEPTH} "
+                                 "levels (raise LOGICFLIGHT_YAML_MAX_DEPTH if it really is this deep)")
+        if size > YAML_MAX_NODES:
             raise YAMLLimitError(f"{source}: more than {YAML_MAX_NODES} values once its aliases (*name) are "
                                  "expanded (raise LOGICFLIGHT_YAML_MAX_NODES if it really is this big)")
         return loader.construct_document(node)
     finally:
         loader.dispose()
-
-
-class _DepthLimitedLoader(yaml.SafeLoader):
-    """SafeLoader that refuses collections nested deeper than YAML_MAX_DEPTH while composing."""
-
-    source = "<yaml>"
-    _depth = 0
-
-    def compose_node(self, parent, index):
-        self._depth += 1
-        try:
-            if self._depth > YAML_MAX_DEPTH:
-                mark = self.peek_event().start_mark
-                raise YAMLLimitError(f"{self.source}: line {mark.line + 1}: nested deeper than {YAML_MAX_DEPTH} "
-                                     "levels (raise LOGICFLIGHT_YAML_MAX_DEPTH if it really is this deep)")
-            return super().compose_node(parent, index)
-        finally:
-            self._depth -= 1
 
 
 def load_yaml_file(path: str | Path) -> object:

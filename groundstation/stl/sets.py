@@ -36,9 +36,12 @@ class Set:
 
 
 def _check_vector(name: str, v, dim: int | None = None) -> np.ndarray:
-    a = np.asarray(v, dtype=float)
+    try:
+        a = np.asarray(v, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a non-empty list of finite numbers, got {str(v)[:80]}") from None
     if a.ndim != 1 or a.size == 0 or not np.all(np.isfinite(a)):
-        raise ValueError(f"{name} must be a non-empty list of finite numbers, got {v!r}")
+        raise ValueError(f"{name} must be a non-empty list of finite numbers, got {str(v)[:80]}")
     if dim is not None and a.size != dim:
         raise ValueError(f"{name} must have {dim} entries, got {a.size}")
     return a
@@ -95,8 +98,11 @@ class Polytope(Set):
     b: np.ndarray
 
     def __init__(self, A, b):
-        A = np.asarray(A, dtype=float)
         b = _check_vector("polytope b", b)
+        try:
+            A = np.asarray(A, dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError(f"polytope A must be a finite {b.size}×dim matrix of numbers, got {str(A)[:80]}") from None
         if A.ndim != 2 or A.shape[0] != b.size or A.shape[1] == 0 or not np.all(np.isfinite(A)):
             raise ValueError(f"polytope A must be a finite {b.size}×dim matrix, got shape {A.shape}")
         norms = np.linalg.norm(A, axis=1)
@@ -146,7 +152,7 @@ class Ball(Set):
 
     def __init__(self, center, radius: float):
         center = _check_vector("ball center", center)
-        if not np.isfinite(radius) or radius <= 0:
+        if isinstance(radius, bool) or not isinstance(radius, (int, float)) or not np.isfinite(radius) or radius <= 0:
             raise ValueError(f"ball radius must be a positive number, got {radius!r}")
         object.__setattr__(self, "center", center)
         object.__setattr__(self, "radius", float(radius))

@@ -71,6 +71,9 @@ def read_csv(path: str | Path) -> Trace:
         columns.setdefault(signal, []).append((component, j))
     if not columns:
         raise TraceError(f"{path}: no signal columns besides 't'")
+    for i, row in enumerate(rows[1:], start=2):
+        if row and len(row) != len(header):
+            raise TraceError(f"{path}: line {i} has {len(row)} values, the header {len(header)}")
     try:
         data = np.array([[float(v) for v in row] for row in rows[1:] if row], dtype=float)
     except ValueError:

@@ -51,6 +51,18 @@ def _bad(change):
     (lambda d: d["sets"].update(flat={"box": {"min": [0, 0], "max": [1, 1]}}), "sets.flat: sets are 3-D"),
     (lambda d: d.update(colour="red"), "colour: Extra inputs are not permitted"),
     (lambda d: d["drones"][0].update(sysid=7), "MAVLink system id 7 is used twice"),
+    (lambda d: d.update(horizon=float("inf")), "horizon: Input should be a finite number"),
+    (lambda d: d.update(sample_rate=float("inf")), "sample_rate: Input should be a finite number"),
+    (lambda d: d["limits"].update(v_max=float("inf")), "limits.v_max: Input should be a finite number"),
+    (lambda d: d.update(separation=float("nan")), "separation: Input should be a finite number"),
+    (lambda d: d["sets"]["goal"]["box"].update(max=[2, 2, float("inf")]), "sets.goal"),
+    (lambda d: d.update(horizon=1e9), "horizon × sample_rate is 2e+10, more than the limit 20000 "
+                                      "(raise it with the environment variable LOGICFLIGHT_MAX_SAMPLES)"),
+    (lambda d: d.update(period=0.05, horizon=200.0, spec="G[0,6] d1.z >= 0"), "horizon / period is 4000"),
+    (lambda d: d.update(drones=[{"id": f"d{i}", "start": [0, 0, 1.75]} for i in range(256)]),
+     "drones: List should have at most 255 items"),
+    (lambda d: d.update(drones=[{"id": f"d{i}", "start": [0, 0, 1.75]} for i in range(255)], horizon=360.0,
+                        spec="G[0,6] d1.z >= 0"), "drone pairs kept apart × samples"),
 ])
 def test_bad_missions_are_reported_clearly(change, words):
     assert words in _bad(change)
@@ -87,3 +99,21 @@ def test_first_n_drones_only(tmp_path):
     assert len(load_mission(path).drones) == len(GOOD["drones"])
     with pytest.raises(MissionError, match="drones: cannot keep the first 5"):
         load_mission(path, drones=5)
+
+
+def test_hostile_yaml_is_refused_quickly_and_named(tmp_path):
+    import time
+
+    levels = ['a0: &a0 ["x","x","x","x","x","x","x","x","x","x"]'] + [
+        f"a{i}: &a{i} [" + ",".join([f"*a{i - 1}"] * 10) + "]" for i in range(1, 9)]
+    (tmp_path / "bomb.yaml").write_text("\n".join(levels) + "\n")  # 10^9 values expanded, 1 KB of text
+    started = time.monotonic()
+    with pytest.raises(MissionError, match="once its aliases .* are expanded .*LOGICFLIGHT_YAML_MAX_NODES"):
+        load_mission(tmp_path / "bomb.yaml")
+    assert time.monotonic() - started < 5
+    (tmp_path / "deep.yaml").write_text("spec: " + "[" * 500 + "]" * 500 + "\n")
+    with pytest.raises(MissionError, match="nested deeper than 64 levels"):
+        load_mission(tmp_path / "deep.yaml")
+    (tmp_path / "bin.yaml").write_bytes(b"\xff\xfe\x00garbage")
+    with pytest.raises(MissionError, match="bin.yaml"):
+        load_mission(tmp_path / "bin.yaml")

@@ -95,3 +95,12 @@ def test_csv_round_trip_and_errors(tmp_path):
     (tmp_path / "d.csv").write_text("t,d1.x\n0,1\n0.1,1\n0.5,1\n")
     with pytest.raises(TraceError, match="uniformly"):
         read_csv(tmp_path / "d.csv")
+    (tmp_path / "e.csv").write_text("t,d1.x,d1.x\n0,1,2\n")  # which one is d1.x?
+    with pytest.raises(TraceError, match="duplicate column"):
+        read_csv(tmp_path / "e.csv")
+    (tmp_path / "f.csv").write_text("t,d1.x\n0," + "1" * 200_000 + "\n")  # beyond csv's field limit
+    with pytest.raises(TraceError, match="not a CSV file"):
+        read_csv(tmp_path / "f.csv")
+    (tmp_path / "g.csv").write_bytes(b"t,d1.x\n0,\xff\n")
+    with pytest.raises(TraceError, match="not a text file"):
+        read_csv(tmp_path / "g.csv")
