@@ -2,6 +2,7 @@
 vehicle: d1                       # the mission's drone id
 fleet: fleet
 public_key: /etc/logicflight/groundstation.pub   # the ground station's key (logicflight keys)
+private_key: /etc/logicflight/d1.key             # this drone's own key: its telemetry is signed (logicflight keys DIR --name d1)
 connect: ["tcp/192.168.1.10:7447"]               # the ground station's Zenoh router
 mavlink_url: serial:///dev/ttyAMA0:921600        # PX4 TELEM2; SITL: udpin://0.0.0.0:14540
 home_enu_m: [-1.5, -1.5, 0.0]     # where this drone stands, in the mission's ENU frame
@@ -27,5 +28,6 @@ failsafe:
   estimator_reanchor_s: 0.2    # after a lost track or a gated estimate, restart the VO from the autopilot's pose (null: never)
   plan_wait_s: 30
   telemetry_max_age_s: 0.5     # autopilot telemetry older than this: hold, then land
+  max_clock_offset_s: 0.1      # the clock may differ from the ground station's by this much (measured before take-off)
 log_path: /var/log/logicflight/onboard.jsonl
 state_dir: /var/lib/logicflight   # the gate's memory: a restarted service flies no plan (and obeys no command) it accepted before

@@ -567,8 +567,10 @@ def keys(
     folder: Path = typer.Argument(..., help="Folder for the key files."),
     name: str = typer.Option("groundstation", "--name", help="Base name of the key files."),
 ) -> None:
-    """Generate the ground station's Ed25519 signing key pair: NAME.key (private, mode 0600)
-    and NAME.pub (public: give it to every drone). Never overwrites a private key."""
+    """Generate an Ed25519 key pair: NAME.key (private, mode 0600) and NAME.pub (public).
+    The ground station's (default name) signs plans and commands: give its .pub to every
+    drone. A drone's (--name d1) signs its telemetry: give its .pub to the ground station
+    (--drone-keys). Never overwrites a private key."""
     from wire.signing import generate_keys
 
     try:
