@@ -1,6 +1,7 @@
 """Benchmark: hostile inputs and injected faults — what crashes, hangs, exhausts or gets through.
 
-    python benchmarks/reliability.py [--cases 2000] [--long] [--flights 1] [--no-flights] [--json PATH]
+    python benchmarks/reliability.py [--cases 2000] [--long] [--flights 1] [--no-flights | --no-inputs]
+                                     [--faults F,...] [--json PATH]
 
 Input probes (each in its own process, so that its peak memory is its own; ``--cases``
 per probe, ``--long`` 10,000; seeded): generated and mutated inputs fed to
@@ -28,8 +29,9 @@ messages let through.
 Fault rows: every SITL fault of ``sitl.faults`` flown ``--flights`` times on the built-in
 2-drone mission: ``action_ok`` flights whose faulted drone's log shows the configured
 action (``sitl.faults.ACTIONS``), ``others_satisfied`` flights whose other drone flew its
-plan and landed, ``max_travel_m`` the faulted drone's largest distance (true state) from
-where it was when the fault began, over the fault and 2 s after it.
+plan and landed, ``max_travel_m`` the faulted drone's largest horizontal distance (true
+state) from where it was when the fault began, over the fault and 2 s after it (for the
+faults flown through that is the plan's own motion; for the stalls, how far it ran).
 
 JSON rows: {"probe", "cases", "tracebacks", "hangs", "accepted_forged", "worst_s",
 "worst_rss_mb"} and {"fault", "runs", "action_ok", "others_satisfied", "max_travel_m"}.
@@ -456,8 +458,8 @@ def fly_fault(fault: str, out: Path) -> dict:
         t0 = rows[0]["t"]  # d1 ticks at offset 0: its first period is at t0
         data = np.loadtxt(states, delimiter=",", skiprows=1, usecols=range(0, 4))
         start, end = t0 + f.start_s, t0 + f.start_s + f.duration_s + 2.0
-        at_start = np.array([np.interp(start, data[:, 0], data[:, k]) for k in (1, 2, 3)])
-        during = data[(data[:, 0] >= start) & (data[:, 0] <= end), 1:4]
+        at_start = np.array([np.interp(start, data[:, 0], data[:, k]) for k in (1, 2)])
+        during = data[(data[:, 0] >= start) & (data[:, 0] <= end), 1:3]  # horizontal: landing is no run-away
         travel = float(np.linalg.norm(during - at_start, axis=1).max()) if len(during) else float("nan")
     return {"action_ok": action, "others_satisfied": other, "max_travel_m": travel}
 
@@ -468,20 +470,22 @@ def main() -> None:
     ap.add_argument("--long", action="store_true", help="10,000 cases per input probe")
     ap.add_argument("--flights", type=int, default=1, help="SITL flights per fault")
     ap.add_argument("--no-flights", action="store_true", help="input probes only")
+    ap.add_argument("--no-inputs", action="store_true", help="fault flights only")
+    ap.add_argument("--faults", help="comma-separated faults to fly (default: every kind, FAULTS)")
     ap.add_argument("--json", help="write the rows here")
     args = ap.parse_args()
     n = 10_000 if args.long else args.cases
     rows = []
     print(f"{'probe':10s} {'cases':>6s} {'tracebacks':>10s} {'hangs':>5s} {'forged ok':>9s} {'worst s':>8s} "
           f"{'peak MB':>8s}  examples", flush=True)
-    for name in PROBES:
+    for name in [] if args.no_inputs else PROBES:
         row = run_probe(name, n)
         rows.append(row)
         print(f"{name:10s} {row['cases']:6d} {row['tracebacks']:10d} {row['hangs']:5d} {row['accepted_forged']:9d} "
               f"{row['worst_s']:8.2f} {row['worst_rss_mb']:8.0f}  {'; '.join(row['examples'])[:160]}", flush=True)
     if not args.no_flights:
         print(f"\n{'fault':28s} {'runs':>4s} {'action ok':>9s} {'others ok':>9s} {'max travel m':>12s}")
-        for fault in FAULTS:
+        for fault in FAULTS if args.faults is None else args.faults.split(","):
             results = []
             for k in range(args.flights):
                 with tempfile.TemporaryDirectory(prefix="reliability-fault-") as d:

@@ -27,6 +27,7 @@ Example (all keys; ``origin``, ``separation``, ``tube``, ``sysid`` and per-drone
 
 from __future__ import annotations
 
+import math
 import re
 from pathlib import Path
 from typing import Literal
@@ -166,7 +167,11 @@ class Mission(BaseModel):
 
 
 def _multiple(a: float, b: float) -> bool:
-    n = round(a / b)
+    """a is a whole multiple (≥ 1) of b."""
+    ratio = a / b
+    if not math.isfinite(ratio) or ratio > 1e12:
+        return False
+    n = round(ratio)
     return n >= 1 and abs(n * b - a) <= 1e-9 * max(1.0, a)
 
 

@@ -56,6 +56,7 @@ def _bad(change):
     (lambda d: d["limits"].update(v_max=float("inf")), "limits.v_max: Input should be a finite number"),
     (lambda d: d.update(separation=float("nan")), "separation: Input should be a finite number"),
     (lambda d: d["sets"]["goal"]["box"].update(max=[2, 2, float("inf")]), "sets.goal"),
+    (lambda d: d.update(period=1e308), "period: 1e+308 s must be a whole number of samples"),
     (lambda d: d.update(horizon=1e9), "horizon × sample_rate is 2e+10, more than the limit 20000 "
                                       "(raise it with the environment variable LOGICFLIGHT_MAX_SAMPLES)"),
     (lambda d: d.update(period=0.05, horizon=200.0, spec="G[0,6] d1.z >= 0"), "horizon / period is 4000"),
