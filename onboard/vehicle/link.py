@@ -58,6 +58,7 @@ class LinkConfig(BaseModel):
     # s: a setpoint older than this is a missed deadline (the watchdog brakes). Four periods:
     # a loaded companion computer's Python loop is late by two now and then
     deadline_s: float = Field(0.2, gt=0, description="a setpoint older than this is a missed deadline")
+    brake_mps2: float = Field(3.0, ge=0, description="the watchdog's braking deceleration (0: velocity setpoint)")
     hold_after_misses: int = Field(10, ge=1)
     land_after_misses: int = Field(40, ge=2)
 
@@ -339,7 +340,7 @@ class AutopilotLink:
         if self.watchdog is None:
             c = self.cfg
             self.watchdog = SetpointWatchdog(self.offboard._plugin, self.action._plugin, c.period_s, c.deadline_s,
-                                             c.hold_after_misses, c.land_after_misses, self._event)
+                                             c.hold_after_misses, c.land_after_misses, self._event, c.brake_mps2)
         self.watchdog.start()
 
     async def setpoint(self, sp: SetpointENU) -> None:
@@ -348,7 +349,7 @@ class AutopilotLink:
             raise LinkError(f"the watchdog commanded {self.watchdog_stage}: enter offboard again first")
         await self._send(sp)
         if self.watchdog is not None:
-            self.watchdog.feed()
+            self.watchdog.feed(enu_to_ned(self.latest.velocity_mps))
 
     async def send_odometry(self, t_s: float, position_m: np.ndarray, velocity_mps: np.ndarray | None = None,
                             sigma_m: np.ndarray | None = None) -> None:

@@ -12,8 +12,11 @@ C extension holding the GIL for the whole stall; then PX4's own offboard-loss fa
 
 Stages, from the last setpoint the owner fed (``feed``):
 
-* late by more than ``deadline_s``: **brake** — a zero-velocity offboard setpoint (MAVSDK
-  then re-sends that one);
+* late by more than ``deadline_s``: **brake** — an acceleration of ``brake_mps2`` against
+  the horizontal velocity of the last setpoint's time, for as long as that takes to stop,
+  then a zero-velocity offboard setpoint (MAVSDK then re-sends that one). A velocity
+  setpoint alone would brake at the autopilot's velocity gain (about 1.8 /s: 0.4 m from
+  0.75 m/s); the deceleration stops in v²/(2·brake_mps2) (0.09 m at 3 m/s²);
 * ``hold_after_misses`` periods missed: **hold** (PX4 Hold/Loiter; offboard is left);
 * ``land_after_misses`` periods missed: **land**.
 
@@ -27,6 +30,8 @@ import math
 import threading
 import time
 from typing import Callable
+
+import numpy as np
 
 STAGES = ("", "brake", "hold", "land")
 
@@ -42,15 +47,19 @@ class SetpointWatchdog:
         deadline_s: a setpoint older than this (s) is a missed deadline.
         hold_after_misses, land_after_misses: periods missed before hold, before land.
         on_event: called with a sentence for every stage (from the watchdog's thread).
+        brake_mps2: the braking deceleration (m/s²; 0: a zero-velocity setpoint at once).
         poll_s: how often the thread looks (s).
     """
 
     def __init__(self, offboard, action, period_s: float, deadline_s: float, hold_after_misses: int,
-                 land_after_misses: int, on_event: Callable[[str], None], poll_s: float = 0.01) -> None:
+                 land_after_misses: int, on_event: Callable[[str], None], brake_mps2: float = 3.0,
+                 poll_s: float = 0.01) -> None:
         self._offboard, self._action = offboard, action
         self.period_s, self.deadline_s = period_s, deadline_s
         self.hold_after, self.land_after = hold_after_misses, land_after_misses
-        self._on_event, self.poll_s = on_event, poll_s
+        self._on_event, self.poll_s, self.brake_mps2 = on_event, poll_s, brake_mps2
+        self._velocity_ned = np.zeros(3)  # m/s, at the last feed
+        self._decelerate_until: float | None = None  # time.monotonic() of the switch to zero velocity
         self._lock = threading.Lock()
         self._last_feed = time.monotonic()
         self._stage = ""
@@ -85,19 +94,33 @@ class SetpointWatchdog:
             self._thread.join(timeout=10)
             self._thread = None
 
-    def feed(self) -> bool:
-        """The owner sent a setpoint now; returns True when that ends a braking stage."""
+    def feed(self, velocity_ned_mps: np.ndarray | None = None) -> bool:
+        """The owner sent a setpoint now, the vehicle moving at ``velocity_ned_mps`` (NED, m/s;
+        what braking will stop); returns True when that ends a braking stage."""
         with self._lock:
             self._last_feed = time.monotonic()
+            if velocity_ned_mps is not None and np.all(np.isfinite(velocity_ned_mps)):
+                self._velocity_ned = np.asarray(velocity_ned_mps, float)
             resumed = self._stage == "brake"
             if self._stage in ("", "brake"):
-                self._stage, self.misses = "", 0
+                self._stage, self.misses, self._decelerate_until = "", 0, None
         if resumed:
             self._on_event("owner back: setpoints resumed")
         return resumed
 
     def _run(self) -> None:
+        from mavsdk.plugins.offboard import VelocityNedYaw
+
         while not self._stop.wait(self.poll_s):
+            with self._lock:
+                stop_now = self._decelerate_until is not None and time.monotonic() >= self._decelerate_until
+                if stop_now:
+                    self._decelerate_until = None
+            if stop_now:  # decelerated: hold zero velocity
+                try:
+                    self._offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, math.nan))
+                except Exception as exc:  # noqa: BLE001
+                    self._on_event(f"watchdog: zero velocity failed: {exc}")
             with self._lock:
                 late = time.monotonic() - self._last_feed
                 if late <= self.deadline_s or self._stage == "land":
@@ -112,14 +135,22 @@ class SetpointWatchdog:
             self._act(stage, late)
 
     def _act(self, stage: str, late_s: float) -> None:
-        from mavsdk.plugins.offboard import VelocityNedYaw
+        from mavsdk.plugins.offboard import AccelerationNed, VelocityNedYaw
 
         what = {"brake": f"deadline missed by {late_s * 1e3:.0f} ms: braking",
                 "hold": f"{self.misses} periods missed: hold", "land": f"{self.misses} periods missed: land"}[stage]
         self._on_event(f"watchdog: {what}")
         try:
             if stage == "brake":
-                self._offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, math.nan))
+                v = self._velocity_ned[:2]
+                speed = float(np.hypot(*v))
+                if self.brake_mps2 > 0 and speed > 0.05:
+                    a = -v / speed * self.brake_mps2
+                    self._offboard.set_acceleration_ned(AccelerationNed(float(a[0]), float(a[1]), 0.0))
+                    with self._lock:
+                        self._decelerate_until = time.monotonic() + speed / self.brake_mps2
+                else:
+                    self._offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, math.nan))
             elif stage == "hold":
                 self._action.hold()
             else:
