@@ -22,7 +22,8 @@ per probe, ``--long`` 10,000; seeded): generated and mutated inputs fed to
   replayed, or for a drone it has no key for.
 
 A traceback is an exception other than the input's own error type (MissionError,
-STLSyntaxError/SpecError, TraceError; the gate and decode never raise); a hang is a case
+STLSyntaxError/SpecError, TraceError; the planner's ValueError, its named refusals; the
+gates never raise); a hang is a case
 over 5 s (cases are interrupted at 10 s); ``accepted_forged`` counts forged or replayed
 messages let through.
 
@@ -158,13 +159,13 @@ def probe_mission(cases):
     import yaml
 
     from groundstation.mission import MissionError, mission_from_dict
-    from wire.validation import YAMLLimitError, load_yaml
+    from wire.validation import YAMLInputError, load_yaml
 
     def run(case):
         kind, payload = case
         try:
             doc = payload if kind == "doc" else load_yaml(payload, "fuzz.yaml")
-        except (YAMLLimitError, yaml.YAMLError):  # the loader's named refusals
+        except (YAMLInputError, yaml.YAMLError):  # the loader's named refusals
             return None
         try:
             return mission_from_dict(doc, "fuzz.yaml")

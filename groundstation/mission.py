@@ -40,7 +40,7 @@ from groundstation.stl import (
     Always, And, Distance, Forall, Formula, STLSyntaxError, Spec, SpecError, parse,
 )
 from groundstation.stl.sets import Box, Set, set_from_dict
-from wire.validation import YAMLLimitError, load_yaml_file, size_limit
+from wire.validation import YAMLInputError, load_yaml_file, size_limit
 
 DRONE_ID = r"^[A-Za-z_][A-Za-z0-9_]*$"
 POSITION = ("x", "y", "z")
@@ -280,9 +280,7 @@ def load_mission(path: str | Path, drones: int | None = None) -> Mission:
         doc = load_yaml_file(path)
     except OSError as e:
         raise MissionError(f"{path}: cannot read ({e.strerror})") from None
-    except UnicodeDecodeError:
-        raise MissionError(f"{path}: not a text file (UTF-8)") from None
-    except YAMLLimitError as e:
+    except YAMLInputError as e:
         raise MissionError(str(e)) from None
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None)

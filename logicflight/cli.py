@@ -64,14 +64,14 @@ def _load_spec_text(spec: str, sets_file: Optional[Path]):
 def _read_yaml(path: Path) -> dict:
     import yaml
 
-    from wire.validation import YAMLLimitError, load_yaml_file
+    from wire.validation import YAMLInputError, load_yaml_file
 
     try:
         doc = load_yaml_file(path)
     except OSError as e:
         _fail(f"{path}: cannot read ({e.strerror})")
-    except (YAMLLimitError, UnicodeDecodeError) as e:
-        _fail(f"{path}: {e}" if isinstance(e, UnicodeDecodeError) else str(e))
+    except YAMLInputError as e:
+        _fail(str(e))
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None)
         where = f" line {mark.line + 1}, column {mark.column + 1}" if mark else ""

@@ -71,7 +71,7 @@ from wire.messages import Contract, Health, Plan, State
 from wire.session import SessionConfig, open_session
 from wire.signing import Gate, load_private_key, load_public_key
 from wire.vehicle_model import read_vehicle_model
-from wire.validation import YAMLLimitError, describe, load_yaml_file
+from wire.validation import YAMLInputError, describe, load_yaml_file
 
 
 
@@ -122,13 +122,13 @@ class FailsafePolicy(BaseModel):
 
 
 class LoopFault(BaseModel):
-    """SITL fault injection into the control loop, ``start_s`` after t0: ``stall`` stops it for
-    ``duration_s`` cooperatively (an ``await``: other coroutines run), ``stall-blocking`` holds
-    the event loop itself (as a C call or a blocking write would), ``exception`` raises in it
-    (a bug)."""
+    """SITL fault injection into the control loop, ``start_s`` after t0 (the kinds of
+    :mod:`sitl.faults`): ``stall`` stops it for ``duration_s`` cooperatively (an ``await``:
+    other coroutines run), ``stall-blocking`` holds the event loop itself (as a C call or a
+    blocking write would), ``loop-exception`` raises in it (a bug)."""
 
     model_config = ConfigDict(extra="forbid")
-    kind: Literal["stall", "stall-blocking", "exception"] = "stall"
+    kind: Literal["stall", "stall-blocking", "loop-exception"] = "stall"
     start_s: float = Field(ge=0)
     duration_s: float = Field(0.0, ge=0)
 
@@ -163,7 +163,7 @@ class OnboardConfig(BaseModel):
     log_path: Path | None = None  # JSON lines: every period's estimate, decision, setpoint
     # the gate's memory: the last accepted plan version and command id survive a restart, so
     # that a restarted service flies no plan it accepted before and obeys no captured command
-    state_dir: Path = Field(default_factory=lambda: default_state_dir())
+    state_dir: Path = Field(default_factory=default_state_dir)
     loop_faults: list[LoopFault] = []  # SITL fault injection
     forward_odometry: bool = False  # also send each accepted VO estimate to PX4 as ODOMETRY (EKF2)
     # s after t0 + k·h at which period k runs (0 ≤ offset < h): services sharing a computer
@@ -209,8 +209,8 @@ def load_config(path: str | Path) -> OnboardConfig:
         data = load_yaml_file(path)
     except FileNotFoundError:
         raise ServiceError(f"{path}: no such config file") from None
-    except (YAMLLimitError, UnicodeDecodeError) as exc:
-        raise ServiceError(f"{path}: {exc}" if isinstance(exc, UnicodeDecodeError) else str(exc)) from None
+    except YAMLInputError as exc:
+        raise ServiceError(str(exc)) from None
     except yaml.YAMLError as exc:
         raise ServiceError(f"{path}: not YAML ({exc})") from None
     try:
@@ -466,7 +466,7 @@ class OnboardService:
         while True:
             if faults and time.monotonic() - t0_mono >= faults[0].start_s:  # SITL: the control loop fails
                 fault = faults.pop(0)
-                if fault.kind == "exception":
+                if fault.kind == "loop-exception":
                     self._event("fault: the control loop raises")
                     raise RuntimeError("injected fault: the control loop raised")
                 self._event(f"fault: control loop stalls for {fault.duration_s:g} s"
@@ -493,7 +493,8 @@ class OnboardService:
             if time.monotonic() - tel.stamp > cfg.failsafe.telemetry_max_age_s:
                 self._event(f"autopilot telemetry {time.monotonic() - tel.stamp:.2f} s old "
                             f"(limit {cfg.failsafe.telemetry_max_age_s} s): hold, then land")
-                await self._hold_then_land(ap)
+                await ap.hold()
+                await asyncio.sleep(1.0)  # brake to a stop, then land (the caller lands)
                 return EXIT_TELEMETRY_LOST
             while not self._commands.empty():
                 kind = self._commands.get_nowait().kind
@@ -601,8 +602,8 @@ class OnboardService:
             return None
         new_ref = Reference.from_plan(new)
         t = np.array([tick - plan.t0])
-        p_old, p_new, tube = ref.at(t)[0][0], new_ref.at(t)[0][0], new_ref.at(t)[3][0]
-        gap = float(np.abs(p_new - p_old).max())
+        p_new, _, _, tube_new = new_ref.at(t)
+        gap, tube = float(np.abs(p_new[0] - ref.at(t)[0][0]).max()), float(tube_new[0])
         if gap > tube:
             self._event(f"plan v{new.version} not taken over: at t = {t[0]:.2f} s its reference is {gap:.3f} m "
                         f"from the flown one's, beyond its tube ({tube:.3f} m)")

@@ -42,7 +42,7 @@ from onboard.control.config import ControllerConfig
 from onboard.control.rampc import ContractMPC
 from onboard.estimation.base import Camera
 from onboard.reference import Reference
-from sitl.faults import parse_faults
+from sitl.faults import LOOP_FAULTS, parse_faults
 from sitl.flight_log import write_flight_mcap
 from sitl.link_proxy import LinkProxy
 from sitl.operator import OperatorScript, parse_commands
@@ -53,6 +53,7 @@ from sitl.vehicle.fleet import Fleet
 from sitl.vehicle.px4 import VehicleConfig
 from wire.contracts import published_svo_table, read_contracts
 from wire.signing import generate_keys
+from wire.validation import load_yaml_file
 from wire.vehicle_model import read_vehicle_model
 
 
@@ -364,9 +365,8 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
                 "vehicle": vid, "fleet": fleet, "public_key": str(keys / "groundstation.pub"),
                 "private_key": str(keys / f"{vid}.key"),
                 "connect": [proxies[vid].endpoint], "sensor_connect": [cameras[i]],
-                "loop_faults": [{"kind": {"loop-exception": "exception"}.get(f.kind, f.kind), "start_s": f.start_s,
-                                 "duration_s": f.duration_s} for f in injected if f.drone == vid and f.kind in
-                                ("stall", "stall-blocking", "loop-exception")],
+                "loop_faults": [{"kind": f.kind, "start_s": f.start_s, "duration_s": f.duration_s}
+                                for f in injected if f.drone == vid and f.kind in LOOP_FAULTS],
                 "mavlink_url": f"udpin://127.0.0.1:{base + i}", "home_enu_m": [s[0], s[1], 0.0],
                 "estimator": estimator, "contracts": contracts, "controller": controller,
                 "forward_odometry": estimator != "autopilot",
@@ -402,7 +402,7 @@ def _write_flight_mission(mission_path: str | Path, out: Path, ids: list[str], r
                           floor_m: float) -> Path:
     """``out/mission.yaml``: the mission as this flight planned it (its drones, the workspace
     floor of the plan, every tube at least ``floor_m``), for the ground station's replans."""
-    raw = yaml.safe_load(Path(mission_path).read_text())
+    raw = load_yaml_file(mission_path)
     raw["drones"] = [d for d in raw["drones"] if d["id"] in ids]
     raw["workspace"]["min"][2] = max(float(raw["workspace"]["min"][2]), float(result.mission.workspace.lo[2]))
     raw["tube"] = {"min": max(floor_m, float((raw.get("tube") or {}).get("min", 0.0)))}

@@ -14,7 +14,7 @@ from groundstation.mission import MissionError, mission_from_dict
 from groundstation.stl import STLSyntaxError, Spec, SpecError, parse
 from groundstation.stl.sets import Box
 from groundstation.stl.trace import TraceError, read_csv
-from wire.validation import YAMLLimitError, load_yaml
+from wire.validation import YAMLInputError, load_yaml
 
 MISSION_TEXT = (MISSIONS_DIR / "reach-avoid-2.yaml").read_text()
 MISSION = yaml.safe_load(MISSION_TEXT)
@@ -52,7 +52,7 @@ def test_mutated_mission_text_loads_or_is_named(data):
         text = text[:i] + data.draw(st.text(max_size=6)) + text[i + data.draw(st.integers(0, 6)):]
     try:
         doc = load_yaml(text, "fuzz.yaml")
-    except (YAMLLimitError, yaml.YAMLError):
+    except (YAMLInputError, yaml.YAMLError):
         return
     try:
         mission_from_dict(doc, "fuzz.yaml")

@@ -50,8 +50,9 @@ YAML_MAX_DEPTH = size_limit("YAML_MAX_DEPTH", 64)  # nested mappings and sequenc
 YAML_MAX_NODES = size_limit("YAML_MAX_NODES", 1_000_000)  # nodes once every alias is expanded
 
 
-class YAMLLimitError(ValueError):
-    """A YAML document beyond a size limit; the message names the limit and how to raise it."""
+class YAMLInputError(ValueError):
+    """A YAML input refused before its values are built: beyond a size limit (the message
+    names the limit and how to raise it) or not UTF-8 text."""
 
 
 def _shape(root: yaml.Node, limit: int) -> tuple[int, int, yaml.Node]:
@@ -89,10 +90,10 @@ def _guard_nesting(text: str, source: str) -> None:
         depth += 1 if m.group() in "[{" else -1
         if depth > YAML_MAX_DEPTH:
             line = text.count("\n", 0, m.start()) + 1
-            raise YAMLLimitError(f"{source}: line {line}: nested deeper than {YAML_MAX_DEPTH} levels "
+            raise YAMLInputError(f"{source}: line {line}: nested deeper than {YAML_MAX_DEPTH} levels "
                                  "(raise LOGICFLIGHT_YAML_MAX_DEPTH if it really is this deep)")
     if max((m.end() - m.start() for m in _INDENT.finditer(text)), default=0) > 8 * YAML_MAX_DEPTH:
-        raise YAMLLimitError(f"{source}: indented more than {8 * YAML_MAX_DEPTH} columns "
+        raise YAMLInputError(f"{source}: indented more than {8 * YAML_MAX_DEPTH} columns "
                              "(raise LOGICFLIGHT_YAML_MAX_DEPTH if it really is this deep)")
 
 
@@ -100,10 +101,10 @@ def load_yaml(text: str, source: str) -> object:
     """Parse one YAML document a user wrote (a mission, a config), refusing what would
     exhaust the tool: more than YAML_MAX_BYTES, nesting deeper than YAML_MAX_DEPTH, more
     than YAML_MAX_NODES nodes with aliases expanded (an alias bomb). Raises
-    :class:`YAMLLimitError` naming the limit and its environment variable, or
+    :class:`YAMLInputError` naming the limit and its environment variable, or
     ``yaml.YAMLError`` for a text that is not YAML. Uses libyaml when PyYAML has it."""
     if len(text.encode("utf-8", "replace")) > YAML_MAX_BYTES:
-        raise YAMLLimitError(f"{source}: larger than {YAML_MAX_BYTES} bytes "
+        raise YAMLInputError(f"{source}: larger than {YAML_MAX_BYTES} bytes "
                              "(raise LOGICFLIGHT_YAML_MAX_BYTES if it really is this big)")
     _guard_nesting(text, source)
     loader = (yaml.CSafeLoader if yaml.__with_libyaml__ else yaml.SafeLoader)(text)
@@ -113,10 +114,10 @@ def load_yaml(text: str, source: str) -> object:
             return None
         depth, size, deepest = _shape(node, YAML_MAX_NODES)
         if depth > YAML_MAX_DEPTH:
-            raise YAMLLimitError(f"{source}: line {deepest.start_mark.line + 1}: nested deeper than {YAML_MAX_DEPTH} "
+            raise YAMLInputError(f"{source}: line {deepest.start_mark.line + 1}: nested deeper than {YAML_MAX_DEPTH} "
                                  "levels (raise LOGICFLIGHT_YAML_MAX_DEPTH if it really is this deep)")
         if size > YAML_MAX_NODES:
-            raise YAMLLimitError(f"{source}: more than {YAML_MAX_NODES} values once its aliases (*name) are "
+            raise YAMLInputError(f"{source}: more than {YAML_MAX_NODES} values once its aliases (*name) are "
                                  "expanded (raise LOGICFLIGHT_YAML_MAX_NODES if it really is this big)")
         return loader.construct_document(node)
     finally:
@@ -124,9 +125,14 @@ def load_yaml(text: str, source: str) -> object:
 
 
 def load_yaml_file(path: str | Path) -> object:
-    """:func:`load_yaml` of a file, its size checked before it is read (OSError if it cannot be)."""
+    """:func:`load_yaml` of a file, its size checked before it is read (OSError if it cannot
+    be read, YAMLInputError if it is too large or not text)."""
     path = Path(path)
     if path.stat().st_size > YAML_MAX_BYTES:
-        raise YAMLLimitError(f"{path}: larger than {YAML_MAX_BYTES} bytes "
+        raise YAMLInputError(f"{path}: larger than {YAML_MAX_BYTES} bytes "
                              "(raise LOGICFLIGHT_YAML_MAX_BYTES if it really is this big)")
-    return load_yaml(path.read_text(), str(path))
+    try:
+        text = path.read_text()
+    except UnicodeDecodeError:
+        raise YAMLInputError(f"{path}: not a text file (UTF-8)") from None
+    return load_yaml(text, str(path))

@@ -14,10 +14,10 @@ One connection per vehicle, URL from the config (``udpin://0.0.0.0:14540``;
   the vehicle's home given in that frame;
 * a deadline watchdog in its own thread (:mod:`onboard.vehicle.watchdog`): MAVSDK re-sends
   the last setpoint forever, so a dead or hung control loop would never trip PX4's
-  offboard-loss failsafe. If the owner misses its deadline the watchdog sends a braking
-  setpoint (zero velocity); after ``hold_after_misses`` missed periods it commands Hold,
-  after ``land_after_misses`` Land. A blocked event loop cannot stop it. Every step is an
-  event;
+  offboard-loss failsafe. If the owner misses its deadline the watchdog brakes (decelerates
+  at ``brake_mps2``, then holds zero velocity); after ``hold_after_misses`` missed periods it
+  commands Hold, after ``land_after_misses`` Land. A blocked event loop cannot stop it.
+  Every step is an event;
 * the last resort: closing the link while offboard is still active (an exception left the
   owner's ``async with``) commands Land before MAVSDK goes.
 """
@@ -216,8 +216,8 @@ class AutopilotLink:
         if self.offboard_active and self.watchdog_stage != "land":
             self._event("link closed while in offboard: land")
             try:
-                await asyncio.wait_for(asyncio.to_thread(self.action._plugin.land), self.cfg.command_timeout_s)
-            except Exception as exc:  # noqa: BLE001 — the watchdog and PX4's failsafe are what is left
+                await self.land()
+            except LinkError as exc:  # PX4's offboard-loss failsafe is what is left
                 self._event(f"land on close failed: {exc}")
         if self.watchdog is not None:
             self.watchdog.stop()

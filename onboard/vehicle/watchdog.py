@@ -33,9 +33,6 @@ from typing import Callable
 
 import numpy as np
 
-STAGES = ("", "brake", "hold", "land")
-
-
 class SetpointWatchdog:
     """Watches the owner's setpoints from its own thread (see the module docstring).
 
@@ -108,9 +105,12 @@ class SetpointWatchdog:
             self._on_event("owner back: setpoints resumed")
         return resumed
 
-    def _run(self) -> None:
+    def _zero_velocity(self) -> None:
         from mavsdk.plugins.offboard import VelocityNedYaw
 
+        self._offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, math.nan))
+
+    def _run(self) -> None:
         while not self._stop.wait(self.poll_s):
             with self._lock:
                 stop_now = self._decelerate_until is not None and time.monotonic() >= self._decelerate_until
@@ -118,7 +118,7 @@ class SetpointWatchdog:
                     self._decelerate_until = None
             if stop_now:  # decelerated: hold zero velocity
                 try:
-                    self._offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, math.nan))
+                    self._zero_velocity()
                 except Exception as exc:  # noqa: BLE001
                     self._on_event(f"watchdog: zero velocity failed: {exc}")
             with self._lock:
@@ -135,7 +135,7 @@ class SetpointWatchdog:
             self._act(stage, late)
 
     def _act(self, stage: str, late_s: float) -> None:
-        from mavsdk.plugins.offboard import AccelerationNed, VelocityNedYaw
+        from mavsdk.plugins.offboard import AccelerationNed
 
         what = {"brake": f"deadline missed by {late_s * 1e3:.0f} ms: braking",
                 "hold": f"{self.misses} periods missed: hold", "land": f"{self.misses} periods missed: land"}[stage]
@@ -150,7 +150,7 @@ class SetpointWatchdog:
                     with self._lock:
                         self._decelerate_until = time.monotonic() + speed / self.brake_mps2
                 else:
-                    self._offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, math.nan))
+                    self._zero_velocity()
             elif stage == "hold":
                 self._action.hold()
             else:

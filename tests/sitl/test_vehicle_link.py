@@ -18,6 +18,13 @@ def _vehicle(instance: int = 1, **kw) -> tuple[EmulatedPX4, LinkConfig]:
     return v, LinkConfig(url=f"udpin://127.0.0.1:{companion}", connect_timeout_s=10)
 
 
+async def _hover_in_offboard(link: AutopilotLink, v: EmulatedPX4) -> None:
+    """Arm, take off to 1.5 m and enter offboard holding the position reached."""
+    await link.arm()
+    await link.takeoff(1.5)
+    await link.start_offboard(SetpointENU(position_m=v.quad.p.copy()))
+
+
 async def _until(cond, timeout_s: float, what: str) -> None:
     end = time.monotonic() + timeout_s
     while not cond():
@@ -105,9 +112,7 @@ def test_offboard_loss_triggers_the_configured_action_and_params_are_checked():
             assert not v.armed  # refused before arming
         right = cfg.model_copy(update={"expected_params": {"COM_OBL_RC_ACT": 4, "COM_OF_LOSS_T": 0.5}})
         async with AutopilotLink(right) as link:
-            await link.arm()
-            await link.takeoff(1.5)
-            await link.start_offboard(SetpointENU(position_m=v.quad.p.copy()))
+            await _hover_in_offboard(link, v)
             link.watchdog.stop()  # as if the process died: no watchdog, no land on close
         # the link is gone (and MAVSDK's re-sending with it): the vehicle must act on its own
         await _until(lambda: v.mode_name == "AUTO.LAND", 3, "COM_OBL_RC_ACT = 4 (land)")
@@ -126,9 +131,7 @@ def test_watchdog_brakes_then_holds_then_lands():
 
     async def go():
         async with AutopilotLink(cfg) as link:
-            await link.arm()
-            await link.takeoff(1.5)
-            await link.start_offboard(SetpointENU(position_m=v.quad.p.copy()))
+            await _hover_in_offboard(link, v)
             for _ in range(20):  # fly east at 0.6 m/s, then the owner dies
                 await link.setpoint(SetpointENU(velocity_mps=np.array([0.6, 0.0, 0.0])))
                 await asyncio.sleep(0.05)
@@ -156,9 +159,7 @@ def test_watchdog_brakes_a_blocked_event_loop():
 
     async def go():
         async with AutopilotLink(cfg) as link:
-            await link.arm()
-            await link.takeoff(1.5)
-            await link.start_offboard(SetpointENU(position_m=v.quad.p.copy()))
+            await _hover_in_offboard(link, v)
             for _ in range(10):
                 await link.setpoint(SetpointENU(acceleration_mps2=np.array([0.8, 0.0, 0.0])))
                 await asyncio.sleep(0.05)
@@ -185,9 +186,7 @@ def test_closing_the_link_in_offboard_lands():
 
     async def go():
         async with AutopilotLink(cfg) as link:
-            await link.arm()
-            await link.takeoff(1.5)
-            await link.start_offboard(SetpointENU(position_m=v.quad.p.copy()))
+            await _hover_in_offboard(link, v)
             raise RuntimeError("the owner fails")
 
     try:
