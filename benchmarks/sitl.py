@@ -1,6 +1,7 @@
 """Benchmark: whole SITL flights of the map0 reach-avoid, 2 and 4 drones, seeded start sets.
 
-    python benchmarks/sitl.py [--runs 20] [--drones 2,4] [--controllers rampc,fixed:400] [--json PATH]
+    python benchmarks/sitl.py [--runs 20] [--drones 2,4] [--controllers rampc,fixed:400]
+                              [--autopilot emulator|px4] [--estimator vo|lidar|autopilot] [--json PATH]
 
 Each run plans the mission (``groundstation.examples.reach_avoid_mission(M, seed)``) and
 flies it with ``sitl.harness.fly_mission``: ground station, M emulated PX4 vehicles with
@@ -16,7 +17,9 @@ flown per drone, the median estimator energy per drone (its CPU time × 2 W), co
 jitter p99, deadline-miss rate (periods that started more than one period late), CPU load
 (the machine's busy share while the drones fly, from /proc/stat, median over runs), wall
 time per flight; then RAMPC's energy over the fixed setting's.
-JSON rows: {"drones", "controller", "runs", "satisfied_rate", "rho_flown_median",
+``--autopilot px4`` flies the real PX4 (SITL with SIH, motion capture; :mod:`sitl.vehicle.px4_sitl`);
+``--estimator`` as ``logicflight sitl`` (default vo).
+JSON rows: {"autopilot", "estimator", "drones", "controller", "runs", "satisfied_rate", "rho_flown_median",
 "rho_planned_median", "fallback_share", "tube_excess_m_max", "tube_kept_rate",
 "settings_used_median", "estimator_energy_j_median", "jitter_ms_p99", "deadline_miss_rate",
 "cpu_load_median", "wall_s_median"}.
@@ -82,6 +85,8 @@ def main() -> None:
     ap.add_argument("--start-in", type=float, default=None,
                     help="s from launch to t0 (default 30 + 6 per drone above 2: every process of a flight "
                          "starts at once, and on a busy 2-core machine a 4-drone flight's take 20 s and more)")
+    ap.add_argument("--autopilot", default="emulator", choices=["emulator", "px4"])
+    ap.add_argument("--estimator", default="vo", choices=["vo", "lidar", "autopilot"])
     ap.add_argument("--json")
     args = ap.parse_args()
     controllers = args.controllers.split(",")
@@ -98,7 +103,8 @@ def main() -> None:
                 try:
                     with CpuSampler() as cpu:
                         r = fly_mission(mission, base / f"m{M}-s{seed}-{c.replace(':', '')}", controller=c,
-                                        start_in_s=args.start_in or 30.0 + 6.0 * (M - 2), progress=lambda *_: None)
+                                        start_in_s=args.start_in or 30.0 + 6.0 * (M - 2), autopilot=args.autopilot,
+                                        estimator=args.estimator, progress=lambda *_: None)
                 except RuntimeError as e:  # a plan that does not satisfy, or nothing flew
                     print(f"  M={M} seed={seed} {c}: {e}")
                     a["flown"].append(float("-inf"))
@@ -127,7 +133,7 @@ def main() -> None:
             late_ms = np.array(a["late"]) * 1e3
             excess = np.array(a["excess"])
             rows.append({
-                "drones": M, "controller": c, "runs": args.runs,
+                "autopilot": args.autopilot, "estimator": args.estimator, "drones": M, "controller": c, "runs": args.runs,
                 "satisfied_rate": float(np.mean(np.array(a["flown"]) > 0)),
                 "rho_flown_median": float(np.median(a["flown"])),
                 "rho_planned_median": float(np.median(a["planned"])) if a["planned"] else float("nan"),

@@ -5,6 +5,10 @@ public_key: /etc/logicflight/groundstation.pub   # the ground station's key (log
 private_key: /etc/logicflight/d1.key             # this drone's own key: its telemetry is signed (logicflight keys DIR --name d1)
 connect: ["tcp/192.168.1.10:7447"]               # the ground station's Zenoh router
 mavlink_url: serial:///dev/ttyAMA0:921600        # PX4 TELEM2; SITL: udpin://0.0.0.0:14540
+sysid: 1                          # PX4's MAV_SYS_ID: the link refuses any other autopilot (null: the first one)
+expected_params:                  # arming is refused unless PX4 has these (the failsafe behind the watchdog)
+  COM_OF_LOSS_T: 1.0              # s of lost offboard setpoints before PX4 acts
+  COM_OBL_RC_ACT: 5               # then: 5 hold (4 land, 3 RTL; 0, PX4's default, is Position mode: a pilot)
 home_enu_m: [-1.5, -1.5, 0.0]     # where this drone stands, in the mission's ENU frame
 estimator: vo                     # vo (downward camera frames on <fleet>/v/<id>/camera), lidar (sweeps on .../lidar) or autopilot
 contracts: /etc/logicflight/contracts.json       # from logicflight profile; or "published" (VO only)

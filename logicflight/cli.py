@@ -93,6 +93,12 @@ def _sets_from(raw, path: Path, set_from_dict) -> dict:
     return out
 
 
+AUTOPILOT_HELP = ("emulator (the project's emulated PX4, fast) or px4 (the real PX4 SITL with its SIH simulator: "
+                  "$PX4_SITL_DIR, else the bundled build in ../shared/px4-sitl).")
+POSITION_SOURCE_HELP = ("With --autopilot px4: what EKF2 flies on, mocap (a motion-capture system: SIH's ground truth "
+                        "with 2 mm noise as ODOMETRY) or gps (SIH's simulated GPS: decimetres).")
+
+
 @app.command()
 def check(
     spec: str = typer.Argument(..., help="STL formula, or a file: formula text, or YAML with 'spec' and 'sets'."),
@@ -357,6 +363,8 @@ def demo(
     mode: str = typer.Option("R", "--mode", help="Planner mode: R maximise robustness; B stop once verified."),
     controller: str = typer.Option("rampc", "--controller", help="rampc, sampc or fixed:SETTING."),
     calm: bool = typer.Option(False, "--calm", help="No wind, gusts, telemetry noise or latency."),
+    autopilot: str = typer.Option("emulator", "--autopilot", help=AUTOPILOT_HELP),
+    position_source: str = typer.Option("mocap", "--position-source", help=POSITION_SOURCE_HELP),
 ) -> None:
     """The whole stack on one machine: plan the built-in 2-drone reach-avoid mission, fly it
     with the ground station, two emulated PX4 vehicles over MAVLink, two onboard services
@@ -374,7 +382,7 @@ def demo(
                               allow_violating=False, live=False, plot=out / "plan.png")
         raise typer.Exit(0 if ok else 1)
     _fly(MISSIONS_DIR / "reach-avoid-2.yaml", out, controller, "vo", None, FLIGHT_START_IN_S, 150.0, mode=mode,
-         calm=calm)
+         calm=calm, autopilot=autopilot, position_source=position_source)
 
 
 def _wide_console():
@@ -737,6 +745,8 @@ def sitl(
                                          "camera on <fleet>/v/d<i>/camera from a Zenoh peer listening on "
                                          "tcp/127.0.0.1:(PORT+i-1)."),
     fleet_name: str = typer.Option("fleet", "--fleet", help="Fleet id for the camera topics."),
+    autopilot: str = typer.Option("emulator", "--autopilot", help=AUTOPILOT_HELP),
+    position_source: str = typer.Option("mocap", "--position-source", help=POSITION_SOURCE_HELP),
 ) -> None:
     """'logicflight sitl vehicles --count N': start N emulated PX4 quadrotors speaking MAVLink 2
     over UDP as PX4 SITL does (vehicle i sends to 127.0.0.1:BASE_PORT+i-1, e.g. MAVSDK on
@@ -748,22 +758,32 @@ def sitl(
             _fail(f"--mode must be R or B, got {mode!r}")
         _fly(Path(target), out, controller, estimator, contracts, start_in, timeout, faults, drones, min_altitude,
              mode=mode, camera=camera_source, record_camera=record_camera, calm=calm, calibration=calibration,
-             commands=commands)
+             commands=commands, autopilot=autopilot, position_source=position_source)
         return
     import time
 
     from sitl.vehicle.fleet import Fleet
     from sitl.vehicle.px4 import VehicleConfig
 
+    from sitl.vehicle.px4_sitl import PX4NotFound
+
+    if autopilot == "px4" and (no_gps or wind or gust):
+        _fail("--no-gps, --wind and --gust are the emulator's; PX4 SIH flies on its own simulated sensors")
     template = VehicleConfig(gps=not no_gps, wind_mps=(wind, 0.0, 0.0), gust_sigma_mps=gust)
-    fleet = Fleet(count, base_port=base_port, template=template, duration_s=duration,
-                  log_dir=None if log_dir is None else str(log_dir),
-                  camera=None if camera_port is None else
-                  (fleet_name, [f"tcp/127.0.0.1:{camera_port + i}" for i in range(count)]))
+    try:
+        fleet = Fleet(count, base_port=base_port, template=template, duration_s=duration,
+                      log_dir=None if log_dir is None else str(log_dir),
+                      camera=None if camera_port is None else
+                      (fleet_name, [f"tcp/127.0.0.1:{camera_port + i}" for i in range(count)]), autopilot=autopilot,
+                      position_source=position_source)
+    except (PX4NotFound, RuntimeError, ValueError) as e:
+        _fail(str(e))
     with fleet:
-        for c in fleet.configs:
-            typer.echo(f"vehicle {c.instance}: sysid {c.instance}, sends to {c.companion_host}:{c.companion_port} "
-                       f"from 127.0.0.1:{c.port}, home ENU {c.start_enu_m}")
+        for c, home in zip(fleet.configs, fleet.homes_enu_m):
+            where = (f"sends to {c.companion_host}:{c.companion_port} from 127.0.0.1:{c.port}" if autopilot == "emulator"
+                     else f"PX4 instance {c.instance - 1}, sends to 127.0.0.1:{c.companion_port}")
+            typer.echo(f"vehicle {c.instance}: sysid {c.instance}, {where}, home ENU "
+                       f"({', '.join(f'{x:.3f}' for x in home)})")
         try:
             while fleet.alive() == count:
                 time.sleep(0.2)
@@ -776,7 +796,7 @@ def _fly(mission: Path, out: Path, controller: str, estimator: str, contracts: O
          timeout: float, faults: Optional[str] = None, drones: Optional[int] = None,
          min_altitude: Optional[float] = None, mode: str = "R", camera: str = "render",
          record_camera: bool = False, calm: bool = False, calibration: bool = False,
-         commands: Optional[str] = None) -> None:
+         commands: Optional[str] = None, autopilot: str = "emulator", position_source: str = "mocap") -> None:
     from groundstation.mission import MissionError
     from sitl.harness import fly_mission
 
@@ -784,7 +804,8 @@ def _fly(mission: Path, out: Path, controller: str, estimator: str, contracts: O
         r = fly_mission(mission, out, controller=controller, estimator=estimator, contracts=contracts,
                         start_in_s=start_in, timeout_s=timeout, faults=faults, drones=drones,
                         min_altitude_m=min_altitude, mode=mode, camera=camera, record_camera=record_camera,
-                        calm=calm, calibration=calibration, commands=commands, progress=typer.echo)
+                        calm=calm, calibration=calibration, commands=commands, autopilot=autopilot,
+                        position_source=position_source, progress=typer.echo)
     except (MissionError, RuntimeError, ValueError) as e:
         _fail(str(e))
     typer.echo(f"flown robustness {r.rho_flown:+.4f} ({'satisfied' if r.satisfied else 'VIOLATED'}), "
@@ -827,7 +848,8 @@ def onboard(
             from onboard.vehicle.link import AutopilotLink, LinkConfig
 
             async def probe():
-                async with AutopilotLink(LinkConfig(url=cfg.mavlink_url, connect_timeout_s=5, health_timeout_s=10)):
+                async with AutopilotLink(LinkConfig(url=cfg.mavlink_url, sysid=cfg.sysid, connect_timeout_s=5,
+                                                   health_timeout_s=10)):
                     pass
 
             asyncio.run(probe())

@@ -63,7 +63,7 @@ from onboard.estimation.vo import VOConfig
 from onboard.estimator_process import EstimatorError, EstimatorProcess
 from onboard.reference import Reference
 from onboard.vehicle.frames import body_pose, camera_pose, rotation_from_wxyz, rotation_ned_frd_to_enu_flu
-from onboard.vehicle.link import AutopilotLink, LinkConfig, LinkError, SetpointENU
+from onboard.vehicle.link import AutopilotLink, LinkConfig, LinkError, SetpointENU, odometry_quality
 from wire.clock import ClockUnmeasured
 from wire.contracts import published_svo_table, read_contracts
 from wire.keys import vehicle_key
@@ -147,6 +147,12 @@ class OnboardConfig(BaseModel):
     connect: list[str] = ["tcp/127.0.0.1:7447"]  # the ground station's router
     sensor_connect: list[str] = []  # the drone's local bus with the camera or LiDAR (empty: the fleet session)
     mavlink_url: str = "udpin://0.0.0.0:14540"
+    # the autopilot's MAVLink system id: the link refuses any other (None: the first autopilot)
+    sysid: int | None = Field(None, ge=1, le=255)
+    # parameters the autopilot must have before arming (the offboard-loss failsafe the
+    # watchdog relies on: COM_OF_LOSS_T s, COM_OBL_RC_ACT 0 position .. 4 land, 5 hold; the
+    # ground-link loss action NAV_DLL_ACT); arming is refused, naming each that differs
+    expected_params: dict[str, float] = {"COM_OF_LOSS_T": 1.0}
     home_enu_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     # vo: downward camera frames on <fleet>/v/<id>/camera; lidar: LiDAR sweeps on .../lidar
     # (kiss-icp); autopilot: the autopilot's own position (no estimator in the loop)
@@ -272,8 +278,9 @@ class OnboardService:
         print(f"[{self.cfg.vehicle}] {text}", flush=True)
 
     def _link_event(self, text: str) -> None:
-        if text.startswith(("watchdog", "owner back", "link closed", "land on close")):
-            self._event(text)  # what the link does on its own (the rest is the service's own doing)
+        if text.startswith(("watchdog", "owner back", "link closed", "land on close", "connected to system",
+                            "parameters as expected")):
+            self._event(text)  # what the link does or checks on its own (the rest is the service's own doing)
 
     def _on_plan(self, plan: Plan) -> None:
         self.plan = plan
@@ -355,9 +362,9 @@ class OnboardService:
         fleet_link = VehicleLink(session, gate, on_plan=self._on_plan, on_command=self._commands.put,
                                  signing_key=None if cfg.private_key is None else load_private_key(cfg.private_key))
         try:
-            async with AutopilotLink(LinkConfig(url=cfg.mavlink_url, home_enu_m=cfg.home_enu_m,
+            async with AutopilotLink(LinkConfig(url=cfg.mavlink_url, sysid=cfg.sysid, home_enu_m=cfg.home_enu_m,
                                                 period_s=cfg.control.period_s,
-                                                expected_params={}),
+                                                expected_params=cfg.expected_params),
                                      on_event=self._link_event) as ap:
                 self._event("autopilot ready")
                 plan = await self._wait_for_plan()
@@ -552,7 +559,7 @@ class OnboardService:
                         if cfg.forward_odometry:
                             try:
                                 await ap.send_odometry(est.t_s, est.position_m, est.velocity_mps,
-                                                       sigma.get(est.setting))
+                                                       sigma.get(est.setting), odometry_quality(est.features))
                             except LinkError as exc:
                                 if not odometry_lost:
                                     self._event(f"ODOMETRY not forwarded ({exc}); flying on")

@@ -5,10 +5,14 @@
 #   sitl/models/emulator.json    the emulated vehicle's response and W, identified from a
 #                                calibration flight of the built-in mission on the autopilot's
 #                                position, under the default disturbances
+#   sitl/models/px4-sih.json     the same for the real PX4 (SITL with SIH, motion capture)
 # (the LiDAR table, sitl/contracts/lidar-arena.json, is made as sitl/harness.py says).
-# About 3 minutes on 2 cores. Usage: bash scripts/sitl_tables.sh
+# About 5 minutes on 2 cores. Usage: bash scripts/sitl_tables.sh
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ./lf profile rendered --camera sitl --repeat 3 -o sitl/contracts/vo-sitl.json
 ./lf sitl groundstation/missions/reach-avoid-2.yaml --estimator autopilot --calibration --out out/calibration
 ./lf identify out/calibration -o sitl/models/emulator.json --plot out/calibration/fit.png
+./lf sitl groundstation/missions/reach-avoid-2.yaml --autopilot px4 --estimator autopilot --calibration \
+  --out out/calibration-px4
+./lf identify out/calibration-px4 --max-dead-time 0.045 -o sitl/models/px4-sih.json --plot out/calibration-px4/fit.png

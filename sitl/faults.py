@@ -72,3 +72,15 @@ def parse_faults(spec: str | None, drones: list[str]) -> list[Fault]:
         faults.append(Fault(m["drone"], m["kind"], float(m["start"]), float(m["dur"]),
                             None if m["value"] is None else float(m["value"])))
     return faults
+
+
+def active_fault(faults, kind: str, now: float | None = None) -> float | None:
+    """The value of an active fault of ``kind`` among a vehicle's ``faults`` ((kind, start UNIX s,
+    end UNIX s, value), ...) at UNIX time ``now`` (default: now), else None."""
+    import time
+
+    now = time.time() if now is None else now
+    for k, start, end, value in faults:
+        if k == kind and start <= now < end:
+            return value
+    return None

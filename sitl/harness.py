@@ -49,7 +49,7 @@ from sitl.operator import OperatorScript, parse_commands
 from sitl.ports import free_port, free_tcp_endpoint
 from sitl.recordings import parse_camera, replay_sources, write_recording_index
 from sitl.sensors.lidar import arena_boxes
-from sitl.vehicle.fleet import Fleet
+from sitl.vehicle.fleet import AUTOPILOTS, Fleet
 from sitl.vehicle.px4 import VehicleConfig
 from wire.contracts import published_svo_table, read_contracts
 from wire.signing import generate_keys
@@ -67,6 +67,22 @@ SITL flight's controller flies with (``OnboardConfig.model``): ``logicflight ide
 a calibration flight of the built-in mission on the autopilot's position, under the
 default disturbances (:data:`SITL_DISTURBANCES`); ``scripts/sitl_tables.sh`` regenerates it."""
 
+PX4_MODEL = Path(__file__).resolve().parent / "models" / "px4-sih.json"
+"""The same for the real PX4 with SIH (``--autopilot px4``): identified from a calibration
+flight of the built-in mission on PX4 SIH (``scripts/sitl_tables.sh``)."""
+
+PX4_PARAMS = {"COM_OF_LOSS_T": 1.0, "COM_OBL_RC_ACT": 5, "NAV_DLL_ACT": 0, "COM_DISARM_LAND": 2.0}
+"""What every SITL vehicle is set to and every onboard service checks before arming
+(``OnboardConfig.expected_params``): offboard lost for 1 s → Hold (PX4's own failsafe behind
+the link's watchdog; PX4's default action is Position mode, which needs a pilot); no
+ground-link-loss action (the onboard service decides: its ground link is Zenoh, not MAVLink);
+disarm 2 s after landing."""
+
+
+def vehicle_model_path(autopilot: str = "emulator") -> Path:
+    """The identified model SITL flights on ``autopilot`` fly with (:data:`SITL_MODEL`, :data:`PX4_MODEL`)."""
+    return PX4_MODEL if autopilot == "px4" else SITL_MODEL
+
 SITL_CONTROL = {"r_input": 0.3, "q_velocity": 2.0, "lqr_q": (400.0, 10.0, 0.0), "lag_s": 0.06,
                 "a_max_mps2": (4.0, 4.0, 3.0)}
 """The SITL flights' controller weights: the LQR gain weighs position deviations 400 (the
@@ -74,6 +90,11 @@ VO's millimetre errors let it be stiff, which shrinks the disturbance's share of
 the acceleration bound is the emulated vehicle's (PX4's MPC_ACC_HOR_MAX 5 m/s² less a margin;
 3 m/s² down); ``lag_s`` is used only while :data:`SITL_MODEL` does not exist (the
 calibration flight)."""
+
+PX4_CONTROL = {**SITL_CONTROL, "lqr_q": (200.0, 10.0, 0.0)}
+"""The controller weights of flights on PX4 SIH: its identified response (:data:`PX4_MODEL`: a
+0.22–0.24 s lag after 45 ms in x/y, against the emulator's 0.09 s after 58 ms) leaves no box
+that the 400-weighted LQR gain contracts; 200 contracts (tube 0.20 m with the VO table)."""
 
 SITL_DISTURBANCES = {"wind_mps": (0.2, 0.0, 0.0), "gust_sigma_mps": 0.1, "position_noise_m": 0.003,
                      "velocity_noise_mps": 0.01, "latency_s": 0.005}
@@ -155,23 +176,31 @@ def flight_mission(mission: Mission, min_altitude_m: float) -> Mission:
     return mission.model_copy(update={"workspace": Box(lo, hi)})
 
 
-def flight_controller_config(calibration: bool = False) -> ControllerConfig:
-    """The controller configuration of SITL flights: :data:`SITL_CONTROL` with the identified
-    :data:`SITL_MODEL` (``calibration`` or no model file: the configured lag alone)."""
-    cfg = ControllerConfig(**SITL_CONTROL)
-    if calibration or not SITL_MODEL.exists():
+def flight_control(autopilot: str = "emulator") -> dict:
+    """The controller weights of SITL flights on ``autopilot``: :data:`SITL_CONTROL`, or
+    :data:`PX4_CONTROL` on PX4."""
+    return PX4_CONTROL if autopilot == "px4" else SITL_CONTROL
+
+
+def flight_controller_config(calibration: bool = False, autopilot: str = "emulator") -> ControllerConfig:
+    """The controller configuration of SITL flights: :func:`flight_control` with the identified
+    model of ``autopilot`` (:func:`vehicle_model_path`; ``calibration`` or no model file: the
+    configured lag alone)."""
+    cfg = ControllerConfig(**flight_control(autopilot))
+    model = vehicle_model_path(autopilot)
+    if calibration or not model.exists():
         return cfg
-    return cfg.with_vehicle_model(read_vehicle_model(SITL_MODEL))
+    return cfg.with_vehicle_model(read_vehicle_model(model))
 
 
-def flight_tube_floor_m(contracts: str | Path, estimator: str = "vo") -> float:
+def flight_tube_floor_m(contracts: str | Path, estimator: str = "vo", autopilot: str = "emulator") -> float:
     """The least tube a SITL flight's controller can keep: what its most accurate setting
     needs (:meth:`ContractMPC.tube_needed_m`) with the flight's model and contract table;
     0 for flights on the autopilot's position."""
     if estimator == "autopilot":
         return 0.0
     table = published_svo_table() if str(contracts) == "published" else read_contracts(contracts)
-    return ContractMPC(table, flight_controller_config()).tube_needed_m()
+    return ContractMPC(table, flight_controller_config(autopilot=autopilot)).tube_needed_m()
 
 
 def plan_flight(mission: Mission, estimator: str = "vo", min_altitude_m: float | None = None,
@@ -261,7 +290,8 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
                 timeout_s: float = 150.0, fleet: str = "fleet", faults: str | None = None,
                 drones: int | None = None, min_altitude_m: float | None = None, mode: str = "R",
                 camera: str = "render", record_camera: bool = False, calm: bool = False,
-                calibration: bool = False, commands: str | None = None, progress=print) -> FlightReport:
+                calibration: bool = False, commands: str | None = None, autopilot: str = "emulator",
+                position_source: str = "mocap", progress=print) -> FlightReport:
     """Plan and fly a mission (``drones`` = N: only its first N drones; ``min_altitude_m`` and
     the planner's ``mode``: see :func:`plan_flight`; ``camera`` ``render`` or ``replay:DIR``,
     ``record_camera``: see :mod:`sitl.recordings`); see the module. ``estimator``: ``vo``
@@ -274,15 +304,24 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
     drone the tube its controller needs (:func:`flight_tube_floor_m`). ``commands``: operator
     commands typed on the ground station's stdin during the flight (:mod:`sitl.operator`;
     with ``replan`` the ground station gets the mission as flown, ``mission.yaml``).
+    ``autopilot``: ``emulator`` (:mod:`sitl.vehicle.px4`) or ``px4`` (the real PX4 with SIH,
+    :mod:`sitl.vehicle.px4_sitl`: its own sensor noise and estimator; the disturbances and the
+    vehicle faults gust and mavlink-loss are the emulator's), flying on ``position_source``:
+    ``mocap`` (a motion-capture system's ODOMETRY, EKF2 on external vision; the drones' VO is
+    not forwarded) or ``gps`` (SIH's GPS; the VO's ODOMETRY is forwarded, EKF2 leaves it unused).
 
     Raises:
         RecordingError: ``camera`` is neither, or DIR is not a recording of these drones.
-        ValueError: an unknown estimator, or camera options with the LiDAR.
+        ValueError: an unknown estimator or autopilot, camera options with the LiDAR, or an
+            emulator-only fault on PX4.
+        sitl.vehicle.px4_sitl.PX4NotFound: ``autopilot="px4"`` without a PX4 SITL build.
     """
     started = time.monotonic()
     out = Path(out_dir)
     if estimator not in ("vo", "lidar", "autopilot"):
         raise ValueError(f"estimator must be vo, lidar or autopilot, got {estimator!r}")
+    if autopilot not in AUTOPILOTS:
+        raise ValueError(f"autopilot must be one of {', '.join(AUTOPILOTS)}, got {autopilot!r}")
     replay_dir = parse_camera(camera)
     if estimator == "lidar" and (replay_dir is not None or record_camera):
         raise ValueError("--camera replay and --record-camera are for the camera; a LiDAR flight renders its sweeps")
@@ -293,23 +332,29 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
     if replay_dir is not None:
         replay_sources(replay_dir, ids, 0.0)  # fails here, before anything starts, if it cannot be played
     out.mkdir(parents=True, exist_ok=True)
-    control = flight_controller_config(calibration)
-    floor = 0.0 if calibration else flight_tube_floor_m(contracts, estimator)
+    injected = parse_faults(faults, ids)
+    emulator_only = sorted({f.kind for f in injected if f.kind in ("gust", "mavlink-loss")})
+    if autopilot == "px4" and emulator_only:
+        raise ValueError(f"the faults {', '.join(emulator_only)} are the emulator's; PX4 SIH cannot inject them")
+    control = flight_controller_config(calibration, autopilot)
+    floor = 0.0 if calibration else flight_tube_floor_m(contracts, estimator, autopilot)
     result = plan_flight(mission, estimator, min_altitude_m, mode, floor)
     write_plan(result, out / "plan.json")
     progress(f"planned {mission.name}: {len(mission.drones)} drones, robustness {result.rho:+.4f}"
              + (f", every tube ≥ {floor:.3f} m (what the controller needs)" if floor > 0 else ""))
-    model_note = (f"the identified vehicle model sitl/models/{SITL_MODEL.name}" if not calibration and SITL_MODEL.exists()
+    model = vehicle_model_path(autopilot)
+    model_note = (f"the identified vehicle model sitl/models/{model.name}" if not calibration and model.exists()
                   else f"a {control.lag_s[0]:g} s lag, no identified model (calibration)")
-    progress(f"controllers: {model_note}, contracts {Path(contracts).name}; vehicles: "
-             + ("calm" if calm else "wind, gusts, telemetry noise and latency (SITL_DISTURBANCES)"))
+    vehicles_note = (f"PX4 SITL with SIH (EKF2 on {'motion capture' if position_source == 'mocap' else 'GPS'})"
+                     if autopilot == "px4" else
+                     "emulated, " + ("calm" if calm else "wind, gusts, telemetry noise and latency (SITL_DISTURBANCES)"))
+    progress(f"controllers: {model_note}, contracts {Path(contracts).name}; vehicles: {vehicles_note}")
     keys = out / "keys"
     for name in ["groundstation"] + [d.id for d in mission.drones]:  # each drone signs its own telemetry
         if not (keys / f"{name}.key").exists():
             generate_keys(keys, name)
     router_port = free_port(socket.SOCK_STREAM)
     endpoint = f"tcp/127.0.0.1:{router_port}"
-    injected = parse_faults(faults, ids)
     operator = parse_commands(commands, ids)
     gs_args = []
     if any(line == "replan" for _, line in operator):
@@ -334,7 +379,10 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
     procs: dict[str, subprocess.Popen] = {}
     logs = []
     starts = [tuple(float(x) for x in d.start) for d in mission.drones]
-    template = VehicleConfig(**({} if calm else SITL_DISTURBANCES))
+    origin = {} if mission.origin is None else {"home_lat": mission.origin.lat, "home_lon": mission.origin.lon,
+                                                "home_alt": mission.origin.alt}
+    template = VehicleConfig(**origin, params=dict(PX4_PARAMS),
+                             **({} if calm or autopilot == "px4" else SITL_DISTURBANCES))
     recording = script = None
     if record_camera:
         recording = [str(out / "camera" / vid) for vid in ids]
@@ -345,7 +393,8 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
                          camera_replay=None if replay_dir is None else replay_sources(replay_dir, ids, t0),
                          camera_record=recording,
                          lidar_scene=arena_boxes(mission.workspace.lo, mission.workspace.hi)
-                         if estimator == "lidar" else None, camera_model=SITL_CAMERA)
+                         if estimator == "lidar" else None, camera_model=SITL_CAMERA, autopilot=autopilot,
+                         position_source=position_source)
     try:
         gs_log = open(out / "groundstation.log", "w")
         logs.append(gs_log)
@@ -359,22 +408,25 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
             script = OperatorScript(procs["groundstation"].stdin, t0, operator)
         time.sleep(1.0)
         fleet_runner.__enter__()
-        for i, (vid, s) in enumerate(zip(ids, starts)):
+        for i, vid in enumerate(ids):
             cfg = out / f"onboard_{vid}.yaml"
+            vehicle = fleet_runner.configs[i]
             cfg.write_text(json.dumps({
                 "vehicle": vid, "fleet": fleet, "public_key": str(keys / "groundstation.pub"),
                 "private_key": str(keys / f"{vid}.key"),
                 "connect": [proxies[vid].endpoint], "sensor_connect": [cameras[i]],
                 "loop_faults": [{"kind": f.kind, "start_s": f.start_s, "duration_s": f.duration_s}
                                 for f in injected if f.drone == vid and f.kind in LOOP_FAULTS],
-                "mavlink_url": f"udpin://127.0.0.1:{base + i}", "home_enu_m": [s[0], s[1], 0.0],
+                "mavlink_url": f"udpin://127.0.0.1:{vehicle.companion_port}", "sysid": vehicle.instance,
+                "expected_params": PX4_PARAMS, "home_enu_m": list(fleet_runner.homes_enu_m[i]),
                 "estimator": estimator, "contracts": contracts, "controller": controller,
-                "forward_odometry": estimator != "autopilot",
+                # the VO's ODOMETRY to EKF2 (on PX4 with motion capture, that is its external vision)
+                "forward_odometry": estimator != "autopilot" and not (autopilot == "px4" and position_source == "mocap"),
                 # one machine hosts every drone: ticks staggered, one OpenCV thread each
                 "tick_offset_s": i * control.period_s / len(ids), "opencv_threads": 1,
                 "vo_tuning": SITL_VO_TUNING,
-                "control": SITL_CONTROL,
-                "model": None if calibration or not SITL_MODEL.exists() else str(SITL_MODEL),
+                "control": flight_control(autopilot),
+                "model": None if calibration or not model.exists() else str(model),
                 "failsafe": {"estimate_max_age_s": LIDAR_MAX_AGE_S} if estimator == "lidar" else {},
                 "log_path": str(out / f"onboard_{vid}.jsonl"), "state_dir": str(out / "state")}))
             log = open(out / f"onboard_{vid}.log", "w")

@@ -7,8 +7,12 @@ vehicle emulator only. Vectors (..., 3); rotations as 3×3 matrices or quaternio
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from scipy.spatial.transform import Rotation
+
+EARTH_RADIUS_M = 6378137.0  # WGS-84 equatorial radius
 
 ENU_TO_NED = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])  # symmetric: its own inverse
 FLU_TO_FRD = np.diag([1.0, -1.0, -1.0])
@@ -64,3 +68,20 @@ def body_pose(p_world: np.ndarray, R_world_body: np.ndarray) -> np.ndarray:
 def camera_pose(p_world: np.ndarray, R_world_body: np.ndarray) -> np.ndarray:
     """T_world_cam (4, 4) of the downward camera for a body at p (3,) with attitude R (3, 3), ENU/FLU."""
     return body_pose(p_world, R_world_body @ R_BODY_CAM)
+
+
+def geodetic_of(origin: tuple[float, float, float], p_enu_m: np.ndarray) -> tuple[float, float, float]:
+    """(lat °, lon °, alt m) of ENU point ``p_enu_m`` (3,) relative to ``origin`` (lat °, lon °,
+    alt m): the flat-earth (equirectangular) map, good to millimetres over a mission's metres."""
+    lat0, lon0, alt0 = origin
+    lat = lat0 + math.degrees(p_enu_m[1] / EARTH_RADIUS_M)
+    lon = lon0 + math.degrees(p_enu_m[0] / (EARTH_RADIUS_M * math.cos(math.radians(lat0))))
+    return lat, lon, alt0 + float(p_enu_m[2])
+
+
+def enu_of(origin: tuple[float, float, float], lat: float, lon: float, alt: float) -> np.ndarray:
+    """ENU point (3,), m, of (lat °, lon °, alt m) relative to ``origin``: :func:`geodetic_of`'s inverse."""
+    lat0, lon0, alt0 = origin
+    north = math.radians(lat - lat0) * EARTH_RADIUS_M
+    east = math.radians(lon - lon0) * EARTH_RADIUS_M * math.cos(math.radians(lat0))
+    return np.array([east, north, alt - alt0])

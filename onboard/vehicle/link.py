@@ -3,8 +3,9 @@
 One connection per vehicle, URL from the config (``udpin://0.0.0.0:14540``;
 ``serial:///dev/ttyACM0:921600`` on hardware). What it adds to MAVSDK:
 
-* readiness gates with timeouts: connected, healthy (local position, home, armable),
-  home known — a :class:`LinkError` names the gate that timed out;
+* readiness gates with timeouts: connected (to the configured system id, if any), healthy
+  (local position, home, armable), home known — a :class:`LinkError` names the gate that
+  timed out or the system id that was not the configured one;
 * one subscription per telemetry stream, fanned out (``latest`` and ``subscribe()``);
 * an expected-parameter check: ``arm()`` refuses when the autopilot's parameters differ
   from the configured ones (e.g. COM_OBL_RC_ACT);
@@ -37,6 +38,17 @@ from onboard.vehicle.frames import enu_to_ned, ned_to_enu, rotation_from_wxyz, y
 from onboard.vehicle.watchdog import SetpointWatchdog
 
 
+FULL_QUALITY_FEATURES = 100
+"""Features tracked (VO) or points registered (LiDAR) at which an estimate's ODOMETRY
+quality is 100 %."""
+
+
+def odometry_quality(features: int) -> int:
+    """ODOMETRY quality (1–100 %) of a valid estimate from its features (tracked VO corners or
+    registered LiDAR points): proportional up to :data:`FULL_QUALITY_FEATURES`."""
+    return int(min(100, max(1, round(100 * features / FULL_QUALITY_FEATURES))))
+
+
 class LinkError(RuntimeError):
     """The link cannot do what was asked; the message says which gate or check failed."""
 
@@ -47,6 +59,7 @@ class LinkConfig(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     url: str = "udpin://0.0.0.0:14540"
+    sysid: int | None = Field(None, ge=1, le=255, description="the autopilot's MAVLink system id (None: any)")
     connect_timeout_s: float = Field(10.0, gt=0)
     health_timeout_s: float = Field(20.0, gt=0)
     command_timeout_s: float = Field(10.0, gt=0)
@@ -148,12 +161,16 @@ class AutopilotLink:
         self.system = await self._mavsdk.first_autopilot(timeout_s=self.cfg.connect_timeout_s)
         if self.system is None:
             raise LinkError(f"gate 'connected': no autopilot on {self.cfg.url} within {self.cfg.connect_timeout_s} s")
+        sysid = await self.system.get_system_id()
+        if self.cfg.sysid is not None and sysid != self.cfg.sysid:
+            raise LinkError(f"gate 'connected': the autopilot on {self.cfg.url} has system id {sysid}, "
+                            f"the configuration expects {self.cfg.sysid} (another vehicle?)")
         self.telemetry = TelemetryAsync(self.system)
         self.action = ActionAsync(self.system)
         self.offboard = OffboardAsync(self.system)
         self.param = ParamAsync(self.system)
         self.mocap = MocapAsync(self.system)
-        self._event("connected")
+        self._event(f"connected to system {sysid}")
         self._tasks = [asyncio.create_task(self._stream(name, gen())) for name, gen in (
             ("position", self.telemetry.subscribe_position_velocity_ned),
             ("attitude", self.telemetry.subscribe_attitude_quaternion),
@@ -352,7 +369,7 @@ class AutopilotLink:
             self.watchdog.feed(enu_to_ned(self.latest.velocity_mps))
 
     async def send_odometry(self, t_s: float, position_m: np.ndarray, velocity_mps: np.ndarray | None = None,
-                            sigma_m: np.ndarray | None = None) -> None:
+                            sigma_m: np.ndarray | None = None, quality_percent: int = 0) -> None:
         """Forward an external position estimate to the autopilot's EKF as ODOMETRY.
 
         Args:
@@ -365,6 +382,8 @@ class AutopilotLink:
                 autopilot's own attitude (NaN, i.e. not provided, while that is unknown).
             sigma_m: optional per-axis position standard deviation (3,), ENU, for the
                 covariance (the estimator's contract error); unknown otherwise.
+            quality_percent: MAVLink's ODOMETRY quality, 1 (worst) to 100 (best), 0 unknown
+                (:func:`odometry_quality`); PX4's EKF2 drops estimates below EKF2_EV_QMIN.
         The attitude is not sent (NaN): the estimator here measures position only.
         """
         from mavsdk.asyncio.plugins.mocap import (AngularVelocityBody, Covariance, Odometry, PositionBody,
@@ -389,7 +408,8 @@ class AutopilotLink:
                 angular_velocity_body=AngularVelocityBody(nan, nan, nan),
                 pose_covariance=Covariance([float(x) for x in pose]),
                 velocity_covariance=Covariance([nan] + [0.0] * 20), reset_counter=0,
-                estimator_type=Odometry.MavEstimatorType.VISION, quality_percent=-1))
+                estimator_type=Odometry.MavEstimatorType.VISION,
+                quality_percent=int(min(max(quality_percent, 0), 100))))
         except Exception as exc:  # noqa: BLE001 — MAVSDK raises one error class per plugin
             raise LinkError(f"odometry refused: {exc}") from None
 

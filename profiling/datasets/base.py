@@ -17,17 +17,15 @@ from scipy.spatial.transform import Rotation, Slerp
 from onboard.estimation.base import Camera, SensorFrame
 
 
-def default_data_dir() -> Path:
-    """The project's real sample data: $LOGICFLIGHT_DATA, else ../shared/data beside the
-    checkout, else beside the checkout this one was cloned from (a fresh clone for CI)."""
-    import os
+def shared_dir(name: str) -> Path:
+    """A folder of the project's shared material (``data``, ``px4-sitl``): ``../shared/<name>``
+    beside the checkout, else beside the checkout this one was cloned from (a fresh clone
+    for CI); the first of those paths if neither exists."""
     import subprocess
 
     root = Path(__file__).resolve().parents[2]
-    if "LOGICFLIGHT_DATA" in os.environ:
-        return Path(os.environ["LOGICFLIGHT_DATA"])
-    here = root.parent / "shared" / "data"
-    if here.is_dir():
+    here = root.parent / "shared" / name
+    if here.exists():
         return here
     try:
         origin = subprocess.run(["git", "-C", str(root), "remote", "get-url", "origin"], capture_output=True,
@@ -35,8 +33,17 @@ def default_data_dir() -> Path:
     except (OSError, subprocess.SubprocessError):
         origin = ""
     if origin and Path(origin).is_dir():
-        return Path(origin).resolve().parent / "shared" / "data"
+        return Path(origin).resolve().parent / "shared" / name
     return here
+
+
+def default_data_dir() -> Path:
+    """The project's real sample data: $LOGICFLIGHT_DATA, else :func:`shared_dir` ``("data")``."""
+    import os
+
+    if "LOGICFLIGHT_DATA" in os.environ:
+        return Path(os.environ["LOGICFLIGHT_DATA"])
+    return shared_dir("data")
 
 
 class DatasetError(ValueError):

@@ -1,7 +1,13 @@
-"""Many emulated vehicles at once, one process each (as PX4 SITL runs one binary per instance).
+"""Many SITL vehicles at once, one process each (as PX4 SITL runs one binary per instance).
 
-Instance i (1-based) has system id i, sends to the companion port ``base_port + i − 1``
-(default 14540, 14541, …) and listens on ``18570 + i − 1``. Every child ends when the
+``autopilot="emulator"`` (default): emulated PX4s (:mod:`sitl.vehicle.px4`); instance i
+(1-based) has system id i, sends to the companion port ``base_port + i − 1`` (default 14540,
+14541, …) and listens on ``vehicle_port + i − 1``. ``autopilot="px4"``: the real PX4 with SIH
+(:mod:`sitl.vehicle.px4_sitl`), one ``bin/px4`` per vehicle on PX4's fixed ports: the fleet
+claims free PX4 instances k (system id k + 1, companion port 14540 + k; ``configs[i]`` says
+which), and starts each vehicle at its start point rounded to what PX4 stores
+(``homes_enu_m[i]``, mission frame), flying on ``position_source`` ``mocap`` (default) or ``gps``. Vehicle configs' ``home_lat/lon/alt`` are the mission
+origin in both cases. Every child ends when the
 parent asks, when the parent dies (it watches its parent's pid), or after ``duration_s``. With ``camera = (fleet,
 [endpoint per vehicle])`` each vehicle also publishes its rendered downward camera at 20 Hz
 on ``<fleet>/v/<name>/camera`` from a Zenoh peer listening on its own endpoint (the
@@ -26,6 +32,8 @@ from dataclasses import replace
 import cv2
 
 from sitl.vehicle.px4 import EmulatedPX4, VehicleConfig
+
+AUTOPILOTS = ("emulator", "px4")
 
 
 def _sensor_publisher(session, fleet: str, name: str, vehicle: EmulatedPX4, seed: int,
@@ -63,12 +71,26 @@ def _sensor_publisher(session, fleet: str, name: str, vehicle: EmulatedPX4, seed
         recorder
 
 
+def _start_vehicle(config: VehicleConfig, autopilot: str, px4: dict | None):
+    """The vehicle, started: an emulated PX4, or PX4 SITL instance ``config.instance − 1`` with
+    ``px4`` = {"home": (lat, lon, alt), "position_source": "gps" | "mocap"}."""
+    if autopilot == "emulator":
+        return EmulatedPX4(config).start()
+    from sitl.vehicle.px4_sitl import SIHVehicle
+
+    log_dir = None if config.log_path is None else os.path.dirname(config.log_path)
+    return SIHVehicle(config.instance - 1, px4["home"], (config.home_lat, config.home_lon, config.home_alt),
+                      params=config.params, log_dir=log_dir, log_path=config.log_path, faults=config.faults,
+                      position_source=px4["position_source"], seed=config.seed).start()
+
+
 def _child(config: VehicleConfig, stop, parent_pid: int, duration_s: float | None,
            camera: tuple[str, str] | None, name: str, replay: tuple[str, float] | None = None,
-           record: str | None = None, lidar_scene: list | None = None, camera_model=None) -> None:
+           record: str | None = None, lidar_scene: list | None = None, camera_model=None,
+           autopilot: str = "emulator", px4: dict | None = None) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops us
-    cv2.setNumThreads(1)  # one emulator of many on this machine: rendering keeps to its own core
-    vehicle = EmulatedPX4(config).start()
+    cv2.setNumThreads(1)  # one vehicle of many on this machine: rendering keeps to its own core
+    vehicle = _start_vehicle(config, autopilot, px4)
     publisher = session = recorder = None
     if camera is not None:  # (fleet, endpoint): the camera (rendered at 20 Hz or replayed) or the LiDAR
         from wire.session import SessionConfig, open_session
@@ -91,7 +113,13 @@ def _child(config: VehicleConfig, stop, parent_pid: int, duration_s: float | Non
 
 
 class Fleet:
-    """``count`` vehicles in child processes; ``with Fleet(...)`` stops them all on exit."""
+    """``count`` vehicles in child processes; ``with Fleet(...)`` stops them all on exit.
+
+    Raises:
+        ValueError: inconsistent options, or an autopilot not in :data:`AUTOPILOTS`.
+        sitl.vehicle.px4_sitl.PX4NotFound: ``autopilot="px4"`` and no PX4 SITL build.
+        RuntimeError: ``autopilot="px4"`` and fewer than ``count`` PX4 instances free.
+    """
 
     def __init__(self, count: int, base_port: int = 14540, vehicle_port: int = 18570,
                  template: VehicleConfig | None = None, spacing_m: float = 2.0,
@@ -100,18 +128,43 @@ class Fleet:
                  names: list[str] | None = None, faults: dict[str, tuple] | None = None,
                  camera_replay: list[tuple[str, float]] | None = None,
                  camera_record: list[str] | None = None, lidar_scene: list | None = None,
-                 camera_model=None) -> None:
+                 camera_model=None, autopilot: str = "emulator", position_source: str = "mocap") -> None:
         if count < 1:
             raise ValueError("count must be at least 1")
+        if autopilot not in AUTOPILOTS:
+            raise ValueError(f"autopilot must be one of {', '.join(AUTOPILOTS)}, got {autopilot!r}")
         template = template or VehicleConfig()
         starts = starts or [(spacing_m * i, 0.0, 0.0) for i in range(count)]
         self.names = names or [f"d{i}" for i in range(1, count + 1)]
+        self.autopilot = autopilot
         faults = faults or {}
-        self.configs = [replace(template, instance=i, companion_port=base_port + i - 1, port=vehicle_port + i - 1,
+        self._locks: list = []
+        homes: list = [None] * count
+        self.homes_enu_m = [tuple(float(x) for x in s) for s in starts]
+        if autopilot == "px4":
+            from sitl.vehicle.px4_sitl import OFFBOARD_PORT, POSITION_SOURCES, claim_instances, find_px4, px4_home
+
+            if position_source not in POSITION_SOURCES:
+                raise ValueError(f"position_source must be one of {', '.join(POSITION_SOURCES)}, "
+                                 f"got {position_source!r}")
+            find_px4()  # fails here, with how to get one, before anything starts
+            claimed = claim_instances(count)
+            self._locks = [lock for _, lock in claimed]
+            origin = (template.home_lat, template.home_lon, template.home_alt)
+            for i, start in enumerate(starts):
+                home, home_enu = px4_home(origin, start)
+                homes[i] = {"home": home, "position_source": position_source}
+                self.homes_enu_m[i] = tuple(float(x) for x in home_enu)
+            instances = [k + 1 for k, _ in claimed]  # VehicleConfig counts from 1
+            ports = [OFFBOARD_PORT + k for k, _ in claimed]
+        else:
+            instances = list(range(1, count + 1))
+            ports = [base_port + i for i in range(count)]
+        self.configs = [replace(template, instance=inst, companion_port=port, port=vehicle_port + i - 1,
                                 start_enu_m=tuple(starts[i - 1]), seed=template.seed + i,
                                 faults=tuple(faults.get(self.names[i - 1], ())),
                                 log_path=None if log_dir is None else f"{log_dir}/vehicle{i}.csv")
-                        for i in range(1, count + 1)]
+                        for i, inst, port in zip(range(1, count + 1), instances, ports)]
         ctx = mp.get_context("spawn")
         self._stop = ctx.Event()
         for what, per_vehicle in (("camera_replay", camera_replay), ("camera_record", camera_record)):
@@ -123,7 +176,7 @@ class Fleet:
                                                            None if camera is None else (camera[0], camera[1][i]), name,
                                                            None if camera_replay is None else camera_replay[i],
                                                            None if camera_record is None else camera_record[i],
-                                                           lidar_scene, camera_model),
+                                                           lidar_scene, camera_model, autopilot, homes[i]),
                                       name=f"px4-sitl-{c.instance}", daemon=True)
                           for i, (c, name) in enumerate(zip(self.configs, self.names))]
 
@@ -141,7 +194,12 @@ class Fleet:
     def stop(self, timeout_s: float = 5.0) -> None:
         self._stop.set()
         for p in self.processes:
-            p.join(timeout_s)
+            if p.pid is None:  # never started
+                continue
+            p.join(timeout_s + (10.0 if self.autopilot == "px4" else 0.0))  # PX4 takes seconds to stop
             if p.is_alive():
                 p.terminate()
                 p.join(1.0)
+        for lock in self._locks:
+            lock.close()
+        self._locks = []

@@ -46,8 +46,9 @@ from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as mav  # noqa: E402
 
 from onboard.vehicle.frames import (  # noqa: E402
-    enu_to_ned, ned_to_enu, quaternion_wxyz, rotation_enu_flu_to_ned_frd, rotation_from_wxyz,
+    enu_of, enu_to_ned, geodetic_of, ned_to_enu, quaternion_wxyz, rotation_enu_flu_to_ned_frd, rotation_from_wxyz,
     rotation_ned_frd_to_enu_flu, yaw_enu_to_ned, yaw_ned_to_enu)
+from sitl.faults import active_fault  # noqa: E402
 from sitl.vehicle.dynamics import CascadedController, Quadrotor, Setpoint, yaw_of  # noqa: E402
 
 # PX4 custom modes: (main, sub)
@@ -77,7 +78,6 @@ HEALTH = (mav.MAV_SYS_STATUS_SENSOR_3D_GYRO | mav.MAV_SYS_STATUS_SENSOR_3D_ACCEL
 CAPABILITIES = (mav.MAV_PROTOCOL_CAPABILITY_MISSION_INT | mav.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
                 | mav.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE | mav.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
                 | mav.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED | mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2)
-EARTH_R = 6378137.0
 PHYSICS_HZ = 200
 TICK_S = 0.005
 
@@ -228,11 +228,7 @@ class EmulatedPX4:
 
     def fault(self, kind: str) -> float | None:
         """The value of an active injected fault of this kind (see sitl.faults), else None."""
-        now = time.time()
-        for k, start, end, value in self.cfg.faults:
-            if k == kind and start <= now < end:
-                return value
-        return None
+        return active_fault(self.cfg.faults, kind)
 
     def _physics(self, dt: float) -> None:
         q = self.quad
@@ -571,15 +567,14 @@ class EmulatedPX4:
 
     def _enu_of(self, lat: float, lon: float, alt: float) -> np.ndarray:
         c = self.cfg
-        north = math.radians(lat - c.home_lat) * EARTH_R
-        east = math.radians(lon - c.home_lon) * EARTH_R * math.cos(math.radians(c.home_lat))
-        return np.array([east, north, (alt - c.home_alt) if math.isfinite(alt) else self.quad.p[2]])
+        p = enu_of((c.home_lat, c.home_lon, c.home_alt), lat, lon, alt if math.isfinite(alt) else c.home_alt)
+        if not math.isfinite(alt):
+            p[2] = self.quad.p[2]
+        return p
 
     def _geodetic(self, p: np.ndarray) -> tuple[float, float, float]:
         c = self.cfg
-        lat = c.home_lat + math.degrees(p[1] / EARTH_R)
-        lon = c.home_lon + math.degrees(p[0] / (EARTH_R * math.cos(math.radians(c.home_lat))))
-        return lat, lon, c.home_alt + p[2]
+        return geodetic_of((c.home_lat, c.home_lon, c.home_alt), p)
 
     def _telemetry(self, t: float) -> None:
         while self.outbox and self.outbox[0][0] <= t:

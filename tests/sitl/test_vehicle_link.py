@@ -37,7 +37,7 @@ def test_fly_through_mavsdk():
 
     async def fly():
         async with AutopilotLink(cfg) as link:
-            assert [e for _, e in link.events][:2] == ["connected", "gate 'healthy (local position, home, armable)' passed"]
+            assert [e for _, e in link.events][:2] == ["connected to system 1", "gate 'healthy (local position, home, armable)' passed"]
             await link.arm()
             await link.takeoff(2.0)
             await _until(lambda: abs(v.quad.p[2] - 2.0) < 0.15 and v.mode_name == "AUTO.LOITER", 8, "hover at 2 m")

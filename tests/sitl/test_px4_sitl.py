@@ -1,0 +1,200 @@
+"""The real PX4 (SITL with SIH) as a SITL vehicle: finding the build, instances, homes, the
+ground-truth tap, the motion-capture position source, and PX4's own checks and failsafes
+through the onboard service's link."""
+
+import asyncio
+import subprocess
+import time
+
+import numpy as np
+import pytest
+
+from onboard.vehicle.frames import geodetic_of
+from onboard.vehicle.link import AutopilotLink, LinkConfig, LinkError, SetpointENU, odometry_quality
+from sitl.vehicle import px4_sitl
+from sitl.vehicle.px4_sitl import PX4NotFound, SIHVehicle, claim_instances, find_px4, px4_home
+
+ORIGIN = (47.397742, 8.545594, 488.0)
+
+
+def _px4_available() -> bool:
+    try:
+        find_px4()
+    except PX4NotFound:
+        return False
+    return True
+
+
+needs_px4 = pytest.mark.skipif(not _px4_available(), reason="no PX4 SITL build (PX4_SITL_DIR or ../shared/px4-sitl)")
+
+
+def test_home_is_the_start_rounded_to_what_px4_stores():
+    home, home_enu = px4_home(ORIGIN, (3.0, -2.0, 0.0))
+    assert all(float(np.float32(x)) == x for x in home)  # PX4's SIH_LOC_* are 32-bit floats
+    assert np.abs(home_enu - [3.0, -2.0, 0.0]).max() < 0.7  # a float32 step in latitude is 0.6 m here
+    assert np.allclose(geodetic_of(ORIGIN, home_enu), home, rtol=0, atol=1e-9)  # where PX4 will really be
+
+
+def test_a_bad_px4_sitl_dir_says_how_to_get_one(tmp_path, monkeypatch):
+    monkeypatch.setenv("PX4_SITL_DIR", str(tmp_path))
+    with pytest.raises(PX4NotFound, match=r"PX4_SITL_DIR=.* has no bin/px4 and etc/.*make px4_sitl_default"):
+        find_px4()
+
+
+def test_no_build_at_all_says_how_to_get_one(tmp_path, monkeypatch):
+    monkeypatch.delenv("PX4_SITL_DIR", raising=False)
+    monkeypatch.setattr(px4_sitl, "bundled_archive", lambda: tmp_path / "missing.tar.xz")
+    with pytest.raises(PX4NotFound, match="PX4_SITL_DIR is not set and .*missing.tar.xz does not exist"):
+        find_px4()
+
+
+def test_instances_are_claimed_once(monkeypatch, tmp_path):
+    monkeypatch.setattr(px4_sitl.tempfile, "gettempdir", lambda: str(tmp_path))
+    first = claim_instances(2)
+    try:
+        second = claim_instances(1)
+        try:
+            assert {i for i, _ in first}.isdisjoint(i for i, _ in second)
+        finally:
+            for _, lock in second:
+                lock.close()
+        with pytest.raises(RuntimeError, match="10 PX4 instances asked for, [0-8] free of 10"):
+            claim_instances(10)
+    finally:
+        for _, lock in first:
+            lock.close()
+
+
+def test_fleet_and_harness_refuse_what_px4_cannot_do(tmp_path):
+    from groundstation.examples import MISSIONS_DIR
+    from sitl.harness import fly_mission
+    from sitl.vehicle.fleet import Fleet
+
+    with pytest.raises(ValueError, match="autopilot must be one of emulator, px4, got 'ardupilot'"):
+        Fleet(1, autopilot="ardupilot")
+    with pytest.raises(ValueError, match="position_source must be one of gps, mocap, got 'rtk'"):
+        Fleet(1, autopilot="px4", position_source="rtk")
+    with pytest.raises(ValueError, match="the faults gust are the emulator's; PX4 SIH cannot inject them"):
+        fly_mission(MISSIONS_DIR / "reach-avoid-2.yaml", tmp_path, autopilot="px4", faults="d1:gust@1+1")
+    assert not (tmp_path / "plan.json").exists()  # refused before planning
+
+
+def test_odometry_quality_grows_with_the_features():
+    assert odometry_quality(0) == 1 and odometry_quality(50) == 50 and odometry_quality(5000) == 100
+
+
+def test_the_link_refuses_another_system_id():
+    from sitl.ports import free_port
+    from sitl.vehicle.px4 import EmulatedPX4, VehicleConfig
+
+    companion = free_port()
+    v = EmulatedPX4(VehicleConfig(instance=1, companion_port=companion, port=free_port())).start()
+
+    async def go():
+        async with AutopilotLink(LinkConfig(url=f"udpin://127.0.0.1:{companion}", sysid=2)):
+            pass
+
+    try:
+        with pytest.raises(LinkError, match="has system id 1, the configuration expects 2"):
+            asyncio.run(go())
+    finally:
+        v.stop()
+
+
+def _px4(**kw) -> tuple[SIHVehicle, LinkConfig, list]:
+    claimed = claim_instances(1)
+    (i, _), = claimed
+    home, home_enu = px4_home(ORIGIN, (0.0, 0.0, 0.0))
+    v = SIHVehicle(i, home, ORIGIN, **kw).start()
+    return v, LinkConfig(url=f"udpin://127.0.0.1:{px4_sitl.OFFBOARD_PORT + i}", sysid=i + 1,
+                         home_enu_m=tuple(home_enu), health_timeout_s=40.0), claimed
+
+
+async def _until(cond, timeout_s: float, what: str) -> None:
+    end = time.monotonic() + timeout_s
+    while not cond():
+        assert time.monotonic() < end, f"timed out waiting for {what}"
+        await asyncio.sleep(0.1)
+
+
+@needs_px4
+def test_px4_refuses_arming_on_a_parameter_mismatch_and_holds_when_offboard_is_lost():
+    v, cfg, claimed = _px4(params={"COM_OBL_RC_ACT": 5, "COM_OF_LOSS_T": 0.5})
+
+    async def go():
+        wrong = cfg.model_copy(update={"expected_params": {"COM_OBL_RC_ACT": 4}})
+        async with AutopilotLink(wrong) as link:
+            with pytest.raises(LinkError, match="COM_OBL_RC_ACT = 5, expected 4"):
+                await link.arm()
+            await asyncio.sleep(0.5)
+            assert not v.tap.armed  # refused before arming
+        right = cfg.model_copy(update={"expected_params": {"COM_OBL_RC_ACT": 5, "COM_OF_LOSS_T": 0.5}})
+        async with AutopilotLink(right) as link:
+            await link.arm()
+            await link.takeoff(1.5)
+            await link.start_offboard(SetpointENU(position_m=link.latest.position_m.copy()))
+            await _until(lambda: v.tap.mode == "OFFBOARD", 5, "OFFBOARD")
+            link.watchdog.stop()  # as if the process died: no watchdog, no land on close
+        # MAVSDK and its re-sending are gone: PX4's own offboard-loss failsafe must act
+        await _until(lambda: v.tap.mode == "LOITER", 5, "PX4's failsafe: COM_OBL_RC_ACT = 5 (hold)")
+        p = v.p.copy()
+        await asyncio.sleep(2.0)
+        assert v.tap.armed and np.abs(v.p - p).max() < 0.3  # holding where it was
+
+    try:
+        asyncio.run(go())
+    finally:
+        v.stop()
+        for _, lock in claimed:
+            lock.close()
+
+
+@needs_px4
+def test_motion_capture_is_what_px4_flies_on():
+    v, cfg, claimed = _px4(position_source="mocap")
+
+    async def go():
+        async with AutopilotLink(cfg.model_copy(update={"expected_params": {}})) as link:
+            await link.arm()
+            await link.takeoff(1.5)
+            errors = []
+            for _ in range(40):
+                await asyncio.sleep(0.05)
+                errors.append(link.latest.position_m - v.p)
+            return np.array(errors)
+
+    try:
+        errors = asyncio.run(go())
+    finally:
+        v.stop()
+        for _, lock in claimed:
+            lock.close()
+    # EKF2 on 2 mm motion capture: centimetres (telemetry age and 1 cm truth steps included),
+    # where SIH's GPS leaves it decimetres off
+    assert np.abs(errors.mean(axis=0)).max() < 0.03, errors.mean(axis=0)
+    assert np.isfinite(errors).all()
+
+
+@needs_px4
+def test_px4_flies_the_builtin_mission_through_a_ground_link_cut(tmp_path):
+    from groundstation.examples import MISSIONS_DIR
+    from tests.test_cli import run
+
+    before = _px4_processes()
+    r = run("sitl", str(MISSIONS_DIR / "reach-avoid-2.yaml"), "--autopilot", "px4", "--estimator", "autopilot",
+            "--faults", "d1:link@1+3", "--out", str(tmp_path), "--timeout", "120", timeout=300)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    assert "flown robustness +" in r.stdout and "(satisfied)" in r.stdout, r.stdout
+    for d in ("d1", "d2"):  # d1 flies on through the cut, d2 is not touched by it
+        log = (tmp_path / f"onboard_{d}.log").read_text()
+        assert "plan flown" in log and "landed" in log, log[-2000:]
+        assert "connected to system" in log and "parameters as expected" in log, log[-2000:]
+    truth = np.loadtxt(tmp_path / "vehicles" / "vehicle1.csv", delimiter=",", skiprows=1, usecols=range(4))
+    assert truth[:, 3].max() > 1.0  # SIH's ground truth: it really flew
+    assert (tmp_path / "flight.csv").is_file() and (tmp_path / "report.md").is_file()
+    assert _px4_processes() == before  # every PX4 the flight started has ended
+
+
+def _px4_processes() -> set[str]:
+    out = subprocess.run(["pgrep", "-f", "logicflight-px4-"], capture_output=True, text=True).stdout
+    return set(out.split())
