@@ -3,7 +3,12 @@ vehicle: d1                       # the mission's drone id
 fleet: fleet
 public_key: /etc/logicflight/groundstation.pub   # the ground station's key (logicflight keys)
 private_key: /etc/logicflight/d1.key             # this drone's own key: its telemetry is signed (logicflight keys DIR --name d1)
-connect: ["tcp/192.168.1.10:7447"]               # the ground station's Zenoh router
+connect: ["tls/192.168.1.10:7447"]               # the ground station's Zenoh router (tls/: TLS; tcp/: plain)
+zenoh_security:                   # TLS with this drone's certificate (logicflight certs DIR --drone d1 --host ...)
+  tls_root_ca: /etc/logicflight/pki/ca.pem
+  tls_certificate: /etc/logicflight/pki/d1.pem    # its common name is the drone's id: the router's ACL matches it
+  tls_private_key: /etc/logicflight/pki/d1.key
+  mutual_tls: true
 mavlink_url: serial:///dev/ttyAMA0:921600        # PX4 TELEM2; SITL: udpin://0.0.0.0:14540
 sysid: 1                          # PX4's MAV_SYS_ID: the link refuses any other autopilot (null: the first one)
 expected_params:                  # arming is refused unless PX4 has these (the failsafe behind the watchdog)

@@ -394,10 +394,18 @@ def _wide_console():
     return Console() if sys.stdout.isatty() else Console(width=120)
 
 
-def _session_config(mode: str, listen: list[str], connect: list[str]):
-    from wire.session import SessionConfig
+def _session_config(mode: str, listen: list[str], connect: list[str], security: Optional[Path] = None,
+                    fleet: str = "fleet"):
+    """The session's config, with the security of a ``--zenoh-security`` file (ValueError if bad)."""
+    from wire.session import SessionConfig, load_zenoh_security
 
-    return SessionConfig(mode=mode, listen=listen, connect=connect)
+    config = SessionConfig(mode=mode, listen=listen, connect=connect)
+    return config if security is None else load_zenoh_security(security).apply(config, fleet)
+
+
+ZENOH_SECURITY_HELP = ("A YAML file of Zenoh transport security (wire.session.ZenohSecurity): tls_root_ca, "
+                       "tls_certificate, tls_private_key, mutual_tls, user, password_file, and for the router "
+                       "credentials_file, acl_drones, acl_monitors (endpoints then tls/HOST:PORT).")
 
 
 @app.command()
@@ -416,6 +424,7 @@ def groundstation(
     drone_keys: Optional[Path] = typer.Option(None, "--drone-keys", help="A folder of the drones' public keys "
                                               "(<id>.pub): believe State, Contract and Health only when signed "
                                               "by the drone they name (without it: unauthenticated)."),
+    zenoh_security: Optional[Path] = typer.Option(None, "--zenoh-security", help=ZENOH_SECURITY_HELP),
 ) -> None:
     """Run the ground station as the fleet's Zenoh router: publish the plan, answer late
     joiners, show the live fleet table, and take commands on standard input:
@@ -463,7 +472,7 @@ def groundstation(
             if not current.floor_met:
                 _fail(f"{source}: {current.floor_failure()}; not flying it")
             doc = validate_plan(plan_to_dict(current), str(source))
-        session = open_session(_session_config("router", listen, []))
+        session = open_session(_session_config("router", listen, [], zenoh_security, fleet))
     except (MissionError, PlanFileError, ValueError) as e:
         _fail(str(e))
     t0 = time.time() + start_in if t0_unix is None else t0_unix
@@ -556,6 +565,7 @@ def monitor(
     duration: Optional[float] = typer.Option(None, "--duration", help="Stop after this many seconds."),
     drone_keys: Optional[Path] = typer.Option(None, "--drone-keys", help="A folder of the drones' public keys "
                                               "(<id>.pub): show only telemetry they signed."),
+    zenoh_security: Optional[Path] = typer.Option(None, "--zenoh-security", help=ZENOH_SECURITY_HELP),
 ) -> None:
     """Attach to a running fleet read-only and show the live fleet table."""
     from wire.links import GroundLink
@@ -564,7 +574,7 @@ def monitor(
 
     try:
         keyring = None if drone_keys is None else load_keyring(drone_keys)
-        session = open_session(_session_config("client", [], connect))
+        session = open_session(_session_config("client", [], connect, zenoh_security, fleet))
     except ValueError as e:
         _fail(str(e))
     _run_live(GroundLink(session, fleet, None, keyring), session, {}, duration)
@@ -586,6 +596,26 @@ def keys(
     except (FileExistsError, OSError) as e:
         _fail(str(e))
     typer.echo(f"private key: {private}\npublic key:  {public}")
+
+
+@app.command()
+def certs(
+    folder: Path = typer.Argument(..., help="Folder for the certificates and keys (PEM)."),
+    drone: list[str] = typer.Option(..., "--drone", help="A drone id (its client certificate's common name); repeat."),
+    host: list[str] = typer.Option(..., "--host", help="An IP address or DNS name the router is reached at; repeat."),
+    days: int = typer.Option(365, "--days", min=1, help="Validity of every certificate, days."),
+) -> None:
+    """Generate a fleet's TLS certificates for Zenoh's mutual TLS: ca.pem/ca.key (keep the key
+    offline), router.pem/router.key (the ground station's), and <id>.pem/<id>.key per drone
+    (keys mode 0600). Never overwrites an existing CA."""
+    from wire.pki import generate_fleet_pki
+
+    try:
+        out = generate_fleet_pki(folder, drone, host, days)
+    except (FileExistsError, OSError, ValueError) as e:
+        _fail(str(e))
+    typer.echo(f"CA: {out / 'ca.pem'}\nrouter: {out / 'router.pem'} ({', '.join(host)})\n"
+               + "\n".join(f"{d}: {out / (d + '.pem')}" for d in drone))
 
 
 RENDERED = "rendered"
@@ -747,6 +777,8 @@ def sitl(
     fleet_name: str = typer.Option("fleet", "--fleet", help="Fleet id for the camera topics."),
     autopilot: str = typer.Option("emulator", "--autopilot", help=AUTOPILOT_HELP),
     position_source: str = typer.Option("mocap", "--position-source", help=POSITION_SOURCE_HELP),
+    secure: bool = typer.Option(False, "--secure", help="Mission: the fleet's Zenoh as deployed, mutual TLS with "
+                                "a PKI generated for the flight and the router's per-drone ACL."),
 ) -> None:
     """'logicflight sitl vehicles --count N': start N emulated PX4 quadrotors speaking MAVLink 2
     over UDP as PX4 SITL does (vehicle i sends to 127.0.0.1:BASE_PORT+i-1, e.g. MAVSDK on
@@ -758,7 +790,7 @@ def sitl(
             _fail(f"--mode must be R or B, got {mode!r}")
         _fly(Path(target), out, controller, estimator, contracts, start_in, timeout, faults, drones, min_altitude,
              mode=mode, camera=camera_source, record_camera=record_camera, calm=calm, calibration=calibration,
-             commands=commands, autopilot=autopilot, position_source=position_source)
+             commands=commands, autopilot=autopilot, position_source=position_source, secure=secure)
         return
     import time
 
@@ -796,7 +828,8 @@ def _fly(mission: Path, out: Path, controller: str, estimator: str, contracts: O
          timeout: float, faults: Optional[str] = None, drones: Optional[int] = None,
          min_altitude: Optional[float] = None, mode: str = "R", camera: str = "render",
          record_camera: bool = False, calm: bool = False, calibration: bool = False,
-         commands: Optional[str] = None, autopilot: str = "emulator", position_source: str = "mocap") -> None:
+         commands: Optional[str] = None, autopilot: str = "emulator", position_source: str = "mocap",
+         secure: bool = False) -> None:
     from groundstation.mission import MissionError
     from sitl.harness import fly_mission
 
@@ -805,7 +838,7 @@ def _fly(mission: Path, out: Path, controller: str, estimator: str, contracts: O
                         start_in_s=start_in, timeout_s=timeout, faults=faults, drones=drones,
                         min_altitude_m=min_altitude, mode=mode, camera=camera, record_camera=record_camera,
                         calm=calm, calibration=calibration, commands=commands, autopilot=autopilot,
-                        position_source=position_source, progress=typer.echo)
+                        position_source=position_source, secure=secure, progress=typer.echo)
     except (MissionError, RuntimeError, ValueError) as e:
         _fail(str(e))
     typer.echo(f"flown robustness {r.rho_flown:+.4f} ({'satisfied' if r.satisfied else 'VIOLATED'}), "
@@ -844,6 +877,8 @@ def onboard(
         load_public_key(cfg.public_key)
         contract_table(cfg)
         controller_config(cfg)
+        if cfg.zenoh_security is not None:
+            cfg.zenoh_security.check_files()  # before anything connects: the message names the setting
         if check_only:
             from onboard.vehicle.link import AutopilotLink, LinkConfig
 
@@ -853,7 +888,8 @@ def onboard(
                     pass
 
             asyncio.run(probe())
-            typer.echo(f"{config}: configuration, key, contract table, vehicle model and autopilot link are fine")
+            typer.echo(f"{config}: configuration, key, contract table, vehicle model, Zenoh security files and "
+                       "autopilot link are fine")
             return
         code = asyncio.run(OnboardService(cfg).run())
     except (ServiceError, ValueError, OSError, LinkError) as e:

@@ -68,7 +68,7 @@ from wire.clock import ClockUnmeasured
 from wire.contracts import published_svo_table, read_contracts
 from wire.keys import vehicle_key
 from wire.messages import Contract, Health, Plan, State
-from wire.session import SessionConfig, open_session
+from wire.session import SessionConfig, ZenohSecurity, open_session
 from wire.signing import Gate, load_private_key, load_public_key
 from wire.vehicle_model import read_vehicle_model
 from wire.validation import YAMLInputError, describe, load_yaml_file
@@ -145,6 +145,9 @@ class OnboardConfig(BaseModel):
     # (its --drone-keys holds d1.pub); None: unsigned telemetry
     private_key: Path | None = None
     connect: list[str] = ["tcp/127.0.0.1:7447"]  # the ground station's router
+    # TLS / mutual TLS (this drone's certificate, its common name the drone's id) and its
+    # login on the router (wire.session.ZenohSecurity); None: plain TCP, no login
+    zenoh_security: ZenohSecurity | None = None
     sensor_connect: list[str] = []  # the drone's local bus with the camera or LiDAR (empty: the fleet session)
     mavlink_url: str = "udpin://0.0.0.0:14540"
     # the autopilot's MAVLink system id: the link refuses any other (None: the first autopilot)
@@ -358,7 +361,10 @@ class OnboardService:
         if gate.plan_version:
             self._event(f"plan versions up to {gate.plan_version} were accepted before this start "
                         f"({self.gate_memory_path}): only a newer one is flown")
-        session = open_session(SessionConfig(mode="client", connect=cfg.connect))
+        session_config = SessionConfig(mode="client", connect=cfg.connect)
+        if cfg.zenoh_security is not None:
+            session_config = cfg.zenoh_security.apply(session_config, cfg.fleet)
+        session = open_session(session_config)
         fleet_link = VehicleLink(session, gate, on_plan=self._on_plan, on_command=self._commands.put,
                                  signing_key=None if cfg.private_key is None else load_private_key(cfg.private_key))
         try:

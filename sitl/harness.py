@@ -291,7 +291,7 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
                 drones: int | None = None, min_altitude_m: float | None = None, mode: str = "R",
                 camera: str = "render", record_camera: bool = False, calm: bool = False,
                 calibration: bool = False, commands: str | None = None, autopilot: str = "emulator",
-                position_source: str = "mocap", progress=print) -> FlightReport:
+                position_source: str = "mocap", secure: bool = False, progress=print) -> FlightReport:
     """Plan and fly a mission (``drones`` = N: only its first N drones; ``min_altitude_m`` and
     the planner's ``mode``: see :func:`plan_flight`; ``camera`` ``render`` or ``replay:DIR``,
     ``record_camera``: see :mod:`sitl.recordings`); see the module. ``estimator``: ``vo``
@@ -309,6 +309,9 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
     vehicle faults gust and mavlink-loss are the emulator's), flying on ``position_source``:
     ``mocap`` (a motion-capture system's ODOMETRY, EKF2 on external vision; the drones' VO is
     not forwarded) or ``gps`` (SIH's GPS; the VO's ODOMETRY is forwarded, EKF2 leaves it unused).
+    ``secure``: the fleet's Zenoh as deployed: mutual TLS with a PKI generated for the flight
+    (``out/pki``, :mod:`wire.pki`) and the router's per-drone ACL (:mod:`wire.acl`), the ground
+    station and the onboard services configured through their security settings.
 
     Raises:
         RecordingError: ``camera`` is neither, or DIR is not a recording of these drones.
@@ -354,11 +357,14 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
         if not (keys / f"{name}.key").exists():
             generate_keys(keys, name)
     router_port = free_port(socket.SOCK_STREAM)
-    endpoint = f"tcp/127.0.0.1:{router_port}"
+    scheme = "tls" if secure else "tcp"
+    endpoint = f"{scheme}/127.0.0.1:{router_port}"
+    if secure:
+        gs_security, drone_security = _flight_pki(out, ids)
     operator = parse_commands(commands, ids)
-    gs_args = []
+    gs_args = ["--zenoh-security", str(gs_security)] if secure else []
     if any(line == "replan" for _, line in operator):
-        gs_args = ["--mission", str(_write_flight_mission(mission_path, out, ids, result, floor))]
+        gs_args += ["--mission", str(_write_flight_mission(mission_path, out, ids, result, floor))]
     t0 = time.time() + start_in_s
 
     def window(f):
@@ -414,7 +420,8 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
             cfg.write_text(json.dumps({
                 "vehicle": vid, "fleet": fleet, "public_key": str(keys / "groundstation.pub"),
                 "private_key": str(keys / f"{vid}.key"),
-                "connect": [proxies[vid].endpoint], "sensor_connect": [cameras[i]],
+                "connect": [proxies[vid].endpoint.replace("tcp/", f"{scheme}/", 1)], "sensor_connect": [cameras[i]],
+                "zenoh_security": drone_security[vid] if secure else None,
                 "loop_faults": [{"kind": f.kind, "start_s": f.start_s, "duration_s": f.duration_s}
                                 for f in injected if f.drone == vid and f.kind in LOOP_FAULTS],
                 "mavlink_url": f"udpin://127.0.0.1:{vehicle.companion_port}", "sysid": vehicle.instance,
@@ -448,6 +455,20 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
             f.close()
     progress("all processes stopped; scoring the flight")
     return _score(mission, result, out, ids, codes, time.monotonic() - started)
+
+
+def _flight_pki(out: Path, ids: list[str]) -> tuple[Path, dict[str, dict]]:
+    """A PKI for the flight (``out/pki``): the ground station's security file (mutual TLS,
+    the per-drone ACL) and each drone's ``zenoh_security`` settings."""
+    from wire.pki import generate_fleet_pki
+
+    pki = generate_fleet_pki(out / "pki", ids, ["127.0.0.1"])
+    gs = out / "zenoh-groundstation.yaml"
+    gs.write_text(yaml.safe_dump({"tls_root_ca": str(pki / "ca.pem"), "tls_certificate": str(pki / "router.pem"),
+                                  "tls_private_key": str(pki / "router.key"), "mutual_tls": True,
+                                  "acl_drones": list(ids)}))
+    return gs, {vid: {"tls_root_ca": str(pki / "ca.pem"), "tls_certificate": str(pki / f"{vid}.pem"),
+                      "tls_private_key": str(pki / f"{vid}.key"), "mutual_tls": True} for vid in ids}
 
 
 def _write_flight_mission(mission_path: str | Path, out: Path, ids: list[str], result: FleetPlan,
