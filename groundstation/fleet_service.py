@@ -18,8 +18,11 @@ from wire.links import GroundLink
 from wire.messages import Plan
 
 
-def plans_to_wire(doc: dict, fleet: str, t0: float, version: int, expiry_margin_s: float = 60.0) -> list[Plan]:
-    """One wire Plan per drone of a validated plan document, all starting at UNIX time t0."""
+def plans_to_wire(doc: dict, fleet: str, t0: float, version: int, expiry_margin_s: float = 60.0,
+                  not_before: float | None = None) -> list[Plan]:
+    """One wire Plan per drone of a validated plan document, all starting at UNIX time t0,
+    valid from ``not_before`` (default: now) until the plan's end and ``expiry_margin_s``."""
+    not_before = time.time() if not_before is None else not_before
     out = []
     for d in doc["drones"]:
         ref, wp = d["reference"], d["waypoints"]
@@ -28,7 +31,7 @@ def plans_to_wire(doc: dict, fleet: str, t0: float, version: int, expiry_margin_
             sample_period_s=float(doc["sample_period_s"]), t_s=ref["t_s"], p_m=ref["p_m"],
             v_mps=ref["v_mps"], a_mps2=ref["a_mps2"], tube_m=d["tube_m"], waypoints_t_s=wp["t_s"],
             waypoints_p_m=wp["p_m"], rho=float(doc["robustness"]["rho"]),
-            expires=t0 + float(doc["horizon_s"]) + expiry_margin_s,
+            expires=t0 + float(doc["horizon_s"]) + expiry_margin_s, not_before=not_before,
         ))
     return out
 

@@ -425,6 +425,8 @@ def groundstation(
                                               "(<id>.pub): believe State, Contract and Health only when signed "
                                               "by the drone they name (without it: unauthenticated)."),
     zenoh_security: Optional[Path] = typer.Option(None, "--zenoh-security", help=ZENOH_SECURITY_HELP),
+    key_passphrase_file: Optional[Path] = typer.Option(None, "--key-passphrase-file", help="The passphrase of an "
+                                                       "encrypted --key (its first line)."),
 ) -> None:
     """Run the ground station as the fleet's Zenoh router: publish the plan, answer late
     joiners, show the live fleet table, and take commands on standard input:
@@ -441,11 +443,11 @@ def groundstation(
     from groundstation.plan_file import PlanFileError, plan_to_dict, read_plan, trajectories, validate_plan
     from wire.links import GroundLink
     from wire.session import open_session
-    from wire.signing import load_keyring, load_private_key
+    from wire.signing import load_keyring, load_private_key, read_passphrase
 
     planner = current = None
     try:
-        signing_key = load_private_key(key)
+        signing_key = load_private_key(key, None if key_passphrase_file is None else read_passphrase(key_passphrase_file))
         keyring = None if drone_keys is None else load_keyring(drone_keys)
         if source.suffix == ".json":
             doc = read_plan(source)
@@ -582,20 +584,31 @@ def monitor(
 
 @app.command()
 def keys(
-    folder: Path = typer.Argument(..., help="Folder for the key files."),
+    folder: Path = typer.Argument(..., help="Folder for the key files (a keyring: *.pub and 'revoked')."),
     name: str = typer.Option("groundstation", "--name", help="Base name of the key files."),
+    passphrase_file: Optional[Path] = typer.Option(None, "--passphrase-file", help="Encrypt the private key with "
+                                                   "this file's first line."),
+    revoke: Optional[str] = typer.Option(None, "--revoke", help="Instead: revoke the key NAME (or a key id) of "
+                                         "this keyring folder; it is never trusted again."),
 ) -> None:
-    """Generate an Ed25519 key pair: NAME.key (private, mode 0600) and NAME.pub (public).
-    The ground station's (default name) signs plans and commands: give its .pub to every
-    drone. A drone's (--name d1) signs its telemetry: give its .pub to the ground station
-    (--drone-keys). Never overwrites a private key."""
-    from wire.signing import generate_keys
+    """Generate an Ed25519 key pair: NAME.key (private, mode 0600, optionally encrypted) and
+    NAME.pub (public). The ground station's (default name) signs plans and commands: give its
+    .pub to every drone (one file, or a keyring folder). A drone's (--name d1) signs its
+    telemetry: give its .pub to the ground station (--drone-keys). Never overwrites a private
+    key. Key rotation: generate the new key, add its .pub to every keyring, switch the signer
+    to it, then --revoke the old one in every keyring."""
+    from wire.signing import generate_keys, key_id_hex, load_public_key, read_passphrase, revoke_key
 
     try:
-        private, public = generate_keys(folder, name)
-    except (FileExistsError, OSError) as e:
+        if revoke is not None:
+            typer.echo(f"revoked key {revoke_key(folder, revoke)} in {folder / 'revoked'}")
+            return
+        passphrase = None if passphrase_file is None else read_passphrase(passphrase_file)
+        private, public = generate_keys(folder, name, passphrase)
+    except (FileExistsError, OSError, ValueError) as e:
         _fail(str(e))
-    typer.echo(f"private key: {private}\npublic key:  {public}")
+    typer.echo(f"private key: {private}{' (encrypted)' if passphrase else ''}\npublic key:  {public}\n"
+               f"key id:      {key_id_hex(load_public_key(public))}")
 
 
 @app.command()
@@ -872,9 +885,11 @@ def onboard(
         if dump:
             typer.echo(cfg.dump())
             return
-        from wire.signing import load_public_key
+        from onboard.service import drone_signing_key
+        from wire.signing import load_trusted_keys
 
-        load_public_key(cfg.public_key)
+        load_trusted_keys(cfg.public_key)
+        drone_signing_key(cfg)
         contract_table(cfg)
         controller_config(cfg)
         if cfg.zenoh_security is not None:

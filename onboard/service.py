@@ -69,7 +69,7 @@ from wire.contracts import published_svo_table, read_contracts
 from wire.keys import vehicle_key
 from wire.messages import Contract, Health, Plan, State
 from wire.session import SessionConfig, ZenohSecurity, open_session
-from wire.signing import Gate, load_private_key, load_public_key
+from wire.signing import Gate, load_private_key, load_trusted_keys, read_passphrase
 from wire.vehicle_model import read_vehicle_model
 from wire.validation import YAMLInputError, describe, load_yaml_file
 
@@ -139,11 +139,14 @@ class OnboardConfig(BaseModel):
     model_config = ConfigDict(extra="forbid")
     vehicle: str
     fleet: str = "fleet"
+    # the ground station's public key (a .pub file), or a keyring folder of its keys (*.pub
+    # and a 'revoked' list: during a key rotation both the old and the new key are trusted)
     public_key: Path
     # the drone's own private key (logicflight keys DIR --name d1): its State, Contract and
     # Health are signed with it, so that the ground station believes them only from this drone
     # (its --drone-keys holds d1.pub); None: unsigned telemetry
     private_key: Path | None = None
+    private_key_passphrase_file: Path | None = None  # the passphrase of an encrypted private_key
     connect: list[str] = ["tcp/127.0.0.1:7447"]  # the ground station's router
     # TLS / mutual TLS (this drone's certificate, its common name the drone's id) and its
     # login on the router (wire.session.ZenohSecurity); None: plain TCP, no login
@@ -210,6 +213,14 @@ class OnboardConfig(BaseModel):
 
     def dump(self) -> str:
         return yaml.safe_dump(json.loads(self.model_dump_json()), sort_keys=False)
+
+
+def drone_signing_key(cfg: OnboardConfig):
+    """The drone's own private key (None without one), decrypted with its passphrase file."""
+    if cfg.private_key is None:
+        return None
+    passphrase = None if cfg.private_key_passphrase_file is None else read_passphrase(cfg.private_key_passphrase_file)
+    return load_private_key(cfg.private_key, passphrase)
 
 
 def load_config(path: str | Path) -> OnboardConfig:
@@ -357,7 +368,7 @@ class OnboardService:
         from wire.links import VehicleLink
 
         cfg = self.cfg
-        gate = Gate(cfg.fleet, cfg.vehicle, load_public_key(cfg.public_key), memory=self.gate_memory_path)
+        gate = Gate(cfg.fleet, cfg.vehicle, load_trusted_keys(cfg.public_key), memory=self.gate_memory_path)
         if gate.plan_version:
             self._event(f"plan versions up to {gate.plan_version} were accepted before this start "
                         f"({self.gate_memory_path}): only a newer one is flown")
@@ -366,7 +377,7 @@ class OnboardService:
             session_config = cfg.zenoh_security.apply(session_config, cfg.fleet)
         session = open_session(session_config)
         fleet_link = VehicleLink(session, gate, on_plan=self._on_plan, on_command=self._commands.put,
-                                 signing_key=None if cfg.private_key is None else load_private_key(cfg.private_key))
+                                 signing_key=drone_signing_key(cfg))
         try:
             async with AutopilotLink(LinkConfig(url=cfg.mavlink_url, sysid=cfg.sysid, home_enu_m=cfg.home_enu_m,
                                                 period_s=cfg.control.period_s,

@@ -58,11 +58,12 @@ class ClockServer:
         self._queryable.undeclare()
 
 
-def _verified_time(data: bytes, nonce: bytes, trusted: Ed25519PublicKey) -> float | None:
-    """The ground station's time in an answer to ``nonce``, or None if it is not one."""
+def _verified_time(data: bytes, nonce: bytes, trusted: list[Ed25519PublicKey]) -> float | None:
+    """The ground station's time in an answer to ``nonce`` signed by one of ``trusted``, or None."""
     try:
         env = msgpack.unpackb(data, raw=False)
-        trusted.verify(env["sig"], env["body"])
+        if not any(_verifies(k, env["sig"], env["body"]) for k in trusted):
+            return None
         body = msgpack.unpackb(env["body"], raw=False)
         t = float(body["t"])
     except (InvalidSignature, KeyError, TypeError, ValueError, msgpack.UnpackException):
@@ -70,10 +71,21 @@ def _verified_time(data: bytes, nonce: bytes, trusted: Ed25519PublicKey) -> floa
     return t if body.get("nonce") == nonce and math.isfinite(t) else None
 
 
-def measure_clock_offset(session: zenoh.Session, fleet: str, trusted: Ed25519PublicKey, samples: int = 5,
+def _verifies(key: Ed25519PublicKey, signature: bytes, body: bytes) -> bool:
+    try:
+        key.verify(signature, body)
+    except InvalidSignature:
+        return False
+    return True
+
+
+def measure_clock_offset(session: zenoh.Session, fleet: str,
+                         trusted: Ed25519PublicKey | dict[bytes, Ed25519PublicKey], samples: int = 5,
                          timeout_s: float = 1.0) -> ClockOffset:
     """Ask the ground station ``samples`` times; the offset of the shortest round trip (each
-    query waits at most ``timeout_s``). Raises :class:`ClockUnmeasured` when no answer verified."""
+    query waits at most ``timeout_s``); ``trusted``: its key, or its keys by id (a keyring).
+    Raises :class:`ClockUnmeasured` when no answer verified."""
+    trusted = list(trusted.values()) if isinstance(trusted, dict) else [trusted]
     best: tuple[float, float] | None = None
     verified, other, errors = 0, 0, []
     for _ in range(samples):

@@ -20,7 +20,7 @@ from typing import Any, ClassVar
 import msgpack
 import numpy as np
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2  # 2: Plan.not_before
 MAX_MESSAGE_BYTES = 4 * 1024 * 1024
 MAX_SAMPLES = 200_000  # a plan of 2.7 h at 20 Hz
 NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]{0,63}$")
@@ -168,13 +168,14 @@ class Plan(Message):
     waypoints_t_s: np.ndarray  # (K+1,)
     waypoints_p_m: np.ndarray  # (K+1, 3)
     rho: float  # exact (continuous-time lower bound) robustness of the fleet plan
-    expires: float  # UNIX s: not to be accepted after this
+    expires: float  # UNIX s: not to be accepted after this (the plan's end and a margin)
+    not_before: float = 0.0  # UNIX s: not to be accepted before this (when it was signed)
     SIGNED: ClassVar[bool] = True
     KINDS: ClassVar[dict] = {
         "fleet": _name, "vehicle": _name, "plan_id": _text, "version": _count, "t0": _real,
         "sample_period_s": _real, "t_s": _array(None), "p_m": _array(3), "v_mps": _array(3),
         "a_mps2": _array(3), "tube_m": _array(None), "waypoints_t_s": _array(None),
-        "waypoints_p_m": _array(3), "rho": _real, "expires": _real,
+        "waypoints_p_m": _array(3), "rho": _real, "expires": _real, "not_before": _real,
     }
 
     def check(self) -> None:

@@ -9,8 +9,14 @@ and not expired; everything else is dropped with a counted reason. It never rais
 restarted or rebooted accepts no superseded plan and no captured command again) and writes
 them there, atomically, before it lets a message through.
 
-Keys: :func:`generate_keys` writes ``<name>.key`` (private, PEM, mode 0600) and
-``<name>.pub`` (public, PEM); ``logicflight keys DIR`` calls it.
+Keys: :func:`generate_keys` writes ``<name>.key`` (private, PEM, mode 0600; encrypted
+with a passphrase if one is given) and ``<name>.pub`` (public, PEM); ``logicflight keys DIR``
+calls it. A key's id is the first 8 bytes of the SHA-256 of its raw public key (hex in
+listings). Keyrings (:func:`load_trusted_keys`, :func:`load_keyring`): a folder of ``*.pub``
+files and an optional ``revoked`` file of key ids (hex, one per line, ``#`` comments), never
+trusted again even if their ``.pub`` is still there. Rotation: put the new key's ``.pub`` in
+every keyring, switch the signer to the new key, then revoke the old one
+(``logicflight keys DIR --revoke NAME``).
 """
 
 from __future__ import annotations
@@ -32,13 +38,35 @@ from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey,
 from wire.messages import MAX_MESSAGE_BYTES, Command, Message, Plan, decode, encode
 
 
+NOT_BEFORE_TOLERANCE_S = 5.0
+"""How far a plan's ``not_before`` may lie ahead of the drone's clock (the two clocks' skew;
+the service measures it and refuses to fly beyond its own, tighter limit)."""
+
+
 def key_id(public: Ed25519PublicKey) -> bytes:
     raw = public.public_bytes(serialization.Encoding.Raw, serialization.PublicFormat.Raw)
     return hashlib.sha256(raw).digest()[:8]
 
 
-def generate_keys(folder: str | Path, name: str = "groundstation") -> tuple[Path, Path]:
-    """Write a new key pair; refuses to overwrite an existing private key."""
+def key_id_hex(public: Ed25519PublicKey) -> str:
+    return key_id(public).hex()
+
+
+def read_passphrase(path: str | Path) -> bytes:
+    """A private key's passphrase: the first line of ``path`` (ValueError if unreadable or empty)."""
+    try:
+        text = Path(path).read_text().splitlines()
+    except (OSError, UnicodeDecodeError) as e:
+        raise ValueError(f"{path}: cannot read the passphrase ({e})") from None
+    if not text or not text[0].strip():
+        raise ValueError(f"{path}: the passphrase file is empty")
+    return text[0].strip().encode()
+
+
+def generate_keys(folder: str | Path, name: str = "groundstation",
+                  passphrase: bytes | None = None) -> tuple[Path, Path]:
+    """Write a new key pair (the private key encrypted with ``passphrase`` if given);
+    refuses to overwrite an existing private key."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     private_path, public_path = folder / f"{name}.key", folder / f"{name}.pub"
@@ -46,7 +74,8 @@ def generate_keys(folder: str | Path, name: str = "groundstation") -> tuple[Path
         raise FileExistsError(f"{private_path} exists: not overwriting a private key")
     key = Ed25519PrivateKey.generate()
     pem = key.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8,
-                            serialization.NoEncryption())
+                            serialization.BestAvailableEncryption(passphrase) if passphrase
+                            else serialization.NoEncryption())
     fd = os.open(private_path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
     with os.fdopen(fd, "wb") as fh:
         fh.write(pem)
@@ -55,10 +84,21 @@ def generate_keys(folder: str | Path, name: str = "groundstation") -> tuple[Path
     return private_path, public_path
 
 
-def load_private_key(path: str | Path) -> Ed25519PrivateKey:
+def load_private_key(path: str | Path, passphrase: bytes | None = None) -> Ed25519PrivateKey:
+    """An Ed25519 private key (``passphrase``: of an encrypted one); ValueError says what is wrong."""
     try:
-        key = serialization.load_pem_private_key(Path(path).read_bytes(), password=None)
-    except (OSError, ValueError) as e:
+        data = Path(path).read_bytes()
+    except OSError as e:
+        raise ValueError(f"{path}: not a readable PEM private key ({e})") from None
+    try:
+        key = serialization.load_pem_private_key(data, password=passphrase)
+    except TypeError:
+        if passphrase is None:
+            raise ValueError(f"{path}: the private key is encrypted: give its passphrase file") from None
+        raise ValueError(f"{path}: the private key is not encrypted, but a passphrase was given") from None
+    except ValueError as e:
+        if passphrase is not None and b"ENCRYPTED" in data:
+            raise ValueError(f"{path}: wrong passphrase for the private key") from None
         raise ValueError(f"{path}: not a readable PEM private key ({e})") from None
     if not isinstance(key, Ed25519PrivateKey):
         raise ValueError(f"{path}: not an Ed25519 key")
@@ -75,13 +115,58 @@ def load_public_key(path: str | Path) -> Ed25519PublicKey:
     return key
 
 
+def read_revoked(folder: str | Path) -> set[str]:
+    """The key ids (hex) in ``folder/revoked`` (none if it does not exist); ValueError names a bad line."""
+    path = Path(folder) / "revoked"
+    if not path.exists():
+        return set()
+    ids = set()
+    for number, line in enumerate(path.read_text().splitlines(), 1):
+        text = line.split("#", 1)[0].strip().lower()
+        if not text:
+            continue
+        if len(text) != 16 or any(c not in "0123456789abcdef" for c in text):
+            raise ValueError(f"{path}:{number}: not a key id (16 hex digits): {text[:40]!r}")
+        ids.add(text)
+    return ids
+
+
+def revoke_key(folder: str | Path, name_or_id: str) -> str:
+    """Add a key to ``folder/revoked``: ``name`` (its ``name.pub`` in the folder) or its hex id;
+    returns the id."""
+    folder = Path(folder)
+    pub = folder / f"{name_or_id}.pub"
+    kid = key_id_hex(load_public_key(pub)) if pub.exists() else name_or_id.lower()
+    if len(kid) != 16 or any(c not in "0123456789abcdef" for c in kid):
+        raise ValueError(f"{name_or_id!r} is neither a key in {folder} nor a key id (16 hex digits)")
+    if kid not in read_revoked(folder):
+        with open(folder / "revoked", "a") as f:
+            f.write(f"{kid}  # {name_or_id}, revoked {time.strftime('%Y-%m-%dT%H:%M:%SZ', time.gmtime())}\n")
+    return kid
+
+
 def load_keyring(folder: str | Path) -> dict[str, Ed25519PublicKey]:
-    """Every ``<name>.pub`` in ``folder`` as name → public key (the drones' keys, for the
-    ground station); ValueError names a folder without keys or a key that does not load."""
+    """Every ``<name>.pub`` in ``folder`` not revoked, as name → public key (the drones' keys,
+    for the ground station); ValueError names a folder without keys or a key that does not load."""
     paths = sorted(Path(folder).glob("*.pub"))
     if not paths:
         raise ValueError(f"{folder}: no public keys (<drone id>.pub; logicflight keys DIR --name d1)")
-    return {p.stem: load_public_key(p) for p in paths}
+    revoked = read_revoked(folder)
+    keys = {p.stem: load_public_key(p) for p in paths}
+    return {name: k for name, k in keys.items() if key_id_hex(k) not in revoked}
+
+
+def load_trusted_keys(path: str | Path) -> dict[bytes, Ed25519PublicKey]:
+    """The ground station's keys a drone trusts, key id → key: one ``.pub`` file, or a keyring
+    folder (every ``*.pub`` not revoked). ValueError if nothing is left to trust."""
+    path = Path(path)
+    if path.is_dir():
+        keys = list(load_keyring(path).values())
+        if not keys:
+            raise ValueError(f"{path}: every key in the keyring is revoked: nothing to trust")
+    else:
+        keys = [load_public_key(path)]
+    return {key_id(k): k for k in keys}
 
 
 def sign(message: Message, key: Ed25519PrivateKey) -> bytes:
@@ -162,11 +247,13 @@ class TelemetryGate:
 
 
 class Gate:
-    """What a drone lets in: signed, addressed to it, new, unexpired Plans and Commands.
+    """What a drone lets in: signed, addressed to it, new, unexpired (and, for plans, already
+    valid: ``not_before`` at most :data:`NOT_BEFORE_TOLERANCE_S` ahead) Plans and Commands.
 
     Args:
         fleet, vehicle: this drone's address.
-        trusted: the ground station's public key.
+        trusted: the ground station's public key, or its keys by id (:func:`load_trusted_keys`:
+            a keyring during a rotation).
         clock: UNIX time source (tests pass their own).
 
         memory: a JSON file with the last accepted plan version and command id (read at
@@ -175,10 +262,10 @@ class Gate:
     ``rejected`` counts drops by reason (reported in Health); ``last_reason`` is the latest.
     """
 
-    def __init__(self, fleet: str, vehicle: str, trusted: Ed25519PublicKey,
+    def __init__(self, fleet: str, vehicle: str, trusted: Ed25519PublicKey | dict[bytes, Ed25519PublicKey],
                  clock: Callable[[], float] = time.time, memory: str | Path | None = None):
-        self.fleet, self.vehicle, self.trusted, self.clock = fleet, vehicle, trusted, clock
-        self._key_id = key_id(trusted)
+        self.fleet, self.vehicle, self.clock = fleet, vehicle, clock
+        self.trusted = dict(trusted) if isinstance(trusted, dict) else {key_id(trusted): trusted}
         self.memory = None if memory is None else Path(memory)
         self.plan_version, self.command_id = read_gate_memory(self.memory) if self.memory else (0, 0)
         self.rejected: Counter[str] = Counter()
@@ -190,15 +277,18 @@ class Gate:
         return None
 
     def _open(self, data: object, expect: type) -> Message | None:
-        message, _, reason = open_signed(data, expect, {self._key_id: self.trusted})
+        message, _, reason = open_signed(data, expect, self.trusted)
         if message is None:
             return self._drop(reason)
         if message.fleet != self.fleet:
             return self._drop("other fleet")
         if message.vehicle != self.vehicle:
             return self._drop("other vehicle")
-        if message.expires <= self.clock():
+        now = self.clock()
+        if message.expires <= now:
             return self._drop("expired")
+        if getattr(message, "not_before", 0.0) > now + NOT_BEFORE_TOLERANCE_S:
+            return self._drop("not yet valid")
         return message
 
     def accept_plan(self, data: object) -> Plan | None:

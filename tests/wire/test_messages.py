@@ -9,7 +9,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from wire.messages import (
-    MAX_MESSAGE_BYTES, Command, Contract, Health, Plan, State, WireError, decode, encode,
+    MAX_MESSAGE_BYTES, SCHEMA_VERSION, Command, Contract, Health, Plan, State, WireError, decode, encode,
 )
 from wire.signing import Gate, generate_keys, load_private_key, load_public_key, sign
 
@@ -198,9 +198,11 @@ def test_fuzz_flipped_bytes_of_a_signed_plan_never_get_through(keys, position, v
 def test_structured_garbage_is_rejected():
     doc = msgpack.unpackb(encode(make_plan()), raw=False)
     for body in (None, [], {"fleet": 1}, copy.deepcopy(doc["body"]) | {"extra": 1}):
-        raw = msgpack.packb({"schema": 1, "type": "Plan", "body": body}, use_bin_type=True)
+        raw = msgpack.packb({"schema": SCHEMA_VERSION, "type": "Plan", "body": body}, use_bin_type=True)
         assert decode(raw)[0] is None
-    assert decode(msgpack.packb({"schema": 1, "type": "Nope", "body": {}}))[1] == "unknown message type"
+    assert decode(msgpack.packb({"schema": SCHEMA_VERSION, "type": "Nope", "body": {}}))[1] == "unknown message type"
+    assert decode(msgpack.packb({"schema": 1, "type": "Plan", "body": doc["body"]}))[1] == (
+        "unsupported schema version 1")  # a peer of the schema before Plan.not_before
 
 
 def test_lidar_scans_round_trip_and_forged_sizes_are_refused():
