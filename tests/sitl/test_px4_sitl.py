@@ -176,13 +176,14 @@ def test_motion_capture_is_what_px4_flies_on():
 
 
 @needs_px4
-def test_px4_flies_the_builtin_mission_through_a_ground_link_cut(tmp_path):
+def test_px4_flies_the_builtin_mission_securely_through_a_ground_link_cut(tmp_path):
+    # as deployed: the real autopilot, the fleet's Zenoh over mutual TLS with the per-drone ACL
     from groundstation.examples import MISSIONS_DIR
     from tests.test_cli import run
 
     before = _px4_processes()
     r = run("sitl", str(MISSIONS_DIR / "reach-avoid-2.yaml"), "--autopilot", "px4", "--estimator", "autopilot",
-            "--faults", "d1:link@1+3", "--out", str(tmp_path), "--timeout", "120", timeout=300)
+            "--secure", "--faults", "d1:link@1+3", "--out", str(tmp_path), "--timeout", "120", timeout=300)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     assert "flown robustness +" in r.stdout and "(satisfied)" in r.stdout, r.stdout
     for d in ("d1", "d2"):  # d1 flies on through the cut, d2 is not touched by it
@@ -192,6 +193,7 @@ def test_px4_flies_the_builtin_mission_through_a_ground_link_cut(tmp_path):
     truth = np.loadtxt(tmp_path / "vehicles" / "vehicle1.csv", delimiter=",", skiprows=1, usecols=range(4))
     assert truth[:, 3].max() > 1.0  # SIH's ground truth: it really flew
     assert (tmp_path / "flight.csv").is_file() and (tmp_path / "report.md").is_file()
+    assert "tls/127.0.0.1:" in (tmp_path / "onboard_d1.yaml").read_text()  # the flight's Zenoh was TLS
     assert _px4_processes() == before  # every PX4 the flight started has ended
 
 
