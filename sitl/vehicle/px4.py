@@ -16,8 +16,9 @@ What it implements (see notes/ecosystem.md §1.1 and notes/libraries.md):
 * Offboard as PX4 enforces it: OFFBOARD is refused unless setpoints have streamed at more
   than 2 Hz for more than a second; SET_POSITION_TARGET_LOCAL_NED with its type_mask
   (position, velocity, acceleration, yaw, yaw rate; LOCAL_NED only) and SET_ATTITUDE_TARGET;
-  a stream silent for COM_OF_LOSS_T triggers COM_OBL_RC_ACT; a companion silent for
-  COM_DL_LOSS_T triggers NAV_DLL_ACT; landing disarms after COM_DISARM_LAND.
+  a stream silent for COM_OF_LOSS_T triggers COM_OBL_RC_ACT; a ground station (HEARTBEAT of
+  type GCS, as PX4 counts it) silent for COM_DL_LOSS_T triggers NAV_DLL_ACT; landing disarms
+  after COM_DISARM_LAND.
 * ODOMETRY (external vision) is received and recorded (``odometry_receipts``), not fused.
 * Dynamics: :mod:`sitl.vehicle.dynamics` (rigid body, rotors, cascaded controller) at
   200 Hz, wind, telemetry noise and latency; the true state is logged as CSV (UNIX time,
@@ -62,7 +63,7 @@ INT, REAL = mav.MAV_PARAM_TYPE_INT32, mav.MAV_PARAM_TYPE_REAL32
 DEFAULT_PARAMS = {  # name: (value, type) — PX4 defaults where they matter here
     "COM_OF_LOSS_T": (1.0, REAL), "COM_OBL_RC_ACT": (0, INT), "NAV_DLL_ACT": (0, INT),
     "COM_DL_LOSS_T": (10, INT), "COM_DISARM_LAND": (2.0, REAL), "COM_DISARM_PRFLT": (10.0, REAL),
-    "MIS_TAKEOFF_ALT": (2.5, REAL), "RTL_RETURN_ALT": (3.0, REAL), "MPC_XY_VEL_MAX": (12.0, REAL),
+    "MIS_TAKEOFF_ALT": (2.5, REAL), "RTL_RETURN_ALT": (30.0, REAL), "MPC_XY_VEL_MAX": (12.0, REAL),
     "MPC_ACC_HOR_MAX": (5.0, REAL), "MPC_LAND_SPEED": (0.7, REAL), "MPC_TKO_SPEED": (1.5, REAL),
     "EKF2_EV_CTRL": (15, INT), "SYS_AUTOSTART": (4001, INT), "MAV_SYS_ID": (1, INT),
     "BAT_LOW_THR": (0.15, REAL),
@@ -138,7 +139,7 @@ class EmulatedPX4:
         self.hold_sp = Setpoint(idle=True)
         self.offboard_times: collections.deque = collections.deque(maxlen=200)
         self.offboard_sp: Setpoint | None = None
-        self.last_companion_hb: float | None = None
+        self.last_gcs_hb: float | None = None
         self.landed_since: float | None = None
         self.armed_at = 0.0
         self.battery = c.battery_frac
@@ -278,9 +279,9 @@ class EmulatedPX4:
             elif self.offboard_sp is not None:
                 self.sp = self.offboard_sp
         dll = int(self.param("NAV_DLL_ACT"))
-        if dll and self.armed and self.last_companion_hb is not None \
-                and t - self.last_companion_hb > self.param("COM_DL_LOSS_T"):
-            self.last_companion_hb = None
+        if dll and self.armed and self.last_gcs_hb is not None \
+                and t - self.last_gcs_hb > self.param("COM_DL_LOSS_T"):
+            self.last_gcs_hb = None
             self._failsafe(dll, "data link lost", {1: "hold", 2: "rtl", 3: "land", 5: "terminate", 6: "disarm"})
         if self.mode == (AUTO, AUTO_TAKEOFF) and self.takeoff_target is not None:
             if q.p[2] >= self.takeoff_target - 0.1:
@@ -385,8 +386,8 @@ class EmulatedPX4:
             return
         t = self.now()
         if kind == "HEARTBEAT":
-            if msg.type != mav.MAV_TYPE_QUADROTOR:
-                self.last_companion_hb = t
+            if msg.type == mav.MAV_TYPE_GCS:  # PX4's data link is the ground station's (not the companion's)
+                self.last_gcs_hb = t
         elif kind == "COMMAND_LONG":
             self._command(msg.command, [msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6,
                                         msg.param7], msg)

@@ -329,3 +329,36 @@ def test_odometry_reaches_the_autopilot_in_its_frame():
         np.testing.assert_allclose([cov[0], cov[6], cov[11]], [0.02**2, 0.01**2, 0.03**2], rtol=1e-5)
     finally:
         v.stop()
+
+
+def test_data_link_loss_counts_the_ground_stations_heartbeats_only():
+    # PX4's NAV_DLL_ACT watches the ground station (HEARTBEAT type GCS), not the companion
+    from pymavlink import mavutil
+
+    v, cfg = _vehicle(params={"NAV_DLL_ACT": 1, "COM_DL_LOSS_T": 1})
+
+    async def go():
+        async with AutopilotLink(cfg) as link:
+            await _hover_in_offboard(link, v)
+            for _ in range(40):  # 2 s of the companion's heartbeats and setpoints: no data link loss
+                await link.setpoint(SetpointENU(position_m=v.quad.p.copy()))
+                await asyncio.sleep(0.05)
+            assert v.mode_name == "OFFBOARD"
+            gcs = mavutil.mavlink_connection(f"udpout:127.0.0.1:{v.cfg.port}", source_system=255, dialect="common")
+            for _ in range(5):
+                gcs.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+                await link.setpoint(SetpointENU(position_m=v.quad.p.copy()))
+                await asyncio.sleep(0.1)
+            gcs.close()  # the ground station goes silent
+            for _ in range(40):
+                await link.setpoint(SetpointENU(position_m=v.quad.p.copy()))
+                await asyncio.sleep(0.05)
+                if v.mode_name != "OFFBOARD":
+                    break
+            assert v.mode_name == "AUTO.LOITER", v.mode_name
+
+    try:
+        asyncio.run(go())
+    finally:
+        v.stop()
+    assert any("data link lost" in e for _, e in v.events)
