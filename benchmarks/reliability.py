@@ -1,7 +1,7 @@
 """Benchmark: hostile inputs and injected faults — what crashes, hangs, exhausts or gets through.
 
     python benchmarks/reliability.py [--cases 2000] [--long] [--flights 1] [--no-flights | --no-inputs]
-                                     [--faults F,...] [--json PATH]
+                                     [--faults F,...] [--autopilot emulator|px4] [--json PATH]
 
 Input probes (each in its own process, so that its peak memory is its own; ``--cases``
 per probe, ``--long`` 10,000; seeded): generated and mutated inputs fed to
@@ -33,6 +33,9 @@ action (``sitl.faults.ACTIONS``), ``others_satisfied`` flights whose other drone
 plan and landed, ``max_travel_m`` the faulted drone's largest horizontal distance (true
 state) from where it was when the fault began, over the fault and 2 s after it (for the
 faults flown through that is the plan's own motion; for the stalls, how far it ran).
+``--autopilot px4`` flies them against the real PX4 (SITL with SIH) on the autopilot's position
+(VO flights are refused there): the camera faults and the emulator's gust and mavlink-loss
+are skipped.
 
 JSON rows: {"probe", "cases", "tracebacks", "hangs", "accepted_forged", "worst_s",
 "worst_rss_mb"} and {"fault", "runs", "action_ok", "others_satisfied", "max_travel_m"}.
@@ -441,13 +444,18 @@ def run_probe(name: str, n: int, seed: int = 0) -> dict:
     return row
 
 
-def fly_fault(fault: str, out: Path) -> dict:
+PX4_FAULTS = ("link", "stall", "stall-blocking", "loop-exception")  # on the autopilot's position, no emulator
+
+
+def fly_fault(fault: str, out: Path, autopilot: str = "emulator") -> dict:
     """One SITL flight with ``fault``: whether its action showed, the other drone, the travel."""
     from sitl.faults import ACTIONS, parse_faults
 
     f = parse_faults(fault, ["d1", "d2"])[0]
+    on_px4 = ["--autopilot", "px4", "--estimator", "autopilot"] if autopilot == "px4" else []
     subprocess.run([sys.executable, "-m", "logicflight", "sitl", str(MISSION_PATH), "--out", str(out),
-                    "--faults", fault, "--timeout", "120"], capture_output=True, text=True, timeout=300, cwd=ROOT)
+                    "--faults", fault, "--timeout", "120"] + on_px4, capture_output=True, text=True, timeout=300,
+                   cwd=ROOT)
     logs = {d: (out / f"onboard_{d}.log").read_text() if (out / f"onboard_{d}.log").exists() else "" for d in ("d1", "d2")}
     action = bool(re.search(ACTIONS[f.kind], logs["d1"]))
     other = "plan flown" in logs["d2"] and "landed" in logs["d2"]
@@ -473,6 +481,8 @@ def main() -> None:
     ap.add_argument("--no-flights", action="store_true", help="input probes only")
     ap.add_argument("--no-inputs", action="store_true", help="fault flights only")
     ap.add_argument("--faults", help="comma-separated faults to fly (default: every kind, FAULTS)")
+    ap.add_argument("--autopilot", default="emulator", choices=["emulator", "px4"],
+                    help="the fault flights' autopilot (px4: PX4 SITL with SIH, its faults only)")
     ap.add_argument("--json", help="write the rows here")
     args = ap.parse_args()
     n = 10_000 if args.long else args.cases
@@ -487,11 +497,14 @@ def main() -> None:
     if not args.no_flights:
         print(f"\n{'fault':28s} {'runs':>4s} {'action ok':>9s} {'others ok':>9s} {'max travel m':>12s}")
         for fault in FAULTS if args.faults is None else args.faults.split(","):
+            if args.autopilot == "px4" and fault.split(":")[1].split("@")[0] not in PX4_FAULTS:
+                print(f"{fault:28s} skipped on PX4 (a camera fault, or the emulator's)")
+                continue
             results = []
             for k in range(args.flights):
                 with tempfile.TemporaryDirectory(prefix="reliability-fault-") as d:
-                    results.append(fly_fault(fault, Path(d)))
-            row = {"fault": fault, "runs": len(results), "action_ok": sum(r["action_ok"] for r in results),
+                    results.append(fly_fault(fault, Path(d), args.autopilot))
+            row = {"autopilot": args.autopilot, "fault": fault, "runs": len(results), "action_ok": sum(r["action_ok"] for r in results),
                    "others_satisfied": sum(r["others_satisfied"] for r in results),
                    "max_travel_m": float(np.nanmax([r["max_travel_m"] for r in results]))
                    if any(np.isfinite(r["max_travel_m"]) for r in results) else float("nan")}

@@ -200,3 +200,24 @@ def test_px4_flies_the_builtin_mission_securely_through_a_ground_link_cut(tmp_pa
 def _px4_processes() -> set[str]:
     out = subprocess.run(["pgrep", "-f", "logicflight-px4-"], capture_output=True, text=True).stdout
     return set(out.split())
+
+
+@needs_px4
+@pytest.mark.slow
+@pytest.mark.parametrize("fault", ["d1:stall-blocking@2+3", "d1:loop-exception@2+0"])
+def test_a_hung_or_failing_loop_is_caught_on_px4(tmp_path, fault):
+    # the link's watchdog and the service's exception path, against the autopilot users fly
+    import re
+
+    from groundstation.examples import MISSIONS_DIR
+    from sitl.faults import ACTIONS, parse_faults
+    from tests.test_cli import run
+
+    run("sitl", str(MISSIONS_DIR / "reach-avoid-2.yaml"), "--autopilot", "px4", "--estimator", "autopilot",
+        "--faults", fault, "--out", str(tmp_path), "--timeout", "120", timeout=300)
+    logs = {d: (tmp_path / f"onboard_{d}.log").read_text() for d in ("d1", "d2")}
+    assert re.search(ACTIONS[parse_faults(fault, ["d1", "d2"])[0].kind], logs["d1"]), logs["d1"][-2000:]
+    assert "landed" in logs["d1"], logs["d1"][-2000:]
+    assert "plan flown" in logs["d2"] and "landed" in logs["d2"], logs["d2"][-2000:]  # the other flies on
+    truth = np.loadtxt(tmp_path / "vehicles" / "vehicle1.csv", delimiter=",", skiprows=1, usecols=range(4))
+    assert truth[-1, 3] < 0.3  # d1 is down
