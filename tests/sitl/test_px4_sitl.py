@@ -3,6 +3,7 @@ ground-truth tap, the motion-capture position source, and PX4's own checks and f
 through the onboard service's link."""
 
 import asyncio
+import os
 import subprocess
 import time
 
@@ -17,15 +18,10 @@ from sitl.vehicle.px4_sitl import PX4NotFound, SIHVehicle, claim_instances, find
 ORIGIN = (47.397742, 8.545594, 488.0)
 
 
-def _px4_available() -> bool:
-    try:
-        find_px4()
-    except PX4NotFound:
-        return False
-    return True
-
-
-needs_px4 = pytest.mark.skipif(not _px4_available(), reason="no PX4 SITL build (PX4_SITL_DIR or ../shared/px4-sitl)")
+needs_px4 = pytest.mark.skipif(os.environ.get("LOGICFLIGHT_NO_PX4") == "1",
+                               reason="LOGICFLIGHT_NO_PX4=1: the PX4 SITL tests are switched off")
+"""The tests against the real PX4 run wherever the suite runs (they fail, saying how to get a
+build, when there is none); only an explicit LOGICFLIGHT_NO_PX4=1 leaves them out."""
 
 
 def test_home_is_the_start_rounded_to_what_px4_stores():
