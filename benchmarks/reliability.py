@@ -444,9 +444,6 @@ def run_probe(name: str, n: int, seed: int = 0) -> dict:
     return row
 
 
-PX4_FAULTS = ("link", "stall", "stall-blocking", "loop-exception")  # on the autopilot's position, no emulator
-
-
 def fly_fault(fault: str, out: Path, autopilot: str = "emulator") -> dict:
     """One SITL flight with ``fault``: whether its action showed, the other drone, the travel."""
     from sitl.faults import ACTIONS, parse_faults
@@ -474,6 +471,8 @@ def fly_fault(fault: str, out: Path, autopilot: str = "emulator") -> dict:
 
 
 def main() -> None:
+    from sitl.faults import CAMERA_FAULTS, EMULATOR_FAULTS, parse_faults
+
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--cases", type=int, default=2000, help="cases per input probe")
     ap.add_argument("--long", action="store_true", help="10,000 cases per input probe")
@@ -497,14 +496,16 @@ def main() -> None:
     if not args.no_flights:
         print(f"\n{'fault':28s} {'runs':>4s} {'action ok':>9s} {'others ok':>9s} {'max travel m':>12s}")
         for fault in FAULTS if args.faults is None else args.faults.split(","):
-            if args.autopilot == "px4" and fault.split(":")[1].split("@")[0] not in PX4_FAULTS:
+            kind = parse_faults(fault, ["d1", "d2"])[0].kind
+            if args.autopilot == "px4" and kind in EMULATOR_FAULTS + CAMERA_FAULTS:  # PX4 flies on its own position
                 print(f"{fault:28s} skipped on PX4 (a camera fault, or the emulator's)")
                 continue
             results = []
             for k in range(args.flights):
                 with tempfile.TemporaryDirectory(prefix="reliability-fault-") as d:
                     results.append(fly_fault(fault, Path(d), args.autopilot))
-            row = {"autopilot": args.autopilot, "fault": fault, "runs": len(results), "action_ok": sum(r["action_ok"] for r in results),
+            row = {"autopilot": args.autopilot, "fault": fault, "runs": len(results),
+                   "action_ok": sum(r["action_ok"] for r in results),
                    "others_satisfied": sum(r["others_satisfied"] for r in results),
                    "max_travel_m": float(np.nanmax([r["max_travel_m"] for r in results]))
                    if any(np.isfinite(r["max_travel_m"]) for r in results) else float("nan")}

@@ -153,9 +153,10 @@ def fly(autopilot: str, workdir: Path, trajectory) -> tuple[list[Phase], np.ndar
     from sitl.vehicle.fleet import Fleet
     from sitl.vehicle.px4 import VehicleConfig
 
-    base = 24540 + (os.getpid() % 1000) * 2
+    from sitl.ports import free_port
+
     log_dir = workdir / autopilot
-    fleet = Fleet(1, base_port=base, vehicle_port=base + 1, template=VehicleConfig(), log_dir=str(log_dir),
+    fleet = Fleet(1, base_port=free_port(), vehicle_port=free_port(), template=VehicleConfig(), log_dir=str(log_dir),
                   autopilot=autopilot)
     cfg = fleet.configs[0]
     with fleet:

@@ -26,6 +26,8 @@ from dataclasses import dataclass
 KINDS = ("link", "camera-blackout", "garbage-frames", "mavlink-loss", "gust", "stall", "stall-blocking",
          "loop-exception")
 LOOP_FAULTS = ("stall", "stall-blocking", "loop-exception")  # injected by the onboard service
+EMULATOR_FAULTS = ("mavlink-loss", "gust")  # injected by the emulated vehicle (not by PX4 SIH)
+CAMERA_FAULTS = ("camera-blackout", "garbage-frames")  # injected into the camera's frames (VO flights)
 _FLOWN = r"plan flown(.|\n)*landed"
 # What the faulted drone's onboard log shows when the fault's configured action was taken (a
 # regular expression); the faults a drone flies through must end in its plan flown and landed.

@@ -42,7 +42,7 @@ from onboard.control.config import ControllerConfig
 from onboard.control.rampc import ContractMPC
 from onboard.estimation.base import Camera
 from onboard.reference import Reference
-from sitl.faults import LOOP_FAULTS, parse_faults
+from sitl.faults import EMULATOR_FAULTS, LOOP_FAULTS, parse_faults
 from sitl.flight_log import write_flight_mcap
 from sitl.link_proxy import LinkProxy
 from sitl.operator import OperatorScript, parse_commands
@@ -336,7 +336,7 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
         replay_sources(replay_dir, ids, 0.0)  # fails here, before anything starts, if it cannot be played
     out.mkdir(parents=True, exist_ok=True)
     injected = parse_faults(faults, ids)
-    emulator_only = sorted({f.kind for f in injected if f.kind in ("gust", "mavlink-loss")})
+    emulator_only = sorted({f.kind for f in injected if f.kind in EMULATOR_FAULTS})
     if autopilot == "px4" and emulator_only:
         raise ValueError(f"the faults {', '.join(emulator_only)} are the emulator's; PX4 SIH cannot inject them")
     control = flight_controller_config(calibration, autopilot)
@@ -350,7 +350,8 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
                   else f"a {control.lag_s[0]:g} s lag, no identified model (calibration)")
     vehicles_note = (f"PX4 SITL with SIH (EKF2 on {'motion capture' if position_source == 'mocap' else 'GPS'})"
                      if autopilot == "px4" else
-                     "emulated, " + ("calm" if calm else "wind, gusts, telemetry noise and latency (SITL_DISTURBANCES)"))
+                     "emulated, " + ("calm" if calm else
+                                     "wind, gusts, telemetry noise and latency (SITL_DISTURBANCES)"))
     progress(f"controllers: {model_note}, contracts {Path(contracts).name}; vehicles: {vehicles_note}")
     keys = out / "keys"
     for name in ["groundstation"] + [d.id for d in mission.drones]:  # each drone signs its own telemetry
@@ -428,7 +429,8 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
                 "expected_params": PX4_PARAMS, "home_enu_m": list(fleet_runner.homes_enu_m[i]),
                 "estimator": estimator, "contracts": contracts, "controller": controller,
                 # the VO's ODOMETRY to EKF2 (on PX4 with motion capture, that is its external vision)
-                "forward_odometry": estimator != "autopilot" and not (autopilot == "px4" and position_source == "mocap"),
+                "forward_odometry": estimator != "autopilot"
+                and not (autopilot == "px4" and position_source == "mocap"),
                 # one machine hosts every drone: ticks staggered, one OpenCV thread each
                 "tick_offset_s": i * control.period_s / len(ids), "opencv_threads": 1,
                 "vo_tuning": SITL_VO_TUNING,
@@ -458,17 +460,24 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
 
 
 def _flight_pki(out: Path, ids: list[str]) -> tuple[Path, dict[str, dict]]:
-    """A PKI for the flight (``out/pki``): the ground station's security file (mutual TLS,
-    the per-drone ACL) and each drone's ``zenoh_security`` settings."""
+    """A PKI for the flight (``out/pki``, kept for a flight again into the same folder): the
+    ground station's security file (mutual TLS, the per-drone ACL) and each drone's
+    ``zenoh_security`` settings."""
     from wire.pki import generate_fleet_pki
+    from wire.session import ZenohSecurity
 
-    pki = generate_fleet_pki(out / "pki", ids, ["127.0.0.1"])
+    pki = out / "pki"
+    if not all((pki / f"{name}.pem").exists() for name in ["ca", "router", *ids]):
+        generate_fleet_pki(pki, ids, ["127.0.0.1"])  # refuses to overwrite another flight's CA
+
+    def security(name: str, **router) -> ZenohSecurity:
+        return ZenohSecurity(tls_root_ca=pki / "ca.pem", tls_certificate=pki / f"{name}.pem",
+                             tls_private_key=pki / f"{name}.key", mutual_tls=True, **router)
+
     gs = out / "zenoh-groundstation.yaml"
-    gs.write_text(yaml.safe_dump({"tls_root_ca": str(pki / "ca.pem"), "tls_certificate": str(pki / "router.pem"),
-                                  "tls_private_key": str(pki / "router.key"), "mutual_tls": True,
-                                  "acl_drones": list(ids)}))
-    return gs, {vid: {"tls_root_ca": str(pki / "ca.pem"), "tls_certificate": str(pki / f"{vid}.pem"),
-                      "tls_private_key": str(pki / f"{vid}.key"), "mutual_tls": True} for vid in ids}
+    router = security("router", acl_drones=list(ids))
+    gs.write_text(yaml.safe_dump(router.model_dump(mode="json", exclude_defaults=True)))
+    return gs, {vid: security(vid).model_dump(mode="json", exclude_defaults=True) for vid in ids}
 
 
 def _write_flight_mission(mission_path: str | Path, out: Path, ids: list[str], result: FleetPlan,

@@ -18,7 +18,8 @@ from wire.messages import NAME
 VEHICLE_TOPICS = ("plan", "cmd", "state", "contract", "health", "alive", "camera", "lidar")
 
 
-def _checked(kind: str, name: str) -> str:
+def checked_name(kind: str, name: str) -> str:
+    """``name`` if it is a valid fleet, vehicle or topic name (ValueError naming ``kind`` otherwise)."""
     if not isinstance(name, str) or not NAME.match(name):
         raise ValueError(f"{kind} {name!r} must be letters, digits and '_' (at most 64)")
     return name
@@ -28,14 +29,14 @@ def vehicle_key(fleet: str, vehicle: str, topic: str) -> str:
     """``<fleet>/v/<vehicle>/<topic>``; ``vehicle`` may be ``*`` for every vehicle."""
     if topic not in VEHICLE_TOPICS:
         raise ValueError(f"topic must be one of {VEHICLE_TOPICS}, got {topic!r}")
-    v = vehicle if vehicle == "*" else _checked("vehicle id", vehicle)
-    return f"{_checked('fleet id', fleet)}/v/{v}/{topic}"
+    v = vehicle if vehicle == "*" else checked_name("vehicle id", vehicle)
+    return f"{checked_name('fleet id', fleet)}/v/{v}/{topic}"
 
 
 def gcs_key(fleet: str, topic: str) -> str:
     """``<fleet>/gcs/<topic>``; ``topic`` may be ``**`` for all of them."""
-    t = topic if topic == "**" else _checked("topic", topic)
-    return f"{_checked('fleet id', fleet)}/gcs/{t}"
+    t = topic if topic == "**" else checked_name("topic", topic)
+    return f"{checked_name('fleet id', fleet)}/gcs/{t}"
 
 
 def vehicle_of(key: str) -> str | None:

@@ -24,7 +24,7 @@ from cryptography.hazmat.primitives import hashes, serialization
 from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
-from wire.keys import _checked
+from wire.keys import checked_name
 
 
 def _write_key(path: Path, key) -> None:
@@ -81,7 +81,7 @@ def generate_fleet_pki(folder: str | Path, drones: list[str], hosts: list[str], 
     if days < 1:
         raise ValueError(f"days must be at least 1, got {days}")
     for d in drones:
-        _checked("drone id", d)
+        checked_name("drone id", d)
     folder = Path(folder)
     if (folder / "ca.key").exists():
         raise FileExistsError(f"{folder / 'ca.key'} exists: a fleet's CA is never overwritten (choose another folder)")

@@ -39,7 +39,7 @@ class ZenohSecurity(BaseModel):
       ``tls/host:port``. ``tls_certificate`` / ``tls_private_key``: this side's (the router's
       server certificate; a drone's client certificate, whose common name is its id, for
       ``mutual_tls``). ``mutual_tls``: both sides present certificates signed by the CA.
-    * ``user`` and ``password_file`` (the password's only line): this side's login;
+    * ``user`` and ``password_file`` (the password: its first line): this side's login;
       ``credentials_file`` (router): ``user:password`` lines of who may connect.
     * ``acl_drones`` (router): the fleet's drone ids for :func:`wire.acl.fleet_acl` (each
       drone logs in as its id, by username or, with mutual TLS and no credentials, by its
@@ -95,7 +95,9 @@ class ZenohSecurity(BaseModel):
             update["tls"] = TLSConfig(**tls)
         if self.user is not None:
             update["user"] = self.user
-            update["password"] = Path(self.password_file).read_text().strip()
+            from wire.signing import read_passphrase
+
+            update["password"] = read_passphrase(self.password_file).decode()
         if config.mode == "router":
             if self.credentials_file is not None:
                 update["credentials_file"] = str(self.credentials_file)

@@ -52,6 +52,10 @@ def key_id_hex(public: Ed25519PublicKey) -> str:
     return key_id(public).hex()
 
 
+def _is_key_id_hex(text: str) -> bool:
+    return len(text) == 16 and all(c in "0123456789abcdef" for c in text)
+
+
 def read_passphrase(path: str | Path) -> bytes:
     """A private key's passphrase: the first line of ``path`` (ValueError if unreadable or empty)."""
     try:
@@ -125,7 +129,7 @@ def read_revoked(folder: str | Path) -> set[str]:
         text = line.split("#", 1)[0].strip().lower()
         if not text:
             continue
-        if len(text) != 16 or any(c not in "0123456789abcdef" for c in text):
+        if not _is_key_id_hex(text):
             raise ValueError(f"{path}:{number}: not a key id (16 hex digits): {text[:40]!r}")
         ids.add(text)
     return ids
@@ -137,7 +141,7 @@ def revoke_key(folder: str | Path, name_or_id: str) -> str:
     folder = Path(folder)
     pub = folder / f"{name_or_id}.pub"
     kid = key_id_hex(load_public_key(pub)) if pub.exists() else name_or_id.lower()
-    if len(kid) != 16 or any(c not in "0123456789abcdef" for c in kid):
+    if not _is_key_id_hex(kid):
         raise ValueError(f"{name_or_id!r} is neither a key in {folder} nor a key id (16 hex digits)")
     if kid not in read_revoked(folder):
         with open(folder / "revoked", "a") as f:

@@ -49,6 +49,20 @@ def odometry_quality(features: int) -> int:
     return int(min(100, max(1, round(100 * features / FULL_QUALITY_FEATURES))))
 
 
+POSE_COVARIANCE_DIAGONAL = (0, 6, 11, 15, 18, 20)
+"""Where x, y, z, roll, pitch, yaw variances sit in MAVLink's 21-element pose covariance
+(the upper triangle of the 6×6 matrix, row-major)."""
+
+
+def pose_covariance(position_var: np.ndarray, attitude_var: np.ndarray) -> np.ndarray:
+    """MAVLink's pose covariance (21,) with these diagonals (3,) each (m², rad²; NaN: unknown)
+    and no correlation."""
+    cov = np.zeros(21)
+    cov[list(POSE_COVARIANCE_DIAGONAL)] = np.concatenate([np.asarray(position_var, float),
+                                                          np.asarray(attitude_var, float)])
+    return cov
+
+
 class LinkError(RuntimeError):
     """The link cannot do what was asked; the message says which gate or check failed."""
 
@@ -394,11 +408,8 @@ class AutopilotLink:
         q = self.latest.attitude_wxyz_ned
         if velocity_mps is not None and np.all(np.isfinite(q)):
             speed = rotation_from_wxyz(q).T @ enu_to_ned(np.asarray(velocity_mps, float))
-        pose = np.full(21, np.nan)  # upper triangle of the 6×6 pose covariance, row-major
-        if sigma_m is not None:
-            pose = np.zeros(21)
-            pose[[0, 6, 11]] = np.asarray(enu_to_ned(np.asarray(sigma_m, float)), float) ** 2
-            pose[[15, 18, 20]] = np.nan  # no attitude
+        pose = np.full(21, np.nan) if sigma_m is None else pose_covariance(  # no attitude: NaN
+            np.asarray(enu_to_ned(np.asarray(sigma_m, float)), float) ** 2, np.full(3, np.nan))
         nan = float("nan")
         try:
             await self.mocap.set_odometry(Odometry(

@@ -39,9 +39,11 @@ service converts PX4's local frame with the home the vehicle really has.
 
 from __future__ import annotations
 
+import collections
 import fcntl
 import hashlib
 import os
+import shutil
 import signal
 import subprocess
 import tarfile
@@ -58,11 +60,14 @@ from pymavlink import mavutil  # noqa: E402
 from onboard.vehicle.frames import (  # noqa: E402
     enu_of, enu_to_ned, geodetic_of, ned_to_enu, quaternion_wxyz, rotation_enu_flu_to_ned_frd, rotation_from_wxyz,
     rotation_ned_frd_to_enu_flu)
+from onboard.vehicle.link import pose_covariance  # noqa: E402
 
 MAX_INSTANCES = 10  # PX4's start script: instances above 9 share port 14549
 OFFBOARD_PORT = 14540  # + instance: PX4 sends the offboard/API link here
+OFFBOARD_PX4_PORT = 14580  # + instance: PX4's own end of that link (it listens here)
 GCS_PORT = 18570  # + instance: PX4 listens for a ground station here
 TRUTH_PORT = 19410  # + instance: PX4 sends SIH's HIL_STATE_QUATERNION here
+TRUTH_PX4_PORT = 19450  # + instance: PX4's own end of that link
 TRUTH_RATE_HZ = 100.0
 STARTUP_TIMEOUT_S = 30.0  # first ground-truth message after start (PX4 boots in ~1 s, 2-core CI: more)
 GET_PX4 = ("point PX4_SITL_DIR at a PX4 SITL build (a folder with bin/px4 and etc/: in a PX4-Autopilot "
@@ -74,6 +79,7 @@ POSITION_SOURCES = ("gps", "mocap")
 MOCAP_RATE_HZ = 50.0
 MOCAP_NOISE_M = 0.002  # σ per axis (a lab motion-capture system: millimetres)
 MOCAP_DELAY_S = 0.01
+MOCAP_ATTITUDE_NOISE_RAD = 0.01  # the attitude's stated σ (sent exact)
 ORIGIN_AFTER_S = 2.0  # the global origin is sent this long after the first ground truth (EKF2 is up)
 MOCAP_PARAMS = {"SENS_EN_GPSSIM": 0, "SYS_HAS_GPS": 0, "EKF2_GPS_CTRL": 0, "EKF2_EV_CTRL": 11,  # pos, hgt, yaw
                 "EKF2_HGT_REF": 3, "EKF2_EV_DELAY": 1e3 * MOCAP_DELAY_S, "EKF2_EVP_NOISE": 0.005,
@@ -132,8 +138,7 @@ def find_px4() -> Path:
                     raise PX4NotFound(f"{archive} holds no bin/px4: {GET_PX4}")
                 staging.rename(folder)
             finally:
-                if staging.exists():
-                    subprocess.run(["rm", "-rf", str(staging)], check=False)
+                shutil.rmtree(staging, ignore_errors=True)
     return folder
 
 
@@ -171,7 +176,7 @@ def claim_instances(count: int) -> list[tuple[int, object]]:
 def _ports_free(instance: int) -> bool:
     import socket
 
-    for port in (OFFBOARD_PORT + 40 + instance, GCS_PORT + instance, TRUTH_PORT + 40 + instance,
+    for port in (OFFBOARD_PX4_PORT + instance, GCS_PORT + instance, TRUTH_PX4_PORT + instance,
                  OFFBOARD_PORT + instance, TRUTH_PORT + instance):
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
             try:
@@ -211,7 +216,7 @@ class GroundTruthTap:
         PX4 as motion capture (see the module); None: only listen."""
         self.instance, self.origin, self.mocap_home = instance, origin, mocap_home
         self._rng = np.random.default_rng(seed)
-        self._mocap_queue: list[tuple[float, TruthSample]] = []
+        self._mocap_queue: collections.deque[tuple[float, TruthSample]] = collections.deque()
         self._next_mocap = 0.0
         self._origin_at: float | None = None  # when to send the global origin (0: sent)
         self.link = mavutil.mavlink_connection(f"udpin:127.0.0.1:{TRUTH_PORT + instance}", dialect="common",
@@ -285,7 +290,6 @@ class GroundTruthTap:
                 q = quaternion_wxyz(R)
                 self._log.write(",".join(f"{x:.5f}" for x in (now, *p, *v, *q)) + f",{self.mode},{int(self.armed)}\n")
 
-
     def _mocap(self, sample: TruthSample) -> None:
         """Queue the sample at the mocap rate; send what is :data:`MOCAP_DELAY_S` old."""
         home_geo, home_enu = self.mocap_home
@@ -300,17 +304,16 @@ class GroundTruthTap:
             self._next_mocap = max(self._next_mocap + 1.0 / MOCAP_RATE_HZ, sample.stamp)
             self._mocap_queue.append((sample.stamp + MOCAP_DELAY_S, sample))
         while self._mocap_queue and self._mocap_queue[0][0] <= sample.stamp:
-            _, s = self._mocap_queue.pop(0)
+            _, s = self._mocap_queue.popleft()
             n, e, d = (float(x) for x in enu_to_ned(s.p - home_enu + self._rng.normal(0.0, MOCAP_NOISE_M, 3)))
             q = quaternion_wxyz(rotation_enu_flu_to_ned_frd(s.R))
-            var_p, var_a = MOCAP_NOISE_M ** 2, 0.01 ** 2
-            pose = [0.0] * 21  # upper triangle of the 6×6 covariance, row-major: diagonal at 0, 6, 11, 15, 18, 20
-            for k, var in zip((0, 6, 11, 15, 18, 20), (var_p, var_p, var_p, var_a, var_a, var_a)):
-                pose[k] = var
+            pose = pose_covariance(np.full(3, MOCAP_NOISE_M ** 2), np.full(3, MOCAP_ATTITUDE_NOISE_RAD ** 2))
             nan = float("nan")
+            # time_usec in UNIX µs: without a timesync on this link PX4 stamps it on receipt,
+            # and EKF2_EV_DELAY (= MOCAP_DELAY_S) shifts it back
             self.link.mav.odometry_send(int(s.stamp * 1e6), mavutil.mavlink.MAV_FRAME_LOCAL_NED,
                                         mavutil.mavlink.MAV_FRAME_BODY_FRD, n, e, d, [float(x) for x in q],
-                                        nan, nan, nan, nan, nan, nan, pose, [nan] + [0.0] * 20, 0,
+                                        nan, nan, nan, nan, nan, nan, [float(x) for x in pose], [nan] + [0.0] * 20, 0,
                                         mavutil.mavlink.MAV_ESTIMATOR_TYPE_VISION, 100)
 
 

@@ -173,7 +173,13 @@ def test_motion_capture_is_what_px4_flies_on():
 
 @needs_px4
 def test_px4_flies_the_builtin_mission_securely_through_a_ground_link_cut(tmp_path):
-    # as deployed: the real autopilot, the fleet's Zenoh over mutual TLS with the per-drone ACL
+    """As deployed: the real autopilot, the fleet's Zenoh over mutual TLS with the per-drone
+    ACL, the drones on PX4's position. What this does not assert is the tube: on PX4 it is not
+    kept yet (the robust MPC is admissible only where the tube is wide; README, SITL vehicle),
+    so the test checks the spec, the chain, the failsafe path and that the controller chose
+    among admissible settings wherever it was not on its fallback."""
+    import json
+
     from groundstation.examples import MISSIONS_DIR
     from tests.test_cli import run
 
@@ -186,6 +192,9 @@ def test_px4_flies_the_builtin_mission_securely_through_a_ground_link_cut(tmp_pa
         log = (tmp_path / f"onboard_{d}.log").read_text()
         assert "plan flown" in log and "landed" in log, log[-2000:]
         assert "connected to system" in log and "parameters as expected" in log, log[-2000:]
+        rows = [json.loads(line) for line in (tmp_path / f"onboard_{d}.jsonl").read_text().splitlines()]
+        decided = [r for r in rows if not r["fallback"]]
+        assert decided and all(r["setting"] in r["admissible"] for r in decided), d
     truth = np.loadtxt(tmp_path / "vehicles" / "vehicle1.csv", delimiter=",", skiprows=1, usecols=range(4))
     assert truth[:, 3].max() > 1.0  # SIH's ground truth: it really flew
     assert (tmp_path / "flight.csv").is_file() and (tmp_path / "report.md").is_file()
