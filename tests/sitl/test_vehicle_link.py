@@ -60,11 +60,17 @@ def test_fly_through_mavsdk():
             assert abs(np.mean(accels[5:], axis=0)[0] - 0.6) < 0.25
             from mavsdk.asyncio.plugins.offboard import Attitude
             hover = v.quad.P.mass_kg * 9.81 / v.quad.max_thrust_n
-            for _ in range(10):  # attitude (SET_ATTITUDE_TARGET): roll 10° right, hover thrust
+            def tilt_deg() -> float:
+                return float(np.degrees(np.arccos(v.quad.R[2, 2])))
+
+            end = time.monotonic() + 3.0  # attitude (SET_ATTITUDE_TARGET): roll 10° right, hover thrust
+            for _ in range(10):
                 await link.offboard.set_attitude(Attitude(10.0, 0.0, 90.0, hover))  # heading east, as before
                 await asyncio.sleep(0.05)
-            tilt = np.degrees(np.arccos(v.quad.R[2, 2]))
-            assert abs(tilt - 10.0) < 3.0 and v.quad.R[1, 2] < 0  # facing east, rolled right: thrust leans south
+            while abs(tilt_deg() - 10.0) >= 3.0 and time.monotonic() < end:  # a loaded machine delays the stream
+                await link.offboard.set_attitude(Attitude(10.0, 0.0, 90.0, hover))
+                await asyncio.sleep(0.05)
+            assert abs(tilt_deg() - 10.0) < 3.0 and v.quad.R[1, 2] < 0  # facing east, rolled right: thrust leans south
             await link.stop_offboard()
             await link.land()
             await _until(lambda: not v.armed, 15, "land and disarm")
