@@ -1,6 +1,6 @@
 """Benchmark: hostile inputs and injected faults — what crashes, hangs, exhausts or gets through.
 
-    python benchmarks/reliability.py [--cases 2000] [--long] [--flights 1] [--no-flights | --no-inputs]
+    python benchmarks/reliability.py [--cases 2000] [--long] [--probes P,...] [--flights 1] [--no-flights | --no-inputs]
                                      [--faults F,...] [--autopilot emulator|px4] [--json PATH]
 
 Input probes (each in its own process, so that its peak memory is its own; ``--cases``
@@ -9,8 +9,9 @@ per probe, ``--long`` 10,000; seeded): generated and mutated inputs fed to
 * ``mission``: the mission loader (``load_yaml`` + ``mission_from_dict``): the example
   mission with values replaced by non-finite, huge, negative, wrongly typed or nested
   ones, keys dropped, its YAML text byte-mutated, alias bombs and deep nesting;
-* ``plan``: the planner on the loadable ones among those missions (two starts each;
-  ``--cases`` / 100 of them, the planner takes seconds);
+* ``plan``: the planner on the loadable ones among those missions (two starts each, a
+  time budget of ``PLAN_BUDGET_S`` = 3 s as ``plan --time-limit 3`` gives it: the best plan
+  by then; ``--cases`` / 100 of them, the planner takes seconds);
 * ``stl``: the STL parser and grounding: mutated formulas, token soup, deep nesting, long
   conjunctions;
 * ``check``: trace CSVs (``read_csv`` + exact robustness): mutated text, long fields,
@@ -68,6 +69,7 @@ sys.path[:] = [p for p in sys.path if os.path.abspath(p or ".") != os.path.dirna
 import numpy as np  # noqa: E402
 
 HANG_S, INTERRUPT_S = 5.0, 10
+PLAN_BUDGET_S = 3.0  # the planner's own time budget in the plan probe (its build comes on top)
 ROOT = Path(__file__).resolve().parents[1]
 MISSION_PATH = ROOT / "groundstation" / "missions" / "reach-avoid-2.yaml"
 FAULTS = ["d1:link@0+4", "d1:camera-blackout@1+4", "d1:garbage-frames@1+4", "d1:mavlink-loss@0+6:0.2",
@@ -190,7 +192,7 @@ def probe_plan(cases):
         except MissionError:
             return None
         try:
-            return FleetPlanner(mission, max_starts=2).plan()
+            return FleetPlanner(mission, max_starts=2, time_budget_s=PLAN_BUDGET_S).plan()
         except ValueError:  # the planner's named refusals (e.g. a limit it cannot honour)
             return None
     return run, cases
@@ -479,6 +481,7 @@ def main() -> None:
     ap.add_argument("--flights", type=int, default=1, help="SITL flights per fault")
     ap.add_argument("--no-flights", action="store_true", help="input probes only")
     ap.add_argument("--no-inputs", action="store_true", help="fault flights only")
+    ap.add_argument("--probes", help=f"comma-separated input probes (default: all of {', '.join(PROBES)})")
     ap.add_argument("--faults", help="comma-separated faults to fly (default: every kind, FAULTS)")
     ap.add_argument("--autopilot", default="emulator", choices=["emulator", "px4"],
                     help="the fault flights' autopilot (px4: PX4 SITL with SIH, its faults only)")
@@ -488,7 +491,11 @@ def main() -> None:
     rows = []
     print(f"{'probe':10s} {'cases':>6s} {'tracebacks':>10s} {'hangs':>5s} {'forged ok':>9s} {'worst s':>8s} "
           f"{'peak MB':>8s}  examples", flush=True)
-    for name in [] if args.no_inputs else PROBES:
+    probes = list(PROBES) if args.probes is None else args.probes.split(",")
+    unknown = sorted(set(probes) - set(PROBES))
+    if unknown:
+        ap.error(f"--probes: unknown {', '.join(unknown)} (known: {', '.join(PROBES)})")
+    for name in [] if args.no_inputs else probes:
         row = run_probe(name, n)
         rows.append(row)
         print(f"{name:10s} {row['cases']:6d} {row['tracebacks']:10d} {row['hangs']:5d} {row['accepted_forged']:9d} "

@@ -181,6 +181,15 @@ class FleetPlan(SolverStats):
 # --- the planner -------------------------------------------------------------------------
 
 
+
+def _rows_times(A: sparse.csr_matrix, X: np.ndarray) -> np.ndarray:
+    """A @ X for X (..., R, c) batched over its leading dimensions: (..., A.shape[0], c)."""
+    X = np.asarray(X, dtype=float)
+    if X.ndim == 2:
+        return A @ X
+    flat = np.moveaxis(X, -2, 0).reshape(X.shape[-2], -1)
+    return np.moveaxis((A @ flat).reshape(A.shape[0], *X.shape[:-2], X.shape[-1]), 0, -2)
+
 class FleetPlanner:
     """Build once per mission; :meth:`plan` solves, :meth:`replan` re-solves the rest.
 
@@ -204,6 +213,12 @@ class FleetPlanner:
             ρ = 0.0375 have plans of 0.13–0.23 at later ones). The best plan found is
             returned either way.
         time_limit_s: wall-clock limit of one start (None: no limit).
+        time_budget_s: wall-clock budget of one :meth:`plan` or :meth:`replan` call over all
+            its starts (None: none): each start gets what is left (and at most
+            ``time_limit_s``), no start begins once it is spent, and the best plan found
+            so far is returned (its ``status`` says "time budget spent" when that cut a
+            start short or left starts untried). The sequential LPs check it between LPs and
+            hand it to HiGHS; IPOPT gets it as its wall-time limit.
         tube_floor_m: least tube half-width per drone id (metres), on top of the mission's
             ``tube: {min: ...}``: the planner then maximises the robustness of the floored
             spec (:mod:`groundstation.tube_floor`), so that every drone's tube is at least
@@ -218,7 +233,7 @@ class FleetPlanner:
     def __init__(self, mission: Mission, *, mode: str = "R", solver: str = "slp", k: float = 50.0,
                  max_iter: int | None = None, tol: float = 1e-4, max_starts: int = 4,
                  target_rho: float = 0.0, time_limit_s: float | None = None,
-                 tube_floor_m: dict[str, float] | None = None,
+                 time_budget_s: float | None = None, tube_floor_m: dict[str, float] | None = None,
                  progress: Callable[[int, float, float], None] | None = None):
         if mode not in ("R", "B"):
             raise ValueError(f"mode must be 'R' or 'B', got {mode!r}")
@@ -226,6 +241,10 @@ class FleetPlanner:
             raise ValueError(f"solver must be one of {SOLVERS}, got {solver!r}")
         if not (math.isfinite(target_rho) and target_rho >= 0):
             raise ValueError(f"target_rho must be a finite robustness >= 0 m, got {target_rho!r}")
+        for name, limit in (("time_limit_s", time_limit_s), ("time_budget_s", time_budget_s)):
+            if limit is not None and not (math.isfinite(limit) and limit > 0):
+                raise ValueError(f"{name} must be a finite number of seconds > 0, got {limit!r}")
+        self.time_budget_s = time_budget_s
         self.verify_mission = mission
         v_step = max(d.v_max for d in mission.drones) * mission.sample_period / DENSE_FACTOR / 2
         self.tube_floor = {d.id: max(d.tube_min_m, (tube_floor_m or {}).get(d.id, 0.0)) for d in mission.drones}
@@ -281,19 +300,19 @@ class FleetPlanner:
                 if mine else None)
         return self._sub_specs[key]
 
-    def _sample_maps(self, per_segment: int | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """(A_p, A_v), each (S, K+1): samples = A_p @ waypoints + A_v @ waypoint velocities,
-        at ``per_segment`` samples per segment (default: the mission's sample rate)."""
+    def _sample_maps(self, per_segment: int | None = None) -> tuple[sparse.csr_matrix, sparse.csr_matrix]:
+        """(A_p, A_v), each sparse (S, K+1): samples = A_p @ waypoints + A_v @ waypoint
+        velocities, at ``per_segment`` samples per segment (default: the mission's sample
+        rate). A sample depends on its segment's ends only, so both have 2 (1) entries a row."""
         n = per_segment or self.n
-        S = self.K * n + 1
+        S, shape = self.K * n + 1, (self.K * n + 1, self.K + 1)
         i = np.arange(S)
         k = np.minimum(i // n, self.K - 1)
         s = (i - k * n) / n
         b = segment_basis(self.mission.trajectory, s, self.T)
-        A_p, A_v = np.zeros((S, self.K + 1)), np.zeros((S, self.K + 1))
-        A_p[i, k] += b["p_p0"]
-        A_p[i, k + 1] += b["p_p1"]
-        A_v[i, k] += b["p_v0"]
+        A_p = sparse.csr_matrix((np.concatenate([b["p_p0"], b["p_p1"]]), (np.tile(i, 2), np.concatenate([k, k + 1]))),
+                                shape=shape)
+        A_v = sparse.csr_matrix((b["p_v0"], (i, k)), shape=shape)
         return A_p, A_v
 
     # --- model --------------------------------------------------------------------------
@@ -301,7 +320,8 @@ class FleetPlanner:
         m, K, T = self.mission, self.K, self.T
         K_v, K_a = limit_constants(m.trajectory)
         ws_lo, ws_hi = m.workspace.lo, m.workspace.hi
-        A_p, A_v = ca.DM(self._A_p), ca.DM(self._A_v)
+        # sparse, so that the symbolic samples grow linearly with the horizon
+        A_p, A_v = ca.DM(self._A_p.tocsc()), ca.DM(self._A_v.tocsc())
         zs, z_lb, z_ub, ps, gs, g_lb, g_ub, signals = [], [], [], [], [], [], [], {}
         self._layout, self._g_rows = [], []
         offset = 0
@@ -449,7 +469,7 @@ class FleetPlanner:
     def samples_of(self, P: np.ndarray, V: np.ndarray) -> np.ndarray:
         """Positions at the sample rate (..., S, 3) of waypoints and waypoint velocities
         (..., K+1, 3), batched over any leading dimensions."""
-        return self._A_p @ P + self._A_v @ V
+        return _rows_times(self._A_p, P) + _rows_times(self._A_v, V)
 
     def sampled_signals(self, paths) -> dict[str, np.ndarray]:
         """STL signals at the sample rate: drone id -> (S, 3)."""
@@ -472,7 +492,7 @@ class FleetPlanner:
 
     def _dense_signals(self, paths) -> dict[str, np.ndarray]:
         """Positions at DENSE_FACTOR × the sample rate: drone id -> (K n DENSE_FACTOR + 1, 3)."""
-        return {d.id: self._D_p @ P + self._D_v @ V for d, (P, V) in zip(self.mission.drones, paths)}
+        return {d.id: _rows_times(self._D_p, P) + _rows_times(self._D_v, V) for d, (P, V) in zip(self.mission.drones, paths)}
 
     def _feasible(self, paths, tol: float = 1e-7) -> bool:
         """Do waypoints/velocities satisfy the limits and workspace (the IPOPT iterate may not)?"""
@@ -628,30 +648,40 @@ class FleetPlanner:
 
     def _solve(self, params, *, seed, initial, warm, z_lb, z_ub, g_lb, g_ub) -> FleetPlan:
         t0 = time.perf_counter()
+        deadline = math.inf if self.time_budget_s is None else t0 + self.time_budget_s
         self._best_seen = -math.inf
         rng = np.random.default_rng(seed)
-        best, iterations, n = None, 0, 0
+        best, iterations, n, cut = None, 0, 0, False
         for n in range(1, self.max_starts + 1):
+            left = deadline - time.perf_counter()
+            if best is not None and left <= 0:
+                n, cut = n - 1, True  # the budget is spent: no further start
+                break
+            limit = min(self.time_limit_s or math.inf, left)
             if warm is not None and n == 1:
                 z0 = warm.z
             else:
                 paths = initial if (initial is not None and n == 1) else self.initial_paths(params, rng, rank=n - 1)
                 z0 = self.pack(paths)
             if self.solver != "ipopt":
-                plan, its = self._solve_slp(z0, params, z_lb, z_ub, g_lb, g_ub)
+                plan, its = self._solve_slp(z0, params, z_lb, z_ub, g_lb, g_ub,
+                                            None if math.isinf(limit) else max(limit, 0.0))
             else:
                 plan, its = self._solve_ipopt(z0, warm.w if (warm is not None and n == 1) else None,
-                                              params, z_lb, z_ub, g_lb, g_ub)
+                                              params, z_lb, z_ub, g_lb, g_ub, deadline)
             iterations += its
+            cut |= time.perf_counter() > deadline
             if best is None or plan.score > best.score:
                 best = plan
             if best.score > 0 and best.rho >= self.target_rho:
                 break
+        if cut and not (best.score > 0 and best.rho >= self.target_rho):
+            best.status += f"; time budget of {self.time_budget_s:g} s spent after {n} start(s)"
         best.iterations, best.starts = iterations, n
         best.solve_s = time.perf_counter() - t0
         return best
 
-    def _solve_slp(self, z0, params, z_lb, z_ub, g_lb, g_ub) -> tuple[FleetPlan, int]:
+    def _solve_slp(self, z0, params, z_lb, z_ub, g_lb, g_ub, time_limit_s) -> tuple[FleetPlan, int]:
         offset = np.asarray(self._g_offset(params)).ravel()
         feasible0 = self._feasible(self.unpack(z0, params)) and bool(
             np.all(z0 >= z_lb - 1e-9) and np.all(z0 <= z_ub + 1e-9))
@@ -664,14 +694,14 @@ class FleetPlanner:
         if self.slp_variant == "blocks":
             result = block_ascent.ascend(
                 self._blocks, z0, (z_lb, z_ub, g_lb - offset, g_ub - offset), tol=self.tol,
-                max_iter=self.max_iter, time_limit_s=self.time_limit_s,
+                max_iter=self.max_iter, time_limit_s=time_limit_s,
                 margin=self.margin_sampled if self.mode == "B" else None, accept=accept,
                 on_iterate=on_iterate if self.progress is not None else None, feasible0=feasible0,
                 restarts=self._drone_restarts(params) if self._fixed_segments == 0 else None)
         else:
             result = sequential_lp.maximize(
                 self._linear, z0, z_lb=z_lb, z_ub=z_ub, g_lo=g_lb - offset, g_hi=g_ub - offset,
-                tol=self.tol, max_iter=self.max_iter, time_limit_s=self.time_limit_s, accept=accept,
+                tol=self.tol, max_iter=self.max_iter, time_limit_s=time_limit_s, accept=accept,
                 on_iterate=on_iterate if self.progress is not None else None, feasible0=feasible0)
         return (self._make_plan(result.z, None, params, math.nan, f"slp-{self.slp_variant}: {result.status}"),
                 result.iterations)
@@ -734,10 +764,11 @@ class FleetPlanner:
 
         return restarts
 
-    def _solve_ipopt(self, z0, w0, params, z_lb, z_ub, g_lb, g_ub) -> tuple[FleetPlan, int]:
+    def _solve_ipopt(self, z0, w0, params, z_lb, z_ub, g_lb, g_ub, deadline: float) -> tuple[FleetPlan, int]:
         if w0 is None:
             w0 = self._nlp.start_point(np.clip(z0, z_lb, z_ub), params)
-        sol = self._nlp.solve(w0, params, z_lb=z_lb, z_ub=z_ub, g_lb=g_lb, g_ub=g_ub)
+        sol = self._nlp.solve(w0, params, z_lb=z_lb, z_ub=z_ub, g_lb=g_lb, g_ub=g_ub,
+                              deadline=None if math.isinf(deadline) else deadline)
         return self._make_plan(sol.z, sol.w, params, sol.smooth, sol.status), sol.iterations
 
     # --- verification -------------------------------------------------------------------

@@ -21,6 +21,8 @@ Mode B passes ``stop_check(z, p) -> bool``: IPOPT stops at the first iterate it 
 
 from __future__ import annotations
 
+import math
+import time
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -211,18 +213,19 @@ class RobustnessNLP:
 
         opts = {**IPOPT_DEFAULTS, "ipopt.max_iter": max_iter, "ipopt.tol": tol, **(ipopt_options or {})}
         self._p_now = np.zeros(p.shape[0])
-        if mode == "B" or on_iterate is not None:
-            self._iteration = 0
+        self._iteration, self._deadline = 0, math.inf
 
-            def hook(wk: np.ndarray) -> bool:
-                self._iteration += 1
-                if on_iterate is not None:
-                    on_iterate(self._iteration, wk[: self.n_z], float(wk[self.n_z]))
-                return mode == "B" and stop_check(wk[: self.n_z], self._p_now)
+        def hook(wk: np.ndarray) -> bool:
+            self._iteration += 1
+            if on_iterate is not None:
+                on_iterate(self._iteration, wk[: self.n_z], float(wk[self.n_z]))
+            if time.perf_counter() > self._deadline:
+                return True
+            return mode == "B" and stop_check(wk[: self.n_z], self._p_now)
 
-            self._stop = _Stop(w.shape[0], self._lbg.size, p.shape[0], hook)
-            opts["iteration_callback"] = self._stop
-            opts["iteration_callback_ignore_errors"] = False
+        self._stop = _Stop(w.shape[0], self._lbg.size, p.shape[0], hook)
+        opts["iteration_callback"] = self._stop
+        opts["iteration_callback_ignore_errors"] = False
         nlp = {"x": w, "p": p, "f": -s + problem.cost, "g": ca.vertcat(*g)}
         self._solver = ca.nlpsol(name, "ipopt", nlp, opts)
 
@@ -242,11 +245,13 @@ class RobustnessNLP:
     def solve(self, w0: np.ndarray, p: np.ndarray, *, lam_g0: np.ndarray | None = None,
               lam_x0: np.ndarray | None = None, z_lb: np.ndarray | None = None,
               z_ub: np.ndarray | None = None, g_lb: np.ndarray | None = None,
-              g_ub: np.ndarray | None = None) -> NLPSolution:
+              g_ub: np.ndarray | None = None, deadline: float | None = None) -> NLPSolution:
         """Run IPOPT from w0 (see :meth:`start_point`) with parameters p. ``z_lb``/``z_ub``
         replace the bounds on z and ``g_lb``/``g_ub`` those of the problem's own constraints
-        g for this run (to fix variables or drop constraints on the past, say)."""
+        g for this run (to fix variables or drop constraints on the past, say). ``deadline``
+        (``time.perf_counter()`` seconds): IPOPT stops at the first iterate after it."""
         self._p_now, self._iteration = np.asarray(p, dtype=float), 0
+        self._deadline = math.inf if deadline is None else deadline
         extra = {}
         if lam_g0 is not None and lam_x0 is not None:
             extra = {"lam_g0": lam_g0, "lam_x0": lam_x0}

@@ -7,6 +7,7 @@ which file, line or field and what was expected).
 
 from __future__ import annotations
 
+import math
 import sys
 from pathlib import Path
 from typing import Optional
@@ -135,7 +136,8 @@ def check(
 def _plan_and_report(mission, *, mode: str, out: Optional[Path], csv: Optional[Path],
                      allow_violating: bool, live: bool = True, qgc: Optional[Path] = None,
                      plot: Optional[Path] = None, replan: tuple | None = None,
-                     solver: str = "slp", bounds: bool = False, tube_floor_m: float = 0.0) -> bool:
+                     solver: str = "slp", bounds: bool = False, tube_floor_m: float = 0.0,
+                     time_budget_s: float | None = None) -> bool:
     """Plan a mission, print progress and the per-drone table, write the requested files;
     with ``bounds``, each drone's best possible own-task robustness too (MILP); with
     ``tube_floor_m``, every drone's tube at least that wide (or say where it cannot be)."""
@@ -161,7 +163,7 @@ def _plan_and_report(mission, *, mode: str, out: Optional[Path], csv: Optional[P
     try:
         floors = {d.id: tube_floor_m for d in mission.drones} if tube_floor_m > 0 else None
         planner = FleetPlanner(mission, mode=mode, solver=solver, progress=progress if live else None,
-                               tube_floor_m=floors)
+                               tube_floor_m=floors, time_budget_s=time_budget_s)
         plan = planner.plan() if replan is None else planner.replan(*replan)
     except ValueError as e:  # replanning inputs that do not fit the mission
         if status is not None:
@@ -324,6 +326,9 @@ def plan(
                                 help="Also bound each drone's best possible own-task robustness (MILP, "
                                      "seconds per drone); names a drone whose task no plan can satisfy."),
     for_flight: Optional[tuple[Path, Path]] = typer.Option(None, "--for-flight", help=FOR_FLIGHT_HELP),
+    time_limit: Optional[float] = typer.Option(None, "--time-limit",
+                                               help="Seconds the solve may take over all its starts "
+                                                    "(default: no limit); then the best plan so far."),
 ) -> None:
     """Plan a fleet mission: one verified trajectory per drone, with its robustness tube.
 
@@ -337,6 +342,8 @@ def plan(
 
     if solver not in SOLVERS:
         _fail(f"--solver must be one of {', '.join(SOLVERS)}, got {solver!r}")
+    if time_limit is not None and not (math.isfinite(time_limit) and time_limit > 0):
+        _fail(f"--time-limit must be a number of seconds > 0, got {time_limit!r}")
     try:
         m = load_mission(mission)
     except MissionError as e:
@@ -352,7 +359,7 @@ def plan(
         replan = _replan_inputs(m, replan_from, at, state)
     ok = _plan_and_report(m, mode=mode, out=out, csv=csv, allow_violating=allow_violating, qgc=qgc,
                           plot=plot, replan=replan, solver=solver, bounds=bounds,
-                          tube_floor_m=_flight_floor(for_flight))
+                          tube_floor_m=_flight_floor(for_flight), time_budget_s=time_limit)
     raise typer.Exit(0 if ok else 1)
 
 

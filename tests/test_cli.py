@@ -118,6 +118,15 @@ def test_plan_bounds_name_a_task_no_plan_can_satisfy(tmp_path):
     assert r.returncode == 2 and "--bounds" in r.stderr
 
 
+def test_plan_time_limit_returns_the_best_plan_so_far(tmp_path):
+    (tmp_path / "m.yaml").write_text(MISSION)
+    r = run("plan", str(tmp_path / "m.yaml"), "--time-limit", "0.001", "--allow-violating")
+    assert r.returncode in (0, 1) and "time budget of 0.001 s spent after 1 start(s)" in r.stdout, r.stdout
+    for bad in ("0", "-2", "nan", "inf"):
+        r = run("plan", str(tmp_path / "m.yaml"), "--time-limit", bad)
+        assert r.returncode == 2 and "--time-limit must be a number of seconds > 0" in r.stderr, (bad, r.stderr)
+
+
 def test_plan_bad_mission_exits_2(tmp_path):
     (tmp_path / "m.yaml").write_text(MISSION.replace("d2, start: [-1.8, 0.5, 1.75]", "d2, start: [9, 0, 1]"))
     r = run("plan", str(tmp_path / "m.yaml"))

@@ -192,6 +192,36 @@ def test_target_rho_tries_further_starts_for_a_wider_margin():
     assert wider.rho >= 0.1 and wider.starts > 1
 
 
+def test_a_spent_time_budget_starts_nothing_more_and_says_so(mission):
+    # an unreachable target keeps the planner starting again, until its budget is spent
+    unbounded = FleetPlanner(mission, target_rho=10.0, max_starts=3).plan()
+    assert unbounded.starts == 3 and "time budget" not in unbounded.status
+    budgeted = FleetPlanner(mission, target_rho=10.0, max_starts=3, time_budget_s=1e-3).plan()
+    assert budgeted.starts == 1 and "time budget of 0.001 s spent after 1 start(s)" in budgeted.status
+    assert np.isfinite(budgeted.rho)  # the best plan so far, verified like any other
+    ipopt = FleetPlanner(mission, solver="ipopt", target_rho=10.0, max_starts=3, time_budget_s=1e-3).plan()
+    assert ipopt.starts == 1 and ipopt.status.startswith("User_Requested_Stop; time budget")
+
+
+@pytest.mark.parametrize("name", ["time_limit_s", "time_budget_s"])
+@pytest.mark.parametrize("bad", [0.0, -1.0, float("nan"), float("inf")])
+def test_bad_time_limits_are_named(mission, name, bad):
+    with pytest.raises(ValueError, match=name):
+        FleetPlanner(mission, **{name: bad})
+
+
+def test_the_planning_problem_grows_linearly_with_the_horizon():
+    # the sample maps are sparse (two waypoints per sample): a dense map made the build
+    # quadratic in the horizon (2 GB for 10 minutes at 20 Hz)
+    doc = copy.deepcopy(GOOD)
+    sizes = {}
+    for horizon in (20.0, 80.0):
+        doc["horizon"] = horizon
+        planner = FleetPlanner(mission_from_dict(doc))
+        sizes[horizon] = (planner._A_p.nnz, planner._D_p.nnz, planner._linear.J.nnz)
+    assert all(big <= 4.2 * small for small, big in zip(sizes[20.0], sizes[80.0])), sizes
+
+
 @pytest.mark.parametrize("bad", [-0.1, float("nan"), float("inf")])
 def test_bad_target_rho_is_named(mission, bad):
     with pytest.raises(ValueError, match="target_rho"):
@@ -229,7 +259,7 @@ def test_no_trajectory_within_the_planners_constraints_leaves_the_workspace_betw
     b_ub = np.concatenate([planner._g_ub[~eq] - g0[~eq], -(planner._g_lb[~eq] - g0[~eq])])
     bounds = list(zip(planner._z_lb, planner._z_ub))
     p0 = np.asarray(planner.mission.drones[0].start)
-    D_p, D_v = planner._D_p, planner._D_v  # dense positions = D_p [p0; P] + D_v [0; V]
+    D_p, D_v = planner._D_p.toarray(), planner._D_v.toarray()  # dense positions = D_p [p0; P] + D_v [0; V]
     for axis, sign in ((0, 1.0), (2, -1.0)):  # towards the east wall, and the floor
         for i in range(3, D_p.shape[0], 7):
             c = np.zeros(J.shape[1])
