@@ -21,7 +21,22 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    context_settings={"help_option_names": ["-h", "--help"]},
 )
+
+
+def _print_version(value: bool) -> None:
+    if value:
+        from importlib.metadata import version
+
+        typer.echo(f"logicflight {version('logicflight')}")
+        raise typer.Exit(0)
+
+
+@app.callback()
+def _main(_version: bool = typer.Option(False, "--version", "-V", callback=_print_version, is_eager=True,
+                                        help="Print the version and exit.")) -> None:
+    """STL mission planning and contract-driven flight for MAVLink fleets."""
 
 
 def _fail(message: str, code: int = 2) -> None:

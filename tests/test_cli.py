@@ -118,6 +118,26 @@ def test_plan_bounds_name_a_task_no_plan_can_satisfy(tmp_path):
     assert r.returncode == 2 and "--bounds" in r.stderr
 
 
+def test_version_and_short_help():
+    r = run("--version")
+    assert r.returncode == 0 and r.stdout.startswith("logicflight ") and r.stdout.split()[1][0].isdigit()
+    for args in (("-h",), ("plan", "-h")):
+        r = run(*args)
+        assert r.returncode == 0 and "Usage:" in r.stdout, args
+
+
+def test_lf_runs_from_any_directory_with_paths_relative_to_the_caller(tmp_path):
+    lf = Path(__file__).resolve().parents[1] / "lf"
+    (tmp_path / "mine.yaml").write_text(MISSION)
+    link = tmp_path / "bin" / "lf"  # a symlink to it, as on a PATH
+    link.parent.mkdir()
+    link.symlink_to(lf)
+    r = subprocess.run([str(link), "plan", "mine.yaml", "--mode", "B", "-o", "plan.json"], cwd=tmp_path,
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert (tmp_path / "plan.json").is_file()
+
+
 def test_plan_time_limit_returns_the_best_plan_so_far(tmp_path):
     (tmp_path / "m.yaml").write_text(MISSION)
     r = run("plan", str(tmp_path / "m.yaml"), "--time-limit", "0.001", "--allow-violating")
