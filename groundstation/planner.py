@@ -182,6 +182,13 @@ class FleetPlan(SolverStats):
 
 
 
+def resolved_solver(solver: str, n_drones: int) -> str:
+    """The solver that runs: "slp" is "slp-joint" up to JOINT_MAX_DRONES drones, else "slp-blocks"."""
+    if solver == "slp":
+        return "slp-joint" if n_drones <= JOINT_MAX_DRONES else "slp-blocks"
+    return solver
+
+
 def _rows_times(A: sparse.csr_matrix, X: np.ndarray) -> np.ndarray:
     """A @ X for X (..., R, c) batched over its leading dimensions: (..., A.shape[0], c)."""
     X = np.asarray(X, dtype=float)
@@ -709,9 +716,7 @@ class FleetPlanner:
     @property
     def slp_variant(self) -> str:
         """"joint" or "blocks": the sequential LP this planner runs (see ``solver``)."""
-        if self.solver == "slp":
-            return "joint" if len(self.mission.drones) <= JOINT_MAX_DRONES else "blocks"
-        return self.solver.removeprefix("slp-")
+        return resolved_solver(self.solver, len(self.mission.drones)).removeprefix("slp-")
 
     def own_task_bound(self, drone_id: str, *, time_limit_s: float | None = None) -> RobustnessBound:
         """An upper bound on the continuous-time robustness of the drone's own task (the
@@ -863,3 +868,43 @@ def _centre(s) -> np.ndarray | None:
                       bounds=[(None, None)] * n + [(0, None)], method="highs")
         return res.x[:n] if res.status == 0 else None
     return None
+
+
+FALLBACK_SOLVER = {"slp-joint": "slp-blocks", "slp-blocks": "slp-joint", "ipopt": "slp"}
+
+
+def plan_with_fallback(mission: Mission, *, solver: str = "slp", fallback: bool = True,
+                       time_budget_s: float | None = None,
+                       progress: Callable[[str, int, float, float], None] | None = None,
+                       say: Callable[[str], None] | None = None,
+                       **options) -> tuple[FleetPlanner, FleetPlan]:
+    """Plan with ``solver``; when its plan does not satisfy, plan again with the other one
+    (:data:`FALLBACK_SOLVER`: the other sequential LP, or the SLP after IPOPT) and keep the
+    plan with the better exact robustness. Returns (the planner of that plan, the plan).
+
+    ``time_budget_s`` covers both solves (the second gets what is left); ``progress(solver,
+    iteration, objective, best)`` as FleetPlanner's with the solver's name in front; ``say``
+    hears the switch and its outcome in one line each; ``options`` go to both planners.
+    """
+    started = time.perf_counter()
+
+    def planner_for(name: str, budget: float | None) -> FleetPlanner:
+        shown = None if progress is None else (lambda it, obj, best: progress(name, it, obj, best))
+        return FleetPlanner(mission, solver=name, time_budget_s=budget, progress=shown, **options)
+
+    name = resolved_solver(solver, len(mission.drones))
+    first = planner_for(name, time_budget_s)
+    plan = first.plan()
+    left = None if time_budget_s is None else time_budget_s - (time.perf_counter() - started)
+    if plan.satisfied or not fallback or (left is not None and left <= 0):
+        return first, plan
+    other = FALLBACK_SOLVER[name]
+    if say is not None:
+        say(f"{name} did not satisfy the spec (robustness {plan.rho:+.4f}): trying {other}")
+    second = planner_for(resolved_solver(other, len(mission.drones)), left)
+    plan2 = second.plan()
+    keep = plan2.score > plan.score
+    if say is not None:
+        say(f"{other}: robustness {plan2.rho:+.4f} ({'satisfied' if plan2.satisfied else 'NOT satisfied'}); "
+            f"keeping the plan of {other if keep else name}")
+    return (second, plan2) if keep else (first, plan)

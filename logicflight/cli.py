@@ -160,26 +160,32 @@ def _plan_and_report(mission, *, mode: str, out: Optional[Path], csv: Optional[P
     from rich.table import Table
 
     from groundstation.plan_file import write_plan, write_reference_csv
-    from groundstation.planner import FleetPlanner
+    from groundstation.planner import FleetPlanner, plan_with_fallback
 
     console = Console(stderr=True)
     status = console.status(f"building the {solver} problem...") if live else None
     if status is not None:
         status.start()
 
-    def progress(it: int, objective: float, best: float) -> None:
+    def progress(name: str, it: int, objective: float, best: float) -> None:
         if status is not None:
-            what = "smooth robustness" if solver == "ipopt" else "exact robustness (sampled)"
-            step = ("IPOPT iteration" if solver == "ipopt" else
-                    f"slp-{planner.slp_variant} " + ("block solve" if planner.slp_variant == "blocks" else "LP"))
+            what = "smooth robustness" if name == "ipopt" else "exact robustness (sampled)"
+            step = {"ipopt": "IPOPT iteration", "slp-blocks": "slp-blocks block solve"}.get(name, f"{name} LP")
             status.update(f"{step} {it}: {what} {objective:+.4f}, "
                           f"best exact (sampled) {best:+.4f}")
 
+    def say(line: str) -> None:
+        (console.print if status is not None else typer.echo)(line)
+
     try:
         floors = {d.id: tube_floor_m for d in mission.drones} if tube_floor_m > 0 else None
-        planner = FleetPlanner(mission, mode=mode, solver=solver, progress=progress if live else None,
-                               tube_floor_m=floors, time_budget_s=time_budget_s)
-        plan = planner.plan() if replan is None else planner.replan(*replan)
+        if replan is None:
+            planner, plan = plan_with_fallback(mission, mode=mode, solver=solver, time_budget_s=time_budget_s,
+                                               progress=progress if live else None, say=say, tube_floor_m=floors)
+        else:
+            planner = FleetPlanner(mission, mode=mode, solver=solver, tube_floor_m=floors, time_budget_s=time_budget_s,
+                                   progress=None if not live else (lambda *a: progress(solver, *a)))
+            plan = planner.replan(*replan)
     except ValueError as e:  # replanning inputs that do not fit the mission
         if status is not None:
             status.stop()
@@ -213,7 +219,7 @@ def _plan_and_report(mission, *, mode: str, out: Optional[Path], csv: Optional[P
     formula, t_s, value = plan.decided_by[-1]
     typer.echo(f"  decided by {plan.decided_by[1][0] if len(plan.decided_by) > 1 else formula}")
     typer.echo(f"    at t = {t_s:.3f} s: {formula}  (ρ = {value:+.4f})")
-    typer.echo(f"  {plan.status if solver != 'ipopt' else 'IPOPT ' + plan.status}, {plan.iterations} iterations, "
+    typer.echo(f"  {plan.status if planner.solver != 'ipopt' else 'IPOPT ' + plan.status}, {plan.iterations} iterations, "
                f"{plan.starts} start(s); "
                f"solve {plan.solve_s:.2f} s, build {plan.build_s:.2f} s")
     if plan.tube_floor_m:
@@ -484,12 +490,12 @@ def groundstation(
                 planner = FleetPlanner(mission)
                 current = [by_id[d.id] for d in mission.drones]
         else:
-            from groundstation.planner import FleetPlanner
+            from groundstation.planner import plan_with_fallback
 
             mission = load_mission(source)
             floor = _flight_floor(for_flight)
-            planner = FleetPlanner(mission, tube_floor_m={d.id: floor for d in mission.drones} if floor else None)
-            current = planner.plan()
+            planner, current = plan_with_fallback(
+                mission, tube_floor_m={d.id: floor for d in mission.drones} if floor else None, say=typer.echo)
             if not current.satisfied:
                 _fail(f"{source}: the plan does not satisfy the spec (robustness {current.rho:+.4f}); "
                       "not flying it")

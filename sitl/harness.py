@@ -28,6 +28,7 @@ import subprocess
 import sys
 import time
 from dataclasses import dataclass
+from typing import Callable
 from pathlib import Path
 
 import numpy as np
@@ -35,7 +36,7 @@ import yaml
 
 from groundstation.mission import Mission, load_mission
 from groundstation.plan_file import write_plan
-from groundstation.planner import FleetPlan, FleetPlanner
+from groundstation.planner import FleetPlan, plan_with_fallback
 from groundstation.stl.sets import Box
 from groundstation.stl.trace import write_csv
 from onboard.control.config import ControllerConfig
@@ -204,20 +205,20 @@ def flight_tube_floor_m(contracts: str | Path, estimator: str = "vo", autopilot:
 
 
 def plan_flight(mission: Mission, estimator: str = "vo", min_altitude_m: float | None = None,
-                mode: str = "R", tube_floor_m: float = 0.0) -> FleetPlan:
+                mode: str = "R", tube_floor_m: float = 0.0, say: Callable[[str], None] | None = None) -> FleetPlan:
     """Plan a mission for a SITL flight: within the estimator's altitude envelope
     (``min_altitude_m``, default :data:`VO_MIN_ALTITUDE_M` for VO, none otherwise), in the
     planner's ``mode``, asking in mode R for :data:`FLIGHT_TARGET_RHO_M` (mode B stops at the
     first verified plan), with every drone's tube at least ``tube_floor_m`` (the room the
-    controller needs, :func:`flight_tube_floor_m`; the mission's own ``tube`` floor if larger).
-    Raises RuntimeError if the plan does not satisfy or the floor cannot be met (naming the
+    controller needs, :func:`flight_tube_floor_m`; the mission's own ``tube`` floor if larger);
+    a plan that does not satisfy is tried with the other solver (``say`` hears it). Raises RuntimeError if the plan does not satisfy or the floor cannot be met (naming the
     drone, the time and the atom that binds)."""
     if min_altitude_m is None:
         min_altitude_m = VO_MIN_ALTITUDE_M if estimator == "vo" else 0.0
     floors = {d.id: tube_floor_m for d in mission.drones} if tube_floor_m > 0 else None
-    planner = FleetPlanner(flight_mission(mission, min_altitude_m), mode=mode, max_starts=FLIGHT_MAX_STARTS,
-                           target_rho=FLIGHT_TARGET_RHO_M if mode == "R" else 0.0, tube_floor_m=floors)
-    result = planner.plan()
+    _, result = plan_with_fallback(flight_mission(mission, min_altitude_m), mode=mode, max_starts=FLIGHT_MAX_STARTS,
+                                   target_rho=FLIGHT_TARGET_RHO_M if mode == "R" else 0.0, tube_floor_m=floors,
+                                   say=say)
     if not result.satisfied:
         raise RuntimeError(f"{mission.source}: the plan does not satisfy (robustness {result.rho:+.4f}"
                            f"{f', workspace floor {min_altitude_m:g} m' if min_altitude_m > 0 else ''}); not flying it")
@@ -341,7 +342,7 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
         raise ValueError(f"the faults {', '.join(emulator_only)} are the emulator's; PX4 SIH cannot inject them")
     control = flight_controller_config(calibration, autopilot)
     floor = 0.0 if calibration else flight_tube_floor_m(contracts, estimator, autopilot)
-    result = plan_flight(mission, estimator, min_altitude_m, mode, floor)
+    result = plan_flight(mission, estimator, min_altitude_m, mode, floor, say=progress)
     write_plan(result, out / "plan.json")
     progress(f"planned {mission.name}: {len(mission.drones)} drones, robustness {result.rho:+.4f}"
              + (f", every tube ≥ {floor:.3f} m (what the controller needs)" if floor > 0 else ""))

@@ -11,7 +11,7 @@ import yaml
 from groundstation.examples import builtin_mission, reach_avoid_mission
 from groundstation.mission import mission_from_dict
 from groundstation.plan_file import PlanFileError, read_plan, trajectories, write_plan, write_reference_csv
-from groundstation.planner import DENSE_FACTOR, FleetPlanner
+from groundstation.planner import DENSE_FACTOR, FleetPlanner, plan_with_fallback
 from groundstation.stl import Spec
 from groundstation.stl.trace import read_csv
 from tests.groundstation.test_mission import GOOD
@@ -67,6 +67,22 @@ def test_infeasible_mission_is_reported_not_satisfying():
     plan = FleetPlanner(mission_from_dict(doc)).plan()
     assert not plan.satisfied and plan.rho < 0
     assert "goal" in plan.decided_by[-1][0]
+
+
+def test_an_unsatisfied_plan_is_tried_with_the_other_solver_and_the_better_kept(mission):
+    doc = copy.deepcopy(GOOD)
+    doc.update(horizon=2.0, spec="forall d: F[0,2] (d in goal)")  # unsatisfiable: both solvers fail
+    heard = []
+    planner, plan = plan_with_fallback(mission_from_dict(doc), say=heard.append)
+    assert heard[0].startswith("slp-joint did not satisfy the spec (robustness -") and heard[0].endswith("trying slp-blocks")
+    assert heard[1].startswith("slp-blocks: robustness -") and "(NOT satisfied); keeping the plan of slp-" in heard[1]
+    kept = heard[1].rsplit(" ", 1)[1]
+    assert planner.solver == kept and not plan.satisfied
+    other = FleetPlanner(mission_from_dict(doc), solver="slp-joint" if kept == "slp-blocks" else "slp-blocks").plan()
+    assert plan.score >= other.score
+    heard.clear()  # a satisfying first plan is kept without a second solve
+    planner, plan = plan_with_fallback(mission, mode="B", say=heard.append)
+    assert plan.satisfied and heard == [] and planner.solver == "slp-joint"
 
 
 @pytest.mark.parametrize("solver", ["slp-joint", "slp-blocks"])
