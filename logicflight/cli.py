@@ -425,9 +425,15 @@ def _wide_console():
 def _session_config(mode: str, listen: list[str], connect: list[str], security: Optional[Path] = None,
                     fleet: str = "fleet"):
     """The session's config, with the security of a ``--zenoh-security`` file (ValueError if bad)."""
+    from pydantic import ValidationError
+
     from wire.session import SessionConfig, load_zenoh_security
 
-    config = SessionConfig(mode=mode, listen=listen, connect=connect)
+    try:
+        config = SessionConfig(mode=mode, listen=listen, connect=connect)
+    except ValidationError as e:  # a bad --listen or --connect endpoint
+        first = e.errors()[0]
+        raise ValueError(f"--{first['loc'][0]}: {first['msg'].removeprefix('Value error, ')}") from None
     return config if security is None else load_zenoh_security(security).apply(config, fleet)
 
 

@@ -138,6 +138,13 @@ def test_lf_runs_from_any_directory_with_paths_relative_to_the_caller(tmp_path):
     assert (tmp_path / "plan.json").is_file()
 
 
+def test_an_endpoint_without_its_protocol_gets_a_hint():
+    r = run("monitor", "--connect", "127.0.0.1:7447", "--duration", "1")
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert "error: --connect: '127.0.0.1:7447' is not a Zenoh endpoint" in r.stderr
+    assert "write it as tcp/127.0.0.1:7447" in r.stderr
+
+
 def test_plan_time_limit_returns_the_best_plan_so_far(tmp_path):
     (tmp_path / "m.yaml").write_text(MISSION)
     r = run("plan", str(tmp_path / "m.yaml"), "--time-limit", "0.001", "--allow-violating")

@@ -13,11 +13,12 @@ the fleet's router without a ``zenohd`` binary; a standalone ``zenohd`` works th
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 from typing import Literal
 
 import zenoh
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 
 class TLSConfig(BaseModel):
@@ -131,6 +132,9 @@ def load_zenoh_security(path: str | Path) -> ZenohSecurity:
         raise ValueError(f"{path}: {exc}") from None
 
 
+ENDPOINT = re.compile(r"(tcp|udp|tls|quic|ws|unixsock-stream|unixpipe|serial|vsock)/\S+")  # Zenoh's link protocols
+
+
 class SessionConfig(BaseModel):
     """Where a session listens and connects. Endpoints as Zenoh writes them: ``tcp/127.0.0.1:7447``."""
 
@@ -146,6 +150,15 @@ class SessionConfig(BaseModel):
     access_control: dict | None = Field(default=None, description="Zenoh access_control block (wire.acl)")
     lease_ms: int | None = Field(default=None, gt=0,
                                  description="link lease: a silent peer counts as gone after this (Zenoh: 10 s)")
+
+    @field_validator("listen", "connect")
+    @classmethod
+    def _endpoints(cls, endpoints: list[str]) -> list[str]:
+        for e in endpoints:
+            if not ENDPOINT.match(e):
+                hint = f": write it as tcp/{e}" if re.fullmatch(r"[\w.\-\[\]:]+:\d+", e) else ""
+                raise ValueError(f"{e!r} is not a Zenoh endpoint (protocol/address, as tcp/127.0.0.1:7447){hint}")
+        return endpoints
 
     def to_json5(self) -> str:
         doc: dict = {
