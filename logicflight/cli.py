@@ -504,9 +504,9 @@ def groundstation(
                 mission, tube_floor_m={d.id: floor for d in mission.drones} if floor else None, say=typer.echo)
             if not current.satisfied:
                 _fail(f"{source}: the plan does not satisfy the spec (robustness {current.rho:+.4f}); "
-                      "not flying it")
+                      "not flying it", 1)
             if not current.floor_met:
-                _fail(f"{source}: {current.floor_failure()}; not flying it")
+                _fail(f"{source}: {current.floor_failure()}; not flying it", 1)
             doc = validate_plan(plan_to_dict(current), str(source))
         session = open_session(_session_config("router", listen, [], zenoh_security, fleet))
     except (MissionError, PlanFileError, ValueError) as e:
@@ -878,7 +878,7 @@ def _fly(mission: Path, out: Path, controller: str, estimator: str, contracts: O
          commands: Optional[str] = None, autopilot: str = "emulator", position_source: str = "mocap",
          secure: bool = False) -> None:
     from groundstation.mission import MissionError
-    from sitl.harness import fly_mission
+    from sitl.harness import PlanNotFlyable, fly_mission
 
     try:
         r = fly_mission(mission, out, controller=controller, estimator=estimator, contracts=contracts,
@@ -886,6 +886,8 @@ def _fly(mission: Path, out: Path, controller: str, estimator: str, contracts: O
                         min_altitude_m=min_altitude, mode=mode, camera=camera, record_camera=record_camera,
                         calm=calm, calibration=calibration, commands=commands, autopilot=autopilot,
                         position_source=position_source, secure=secure, progress=typer.echo)
+    except PlanNotFlyable as e:  # the same "no" as plan's
+        _fail(str(e), 1)
     except (MissionError, RuntimeError, ValueError) as e:
         _fail(str(e))
     typer.echo(f"flown robustness {r.rho_flown:+.4f} ({'satisfied' if r.satisfied else 'VIOLATED'}), "

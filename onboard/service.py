@@ -55,7 +55,7 @@ from typing import Literal
 
 import numpy as np
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from onboard.control.config import ControllerConfig
 from onboard.control.rampc import ContractMPC
@@ -133,6 +133,18 @@ class LoopFault(BaseModel):
     duration_s: float = Field(0.0, ge=0)
 
 
+
+def controller_kind(name: str) -> tuple[str, str | None]:
+    """A controller's name → (policy, the one setting it flies or None): "rampc" the robust
+    contract MPC, "sampc" the chance-constrained one, "fixed:SETTING" the robust MPC held at
+    one setting of the table. ValueError for anything else."""
+    if name in ("rampc", "sampc"):
+        return ("chance" if name == "sampc" else "robust"), None
+    if name.startswith("fixed:") and name.removeprefix("fixed:"):
+        return "robust", name.removeprefix("fixed:")
+    raise ValueError(f"controller must be rampc, sampc or fixed:SETTING, got {name!r}")
+
+
 class OnboardConfig(BaseModel):
     """The onboard service's configuration (YAML; ``dump()`` writes every default)."""
 
@@ -166,7 +178,7 @@ class OnboardConfig(BaseModel):
     vo_settings: list[str] = ["50", "100", "200", "400"]
     # "published" (the SVO paper's VO table) or a contract-table path (logicflight profile)
     contracts: str = "published"
-    controller: str = "rampc"  # rampc | sampc | fixed:SETTING
+    controller: str = "rampc"  # rampc | sampc | fixed:SETTING (:func:`controller_kind`)
     # an identified vehicle model (logicflight identify): its axes (dead time, lag, drag) and
     # W replace those of ``control``; None: ``control`` as written
     model: Path | None = None
@@ -196,6 +208,12 @@ class OnboardConfig(BaseModel):
         except ValueError as exc:
             raise ValueError(f"vo_tuning: {exc}") from None
         return self
+
+    @field_validator("controller")
+    @classmethod
+    def _known_controller(cls, name: str) -> str:
+        controller_kind(name)
+        return name
 
     @model_validator(mode="after")
     def _contracts_for_the_estimator(self) -> "OnboardConfig":
@@ -254,7 +272,7 @@ def controller_config(cfg: OnboardConfig) -> ControllerConfig:
     control = cfg.control
     if cfg.model is not None:
         control = control.with_vehicle_model(read_vehicle_model(cfg.model))
-    return control.model_copy(update={"policy": "chance" if cfg.controller == "sampc" else "robust"})
+    return control.model_copy(update={"policy": controller_kind(cfg.controller)[0]})
 
 
 def _sensor_pose_of(tel, estimator: str) -> np.ndarray:
@@ -415,7 +433,7 @@ class OnboardService:
         # time: the estimator's process starts now (its imports take seconds on a busy
         # computer) and restarts from the autopilot's pose just before t0.
         table = contract_table(cfg)
-        only = cfg.controller.split(":", 1)[1] if cfg.controller.startswith("fixed:") else None
+        only = controller_kind(cfg.controller)[1]
         ctl = self.ctl = ContractMPC(table, controller_config(cfg), only=only)
         if cfg.estimator != "autopilot":
             worker = self._worker = self._start_estimator(ctl, ap)

@@ -43,6 +43,7 @@ from onboard.control.config import ControllerConfig
 from onboard.control.rampc import ContractMPC
 from onboard.estimation.base import Camera
 from onboard.reference import Reference
+from onboard.service import controller_kind
 from sitl.faults import EMULATOR_FAULTS, LOOP_FAULTS, parse_faults
 from sitl.flight_log import write_flight_mcap
 from sitl.link_proxy import LinkProxy
@@ -204,6 +205,11 @@ def flight_tube_floor_m(contracts: str | Path, estimator: str = "vo", autopilot:
     return ContractMPC(table, flight_controller_config(autopilot=autopilot)).tube_needed_m()
 
 
+class PlanNotFlyable(RuntimeError):
+    """The planner's answer is "no": the plan does not satisfy, or leaves less tube than the
+    controller needs (a computed result, exit code 1, not bad input)."""
+
+
 def plan_flight(mission: Mission, estimator: str = "vo", min_altitude_m: float | None = None,
                 mode: str = "R", tube_floor_m: float = 0.0, say: Callable[[str], None] | None = None) -> FleetPlan:
     """Plan a mission for a SITL flight: within the estimator's altitude envelope
@@ -211,8 +217,9 @@ def plan_flight(mission: Mission, estimator: str = "vo", min_altitude_m: float |
     planner's ``mode``, asking in mode R for :data:`FLIGHT_TARGET_RHO_M` (mode B stops at the
     first verified plan), with every drone's tube at least ``tube_floor_m`` (the room the
     controller needs, :func:`flight_tube_floor_m`; the mission's own ``tube`` floor if larger);
-    a plan that does not satisfy is tried with the other solver (``say`` hears it). Raises RuntimeError if the plan does not satisfy or the floor cannot be met (naming the
-    drone, the time and the atom that binds)."""
+    a plan that does not satisfy is tried with the other solver (``say`` hears it). Raises
+    PlanNotFlyable if the plan does not satisfy or the floor cannot be met (naming the drone,
+    the time and the atom that binds)."""
     if min_altitude_m is None:
         min_altitude_m = VO_MIN_ALTITUDE_M if estimator == "vo" else 0.0
     floors = {d.id: tube_floor_m for d in mission.drones} if tube_floor_m > 0 else None
@@ -220,10 +227,10 @@ def plan_flight(mission: Mission, estimator: str = "vo", min_altitude_m: float |
                                    target_rho=FLIGHT_TARGET_RHO_M if mode == "R" else 0.0, tube_floor_m=floors,
                                    say=say)
     if not result.satisfied:
-        raise RuntimeError(f"{mission.source}: the plan does not satisfy (robustness {result.rho:+.4f}"
+        raise PlanNotFlyable(f"{mission.source}: the plan does not satisfy (robustness {result.rho:+.4f}"
                            f"{f', workspace floor {min_altitude_m:g} m' if min_altitude_m > 0 else ''}); not flying it")
     if not result.floor_met:
-        raise RuntimeError(f"{mission.source}: {result.floor_failure()}; not flying it")
+        raise PlanNotFlyable(f"{mission.source}: {result.floor_failure()}; not flying it")
     return result
 
 
@@ -316,8 +323,8 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
 
     Raises:
         RecordingError: ``camera`` is neither, or DIR is not a recording of these drones.
-        ValueError: an unknown estimator or autopilot, camera options with the LiDAR, or an
-            emulator-only fault on PX4.
+        ValueError: an unknown estimator, autopilot or controller (or a fixed setting the
+            table lacks), camera options with the LiDAR, or an emulator-only fault on PX4.
         sitl.vehicle.px4_sitl.PX4NotFound: ``autopilot="px4"`` without a PX4 SITL build.
     """
     started = time.monotonic()
@@ -331,6 +338,11 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
         raise ValueError("--camera replay and --record-camera are for the camera; a LiDAR flight renders its sweeps")
     if contracts is None:
         contracts = str(LIDAR_CONTRACTS) if estimator == "lidar" else str(VO_CONTRACTS)
+    only = controller_kind(controller)[1]  # before anything is planned or started
+    if only is not None:
+        table = published_svo_table() if contracts == "published" else read_contracts(contracts)
+        if only not in (names := [s.setting for s in table.admissible()]):
+            raise ValueError(f"controller {controller}: {only!r} is not a setting of {contracts} ({', '.join(names)})")
     mission = load_mission(mission_path, drones)
     ids = [d.id for d in mission.drones]
     if replay_dir is not None:

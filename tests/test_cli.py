@@ -104,6 +104,14 @@ def test_plan_refuses_to_write_a_violating_plan(tmp_path):
     assert r.returncode == 1 and (tmp_path / "p.json").exists()
 
 
+def test_sitl_says_no_to_an_unsatisfiable_plan_with_plans_exit_code(tmp_path):
+    (tmp_path / "m.yaml").write_text(MISSION.replace("horizon: 6.0", "horizon: 2.0")
+                                     .replace("G[0,6]", "G[0,2]").replace("F[0,6]", "F[0,2]"))
+    r = run("sitl", str(tmp_path / "m.yaml"), "--out", str(tmp_path / "out"))
+    assert r.returncode == 1 and "the plan does not satisfy" in r.stderr and "not flying it" in r.stderr, r.stderr
+    assert "slp-joint did not satisfy the spec" in r.stdout and "trying slp-blocks" in r.stdout
+
+
 def test_plan_bounds_name_a_task_no_plan_can_satisfy(tmp_path):
     (tmp_path / "m.yaml").write_text(MISSION.replace("horizon: 6.0", "horizon: 2.0")
                                      .replace("G[0,6]", "G[0,2]").replace("F[0,6]", "F[0,2]"))

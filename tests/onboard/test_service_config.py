@@ -43,6 +43,9 @@ def test_bad_configs_name_the_field(tmp_path):
     path.write_text("vehicle: d1\npublic_key: /nope.pub\nvo_tuning: {window_px: 15.5}\n")
     r = run("onboard", "--config", str(path))
     assert r.returncode == 2 and "VO parameter window_px: expected a whole number, got 15.5" in r.stderr
+    path.write_text("vehicle: d1\npublic_key: /nope.pub\ncontroller: mpc\n")  # it flew rampc silently
+    r = run("onboard", "--config", str(path))
+    assert r.returncode == 2 and "controller must be rampc, sampc or fixed:SETTING, got 'mpc'" in r.stderr
 
 
 def test_vo_tuning_overrides_only_what_it_names():

@@ -1,13 +1,15 @@
 """How the SITL harness plans a flight: within the estimator's altitude envelope, asking
 for a margin wider than the tracking error."""
 
+import re
+
 import numpy as np
 import pytest
 import yaml
 
 from groundstation.examples import reach_avoid_mission
 from groundstation.mission import mission_from_dict
-from sitl.harness import FLIGHT_TARGET_RHO_M, VO_MIN_ALTITUDE_M, flight_mission, plan_flight
+from sitl.harness import FLIGHT_TARGET_RHO_M, VO_MIN_ALTITUDE_M, flight_mission, fly_mission, plan_flight
 
 
 def test_vo_flight_keeps_above_the_minimum_altitude():
@@ -62,3 +64,13 @@ def test_flights_leave_the_controller_its_tube_or_say_where_they_cannot():
         plan_flight(mission, "vo", tube_floor_m=0.245)  # the goal box is 0.5 m wide
     with pytest.raises(ValueError, match="set 'goal' is narrower than the tube floor asks"):
         plan_flight(mission, "vo", tube_floor_m=0.25)
+
+
+@pytest.mark.parametrize("controller, words", [
+    ("mpc", "controller must be rampc, sampc or fixed:SETTING, got 'mpc'"),
+    ("fixed:999", "controller fixed:999: '999' is not a setting of"),
+])
+def test_a_bad_controller_is_refused_before_anything_is_planned(tmp_path, controller, words):
+    with pytest.raises(ValueError, match=re.escape(words)):  # the mission file is not even read
+        fly_mission(tmp_path / "no-such-mission.yaml", tmp_path / "out", controller=controller)
+    assert not (tmp_path / "out").exists()
