@@ -25,7 +25,10 @@ every α. RAMPC vs best fixed: J ratio against the fixed setting with the lowest
 energy ratio against it. bound/mRPI: the largest position half-width of the controller's
 online deviation bound over the flight, over the minimal robust positively invariant set's
 of the setting it flew (the exact infinite sum, ``SettingIngredients.minimal_rpi_pos``):
-how much the bound used is wider than the tightest possible (≥ 1). JSON rows:
+how much the bound used is wider than the tightest possible (≥ 1). Per reference, the
+least energy ratio any time-share of the fixed settings reaches at J ≤ 1.05 × best
+(:func:`share_floor_energy`): what "co-design" could at most save if each setting's J and
+energy accrued uniformly. JSON rows:
 {"controller", "reference", "alpha", "J", "energy_j", "tube_violation_m", "decision_ms_p99",
 "bound_to_mrpi"} (+ "setting_share", "fallbacks").
 """
@@ -54,6 +57,22 @@ from wire.contracts import published_svo_table, read_contracts  # noqa: E402
 ALPHAS = (0.0, 0.01, 0.1, 1.0, 10.0)
 REFERENCES = {"hourglass": hourglass, "spiral": spiral, "window": window_pass}
 ESTIMATOR = EstimatorModel(truncate=False, velocity_sigma_mps=0.02, miss_rate=0.01)
+J_WITHIN = 1.05  # the target: RAMPC's J within 5 % of the best fixed setting's (at ≤ 0.7 × its energy)
+
+
+def share_floor_energy(j_ratio: list[float], e_ratio: list[float], j_within: float) -> float:
+    """The least energy ratio that any time-share of the fixed settings reaches with a J ratio
+    at most ``j_within``, were J and energy to accrue at each setting's uniform rate: the LP
+    min Σ s_i e_i over s ≥ 0, Σ s_i = 1, Σ s_i j_i ≤ j_within (nan when none does). A
+    controller whose choice of setting does not change where the J of a setting comes from
+    cannot beat it by much; one that does (estimation error that matters in some parts of the
+    reference only) can."""
+    from scipy.optimize import linprog
+
+    n = len(j_ratio)
+    res = linprog(e_ratio, A_ub=[j_ratio], b_ub=[j_within], A_eq=[[1.0] * n], b_eq=[1.0], bounds=[(0, None)] * n,
+                  method="highs")
+    return float(res.fun) if res.status == 0 else float("nan")
 
 
 def _table(path: str | None):
@@ -170,6 +189,12 @@ def main() -> None:
                              "decision_ms_p99": s["decision_ms_p99"], "setting_share": s["share"],
                              "fallbacks": s["fallbacks"], "bound_to_mrpi": s["bound_to_mrpi"]})
         print(f"{'':10s} best fixed setting by J: {best_name}")
+        floor = share_floor_energy([fixed[n]["J"] / best["J"] for n in settings],
+                                   [fixed[n]["energy"] / best["energy"] for n in settings], J_WITHIN)
+        print(f"{'':10s} least E/best of any time-share of the fixed settings at J/best ≤ {J_WITHIN:g}: {floor:.3f}")
+        rows.append({"controller": "time-share of fixed settings", "reference": ref, "alpha": float("nan"),
+                     "J": float("nan"), "energy_j": float("nan"), "tube_violation_m": float("nan"),
+                     "decision_ms_p99": float("nan"), "energy_floor_at_j_within": floor, "j_within": J_WITHIN})
     rows.append({"controller": "rampc", "reference": "decision-time", "alpha": 0.0, "J": float("nan"),
                  "energy_j": float("nan"), "tube_violation_m": float("nan"), "decision_ms_p99": p99,
                  "decision_ms_median": med, "settings_solved": solved,
