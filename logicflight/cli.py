@@ -245,10 +245,12 @@ def _plan_and_report(mission, *, mode: str, out: Optional[Path], csv: Optional[P
         plot_plan(plan, plot)
         typer.echo(f"picture written to {plot}")
     if qgc is not None:
-        from groundstation.qgc import write_qgc_plans
+        from groundstation.qgc import fence_notes, write_qgc_plans
 
         paths = write_qgc_plans(plan, qgc)
         typer.echo(f"QGroundControl plans written: {', '.join(str(p) for p in paths)}")
+        for note in fence_notes(plan):
+            typer.echo(f"  {note}")
     return plan.satisfied and plan.floor_met
 
 
