@@ -10,8 +10,9 @@ per probe, ``--long`` 10,000; seeded): generated and mutated inputs fed to
   mission with values replaced by non-finite, huge, negative, wrongly typed or nested
   ones, keys dropped, its YAML text byte-mutated, alias bombs and deep nesting;
 * ``plan``: the planner on the loadable ones among those missions (two starts each, a
-  time budget of ``PLAN_BUDGET_S`` = 3 s as ``plan --time-limit 3`` gives it: the best plan
-  by then; ``--cases`` / 100 of them, the planner takes seconds);
+  time budget of ``PLAN_BUDGET_S`` = 2 s as ``plan --time-limit 2`` gives it: the best plan
+  by then, verified; the problem's build comes on top; ``--cases`` / 100 of them, the
+  planner takes seconds);
 * ``stl``: the STL parser and grounding: mutated formulas, token soup, deep nesting, long
   conjunctions;
 * ``check``: trace CSVs (``read_csv`` + exact robustness): mutated text, long fields,
@@ -69,7 +70,7 @@ sys.path[:] = [p for p in sys.path if os.path.abspath(p or ".") != os.path.dirna
 import numpy as np  # noqa: E402
 
 HANG_S, INTERRUPT_S = 5.0, 10
-PLAN_BUDGET_S = 3.0  # the planner's own time budget in the plan probe (its build comes on top)
+PLAN_BUDGET_S = 2.0  # the planner's own time budget in the plan probe (its build and verification come on top)
 ROOT = Path(__file__).resolve().parents[1]
 MISSION_PATH = ROOT / "groundstation" / "missions" / "reach-avoid-2.yaml"
 FAULTS = ["d1:link@0+4", "d1:camera-blackout@1+4", "d1:garbage-frames@1+4", "d1:mavlink-loss@0+6:0.2",

@@ -41,7 +41,7 @@ from scipy import sparse
 from groundstation import sequential_lp
 from groundstation.sequential_lp import LinearModel, SLPResult, Stacked
 from groundstation.stl import Always, And, Spec
-from groundstation.stl.exact import robustness_signal
+from groundstation.stl.exact import robustness_at_start
 from groundstation.stl.spec import steps
 from groundstation.stl.syntax import Formula, is_temporal, rename_signals, signal_template, signals_of, top_conjuncts
 
@@ -209,7 +209,7 @@ class FleetBlocks:
                     period=self.period)
             who = [self._templates[which[n]][1] for n in ns]
             batch = {f"#{i}": np.stack([signals[w[i]] for w in who]) for i in range(len(key[1]))}
-            out[ns] = robustness_signal(self._template_specs[key], batch)[:, 0]
+            out[ns] = robustness_at_start(self._template_specs[key], batch)
         return out
 
 

@@ -49,7 +49,7 @@ from groundstation.mission import POSITION, Mission
 from groundstation.robust_nlp import RobustnessNLP, RobustnessProblem, SolverStats, bounded_score
 from groundstation.robustness_bound import RobustnessBound, robustness_bound
 from groundstation.stl import And, Distance, InSet, Spec
-from groundstation.stl.exact import explain, robustness_signal
+from groundstation.stl.exact import explain, robustness_at_start
 from groundstation.stl.minorant import minorant
 from groundstation.stl.sets import Ball, Box, Complement, Polytope
 from groundstation.stl.syntax import Formula, signals_of, top_conjuncts
@@ -415,7 +415,7 @@ class FleetPlanner:
         def on_iterate(it: int, z: np.ndarray, smooth: float) -> None:
             paths = self.unpack(z, self._nlp.current_parameters)
             if self._feasible(paths):
-                rho = float(robustness_signal(m.spec, self.sampled_signals(paths))[0])
+                rho = float(robustness_at_start(m.spec, self.sampled_signals(paths)))
                 self._best_seen = max(self._best_seen, rho)
             progress(it, smooth, self._best_seen)
 
@@ -487,9 +487,9 @@ class FleetPlanner:
         paths = self.unpack(z, params)
         if not self._feasible(paths):
             return False
-        if robustness_signal(self.mission.spec, self.sampled_signals(paths))[0] <= 0:
+        if robustness_at_start(self.mission.spec, self.sampled_signals(paths)) <= 0:
             return False  # cheap filter before the dense check
-        rho_dense = float(robustness_signal(self.floor_dense_spec or self.dense_spec, self._dense_signals(paths))[0])
+        rho_dense = float(robustness_at_start(self.floor_dense_spec or self.dense_spec, self._dense_signals(paths)))
         return rho_dense - self.L * self._v_step_dense > 0
 
     @property
@@ -563,7 +563,7 @@ class FleetPlanner:
         conjuncts, capped by their workspace violation (see bounded_score)."""
         ws = self.mission.workspace
         spec = self.own_specs[drone_id]
-        rho = robustness_signal(spec, {drone_id: X})[..., 0] if spec is not None else np.zeros(len(X))
+        rho = robustness_at_start(spec, {drone_id: X}) if spec is not None else np.zeros(len(X))
         return bounded_score(rho, X, ws.lo + self.margin_sampled, ws.hi - self.margin_sampled)
 
     def initial_paths(self, params: np.ndarray, rng: np.random.Generator,
@@ -585,8 +585,8 @@ class FleetPlanner:
             for other, Xo in chosen.items():
                 spec = self.sub_spec((d.id, other))
                 if spec is not None:
-                    shared = robustness_signal(spec, {d.id: X, other: np.broadcast_to(Xo, X.shape)})
-                    score = np.minimum(score, shared[..., 0])
+                    shared = robustness_at_start(spec, {d.id: X, other: np.broadcast_to(Xo, X.shape)})
+                    score = np.minimum(score, shared)
             best = np.argsort(-score, kind="stable")[min(rank, len(score) - 1)]
             chosen[d.id] = X[best]
             paths.append((P[best], V[best]))
@@ -660,16 +660,15 @@ class FleetPlanner:
         rng = np.random.default_rng(seed)
         best, iterations, n, cut = None, 0, 0, False
         for n in range(1, self.max_starts + 1):
-            left = deadline - time.perf_counter()
-            if best is not None and left <= 0:
+            if best is not None and time.perf_counter() >= deadline:
                 n, cut = n - 1, True  # the budget is spent: no further start
                 break
-            limit = min(self.time_limit_s or math.inf, left)
             if warm is not None and n == 1:
                 z0 = warm.z
             else:
                 paths = initial if (initial is not None and n == 1) else self.initial_paths(params, rng, rank=n - 1)
                 z0 = self.pack(paths)
+            limit = min(self.time_limit_s or math.inf, deadline - time.perf_counter())  # the guess took time too
             if self.solver != "ipopt":
                 plan, its = self._solve_slp(z0, params, z_lb, z_ub, g_lb, g_ub,
                                             None if math.isinf(limit) else max(limit, 0.0))
@@ -780,11 +779,11 @@ class FleetPlanner:
     def _make_plan(self, z, w, params, smooth, status) -> FleetPlan:
         m = self.verify_mission
         paths = self.unpack(z, params)
-        rho_sampled = float(robustness_signal(m.spec, self.sampled_signals(paths))[0])
+        rho_sampled = float(robustness_at_start(m.spec, self.sampled_signals(paths)))
         trajectories = [Trajectory(P, self.T, m.trajectory, given_velocities=V) for P, V in paths]
         t_ref = np.arange(self.S) * self.h
         dense = self._dense_signals(paths)
-        rho_dense = float(robustness_signal(self.dense_spec, dense)[0])
+        rho_dense = float(robustness_at_start(self.dense_spec, dense))
         v_step = self._v_step_dense
         limits_ok = True
         rho = rho_dense - self.L * v_step
@@ -799,7 +798,7 @@ class FleetPlanner:
             min_sep = (float(min(np.linalg.norm(dense[d.id] - o, axis=1).min() for o in others))
                        if others else math.inf)
             own = self.own_dense_specs[d.id]
-            own_rho = (float(robustness_signal(own, {d.id: dense[d.id]})[0]) - self.L * v_step
+            own_rho = (float(robustness_at_start(own, {d.id: dense[d.id]})) - self.L * v_step
                        if own is not None else math.inf)
             drones.append(DronePlan(
                 id=d.id, sysid=d.sysid, trajectory=tr, t=t_ref, p=p, v=v, a=a,
@@ -812,7 +811,7 @@ class FleetPlanner:
             status = f"{status} (limits or workspace violated)"
         rho_floor, floor_chain = None, []
         if self.floor_dense_spec is not None:
-            rho_floor = float(robustness_signal(self.floor_dense_spec, dense)[0]) - self.L * v_step
+            rho_floor = float(robustness_at_start(self.floor_dense_spec, dense)) - self.L * v_step
             if rho_floor <= 0:
                 floor_chain = [(str(s.formula), s.time_s, s.value) for s in explain(self.floor_dense_spec, dense)]
         return FleetPlan(

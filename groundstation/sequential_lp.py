@@ -31,7 +31,7 @@ import highspy
 import numpy as np
 from scipy import sparse
 
-from groundstation.stl.exact import robustness_signal
+from groundstation.stl.exact import robustness_at_start
 from groundstation.stl.minorant import Minorant, conjunction, minorant
 from groundstation.stl.spec import Spec
 
@@ -120,7 +120,7 @@ class LinearModel:
     def robustness(self, z: np.ndarray) -> float | np.ndarray:
         """Exact sampled robustness at z (n_z,), or per point of a batch (..., n_z)."""
         trace = self.trace(z)
-        rho = np.minimum.reduce([robustness_signal(spec, trace)[..., 0] for spec, _ in self.parts])
+        rho = np.minimum.reduce([robustness_at_start(spec, trace) for spec, _ in self.parts])
         return float(rho) if np.ndim(rho) == 0 else rho
 
     def minorant(self, trace: dict[str, np.ndarray], step: float, soft: float = 0.0) -> Minorant:

@@ -31,7 +31,7 @@ from typing import Callable, Sequence
 import casadi as ca
 import numpy as np
 
-from groundstation.stl.exact import robustness_signal
+from groundstation.stl.exact import robustness_at_start
 from groundstation.robust_nlp import MODES, RobustnessNLP, RobustnessProblem, SolverStats, bounded_score
 from groundstation.stl.spec import Spec
 from groundstation.systems import DiscreteSystem
@@ -180,7 +180,7 @@ class SmoothOperator:
 
     def exact_robustness(self, x: np.ndarray) -> float:
         """Exact robustness at t = 0 of states x (N+1, nx)."""
-        return float(robustness_signal(self.spec, self.system.signals(x))[0])
+        return float(robustness_at_start(self.spec, self.system.signals(x)))
 
     def _split(self, w: np.ndarray) -> np.ndarray:
         return w[: self._n_u].reshape(self.N, self.system.nu)  # column-major reshape of nu×N
@@ -229,7 +229,7 @@ class SmoothOperator:
         minus its violation.
         """
         X = self._rollout_batch(x0, u)
-        rho = robustness_signal(self.spec, self.system.signals(X))[..., 0]
+        rho = robustness_at_start(self.spec, self.system.signals(X))
         return X, bounded_score(rho, X, self.system.x_lb, self.system.x_ub)
 
     def diverse_samples(self, x0: np.ndarray, rng: np.random.Generator, count: int,

@@ -72,6 +72,16 @@ def robustness_signal(spec: Spec, trace: Mapping[str, np.ndarray]) -> np.ndarray
     return _Evaluator(spec, arrays, T, batch).signal(spec.formula)
 
 
+def robustness_at_start(spec: Spec, trace: Mapping[str, np.ndarray]) -> np.ndarray:
+    """Exact robustness at t = 0, shape (...) (batched like the signals): the same as
+    ``robustness_signal(spec, trace)[..., 0]``, evaluated on only the horizon's samples."""
+    arrays, _ = check_trace(spec, trace)
+    need = spec.horizon_steps + 1
+    arrays = {name: a[..., :need, :] for name, a in arrays.items()}
+    batch = next(iter(arrays.values())).shape[:-2] if arrays else ()
+    return _Evaluator(spec, arrays, need, batch).signal(spec.formula)[..., 0]
+
+
 class _Evaluator:
     def __init__(self, spec: Spec, arrays: dict[str, np.ndarray], T: int, batch: tuple):
         self.spec, self.arrays, self.T, self.batch = spec, arrays, T, batch
