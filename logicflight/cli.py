@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 import sys
 from pathlib import Path
-from typing import Optional
+from typing import Literal, Optional
 
 import numpy as np
 import typer
@@ -109,6 +109,9 @@ def _sets_from(raw, path: Path, set_from_dict) -> dict:
     return out
 
 
+Solver = Literal["slp", "slp-joint", "slp-blocks", "ipopt"]
+SOLVER_HELP = ("slp: sequential LP on the exact robustness (slp-joint up to 4 drones, else slp-blocks: a few "
+               "drones at a time); ipopt: the smooth NLP. A plan that does not satisfy is tried with the other.")
 AUTOPILOT_HELP = ("emulator (the project's emulated PX4, fast) or px4 (the real PX4 SITL with its SIH simulator: "
                   "$PX4_SITL_DIR, else the bundled build in ../shared/px4-sitl).")
 POSITION_SOURCE_HELP = ("With --autopilot px4: what EKF2 flies on, mocap (a motion-capture system: SIH's ground truth "
@@ -339,10 +342,8 @@ def plan(
     at: Optional[float] = typer.Option(None, "--at", help="With --replan-from: now, s since t0 (a waypoint time)."),
     state: Optional[Path] = typer.Option(None, "--state",
                                          help="With --replan-from: CSV 'id,x,y,z[,vx,vy,vz]' of the drones now."),
-    mode: str = typer.Option("R", "--mode", help="R: maximise robustness; B: stop once verified."),
-    solver: str = typer.Option("slp", "--solver",
-                               help="slp: sequential LP on the exact robustness (slp-joint up to 4 "
-                                    "drones, else slp-blocks: a few drones at a time); ipopt: the smooth NLP."),
+    mode: Literal["R", "B"] = typer.Option("R", "--mode", help="R: maximise robustness; B: stop once verified."),
+    solver: Solver = typer.Option("slp", "--solver", help=SOLVER_HELP),
     allow_violating: bool = typer.Option(False, "--allow-violating",
                                          help="Write the files even if the plan does not satisfy."),
     bounds: bool = typer.Option(False, "--bounds",
@@ -359,12 +360,6 @@ def plan(
     """
     from groundstation.mission import MissionError, load_mission
 
-    if mode not in ("R", "B"):
-        _fail(f"--mode must be R or B, got {mode!r}")
-    from groundstation.planner import SOLVERS
-
-    if solver not in SOLVERS:
-        _fail(f"--solver must be one of {', '.join(SOLVERS)}, got {solver!r}")
     if time_limit is not None and not (math.isfinite(time_limit) and time_limit > 0):
         _fail(f"--time-limit must be a number of seconds > 0, got {time_limit!r}")
     try:
@@ -390,11 +385,11 @@ def plan(
 def demo(
     out: Path = typer.Option(Path("out/demo"), "--out", help="Folder for the plan, logs, flight.csv and report."),
     plan_only: bool = typer.Option(False, "--plan-only", help="Only plan the mission (no flight)."),
-    mode: str = typer.Option("R", "--mode", help="Planner mode: R maximise robustness; B stop once verified."),
+    mode: Literal["R", "B"] = typer.Option("R", "--mode", help="Planner mode: R maximise robustness; B stop once verified."),
     controller: str = typer.Option("rampc", "--controller", help="rampc, sampc or fixed:SETTING."),
     calm: bool = typer.Option(False, "--calm", help="No wind, gusts, telemetry noise or latency."),
-    autopilot: str = typer.Option("emulator", "--autopilot", help=AUTOPILOT_HELP),
-    position_source: str = typer.Option("mocap", "--position-source", help=POSITION_SOURCE_HELP),
+    autopilot: Literal["emulator", "px4"] = typer.Option("emulator", "--autopilot", help=AUTOPILOT_HELP),
+    position_source: Literal["mocap", "gps"] = typer.Option("mocap", "--position-source", help=POSITION_SOURCE_HELP),
 ) -> None:
     """The whole stack on one machine: plan the built-in 2-drone reach-avoid mission, fly it
     with the ground station, two emulated PX4 vehicles over MAVLink, two onboard services
@@ -402,8 +397,6 @@ def demo(
     score the flight (exact robustness of the true trajectories)."""
     from groundstation.examples import MISSIONS_DIR, builtin_mission
 
-    if mode not in ("R", "B"):
-        _fail(f"--mode must be R or B, got {mode!r}")
     if plan_only:
         m = builtin_mission("reach-avoid-2")
         typer.echo(f"mission {m.name}: {len(m.drones)} drones, spec: {m.formula}")
@@ -455,6 +448,7 @@ def groundstation(
     duration: Optional[float] = typer.Option(None, "--duration", help="Stop after this many seconds."),
     for_flight: Optional[tuple[Path, Path]] = typer.Option(None, "--for-flight", help="With a mission: "
                                                             + FOR_FLIGHT_HELP),
+    solver: Solver = typer.Option("slp", "--solver", help="With a mission: " + SOLVER_HELP),
     mission_path: Optional[Path] = typer.Option(None, "--mission", help="With a plan JSON: the mission it "
                                                 "was planned from, so that 'replan' can re-solve it."),
     drone_keys: Optional[Path] = typer.Option(None, "--drone-keys", help="A folder of the drones' public keys "
@@ -503,7 +497,8 @@ def groundstation(
             mission = load_mission(source)
             floor = _flight_floor(for_flight)
             planner, current = plan_with_fallback(
-                mission, tube_floor_m={d.id: floor for d in mission.drones} if floor else None, say=typer.echo)
+                mission, solver=solver, tube_floor_m={d.id: floor for d in mission.drones} if floor else None,
+                say=typer.echo)
             if not current.satisfied:
                 _fail(f"{source}: the plan does not satisfy the spec (robustness {current.rho:+.4f}); "
                       "not flying it", 1)
@@ -673,7 +668,7 @@ def profile(
     datasets: list[str] = typer.Argument(..., help="Dataset folders (EuRoC mav0/, TUM, KITTI), pooled; "
                                          "'rendered' for the built-in rendered survey flights (with --estimator "
                                          "lidar: simulated LiDAR survey flights in the SITL arena)."),
-    estimator: str = typer.Option("vo", "--estimator", help="vo or lidar."),
+    estimator: Literal["vo", "lidar"] = typer.Option("vo", "--estimator", help="vo or lidar."),
     knobs: Optional[str] = typer.Option(None, "--knobs", help="Settings, cheapest first: VO max features "
                                         "(50,100,200,400; N/Lk for k pyramid levels), LiDAR voxel sizes (v2,v1,v0.5)."),
     repeat: int = typer.Option(3, "--repeat", min=1, help="Replays per setting for the delay distribution."),
@@ -785,7 +780,7 @@ def sitl(
     target: str = typer.Argument(..., help="'vehicles' (start emulated PX4s) or a mission YAML (fly it end to end)."),
     out: Path = typer.Option(Path("out/sitl"), "--out", help="Mission: where the logs, flight.csv and report go."),
     controller: str = typer.Option("rampc", "--controller", help="Mission: rampc, sampc or fixed:SETTING."),
-    estimator: str = typer.Option("vo", "--estimator", help="Mission: vo (downward camera), lidar (kiss-icp on "
+    estimator: Literal["vo", "lidar", "autopilot"] = typer.Option("vo", "--estimator", help="Mission: vo (downward camera), lidar (kiss-icp on "
                                   "a simulated LiDAR in an arena around the workspace) or autopilot."),
     camera_source: str = typer.Option("render", "--camera", help="Mission: 'render' (the downward camera "
                                       "rendered at each vehicle's pose) or 'replay:DIR' (the frames of a flight "
@@ -808,8 +803,9 @@ def sitl(
                                    "plan's t0 (every process starts meanwhile: imports, MAVSDK, the estimator)."),
     timeout: float = typer.Option(150.0, "--timeout", help="Mission: stop everything after this many seconds."),
     drones: Optional[int] = typer.Option(None, "--drones", min=1, help="Mission: fly only its first N drones."),
-    mode: str = typer.Option("R", "--mode", help="Mission: planner mode, R (maximise robustness, asking for "
+    mode: Literal["R", "B"] = typer.Option("R", "--mode", help="Mission: planner mode, R (maximise robustness, asking for "
                              "0.1 m) or B (stop at the first verified plan)."),
+    solver: Solver = typer.Option("slp", "--solver", help="Mission: " + SOLVER_HELP),
     min_altitude: Optional[float] = typer.Option(None, "--min-altitude", min=0.0, help="Mission: plan no waypoint "
                                                  "below this z, m (default: 0.4 with vo, where the rendered "
                                                  "camera's VO keeps track; 0 otherwise)."),
@@ -824,8 +820,8 @@ def sitl(
                                          "camera on <fleet>/v/d<i>/camera from a Zenoh peer listening on "
                                          "tcp/127.0.0.1:(PORT+i-1)."),
     fleet_name: str = typer.Option("fleet", "--fleet", help="Fleet id for the camera topics."),
-    autopilot: str = typer.Option("emulator", "--autopilot", help=AUTOPILOT_HELP),
-    position_source: str = typer.Option("mocap", "--position-source", help=POSITION_SOURCE_HELP),
+    autopilot: Literal["emulator", "px4"] = typer.Option("emulator", "--autopilot", help=AUTOPILOT_HELP),
+    position_source: Literal["mocap", "gps"] = typer.Option("mocap", "--position-source", help=POSITION_SOURCE_HELP),
     secure: bool = typer.Option(False, "--secure", help="Mission: the fleet's Zenoh as deployed, mutual TLS with "
                                 "a PKI generated for the flight and the router's per-drone ACL."),
 ) -> None:
@@ -835,10 +831,8 @@ def sitl(
     the ground station, one emulated vehicle and one onboard service per drone, all on
     loopback; write flight.csv and a report to --out."""
     if target != "vehicles":
-        if mode not in ("R", "B"):
-            _fail(f"--mode must be R or B, got {mode!r}")
         _fly(Path(target), out, controller, estimator, contracts, start_in, timeout, faults, drones, min_altitude,
-             mode=mode, camera=camera_source, record_camera=record_camera, calm=calm, calibration=calibration,
+             mode=mode, solver=solver, camera=camera_source, record_camera=record_camera, calm=calm, calibration=calibration,
              commands=commands, autopilot=autopilot, position_source=position_source, secure=secure)
         return
     import time
@@ -878,7 +872,7 @@ def _fly(mission: Path, out: Path, controller: str, estimator: str, contracts: O
          min_altitude: Optional[float] = None, mode: str = "R", camera: str = "render",
          record_camera: bool = False, calm: bool = False, calibration: bool = False,
          commands: Optional[str] = None, autopilot: str = "emulator", position_source: str = "mocap",
-         secure: bool = False) -> None:
+         secure: bool = False, solver: str = "slp") -> None:
     from groundstation.mission import MissionError
     from sitl.harness import PlanNotFlyable, fly_mission
 
@@ -887,7 +881,7 @@ def _fly(mission: Path, out: Path, controller: str, estimator: str, contracts: O
                         start_in_s=start_in, timeout_s=timeout, faults=faults, drones=drones,
                         min_altitude_m=min_altitude, mode=mode, camera=camera, record_camera=record_camera,
                         calm=calm, calibration=calibration, commands=commands, autopilot=autopilot,
-                        position_source=position_source, secure=secure, progress=typer.echo)
+                        position_source=position_source, secure=secure, solver=solver, progress=typer.echo)
     except PlanNotFlyable as e:  # the same "no" as plan's
         _fail(str(e), 1)
     except (MissionError, RuntimeError, ValueError) as e:

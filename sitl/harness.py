@@ -211,19 +211,22 @@ class PlanNotFlyable(RuntimeError):
 
 
 def plan_flight(mission: Mission, estimator: str = "vo", min_altitude_m: float | None = None,
-                mode: str = "R", tube_floor_m: float = 0.0, say: Callable[[str], None] | None = None) -> FleetPlan:
+                mode: str = "R", tube_floor_m: float = 0.0, say: Callable[[str], None] | None = None,
+                solver: str = "slp") -> FleetPlan:
     """Plan a mission for a SITL flight: within the estimator's altitude envelope
     (``min_altitude_m``, default :data:`VO_MIN_ALTITUDE_M` for VO, none otherwise), in the
     planner's ``mode``, asking in mode R for :data:`FLIGHT_TARGET_RHO_M` (mode B stops at the
     first verified plan), with every drone's tube at least ``tube_floor_m`` (the room the
     controller needs, :func:`flight_tube_floor_m`; the mission's own ``tube`` floor if larger);
-    a plan that does not satisfy is tried with the other solver (``say`` hears it). Raises
+    with ``solver`` (FleetPlanner's); a plan that does not satisfy is tried with the other
+    solver (``say`` hears it). Raises
     PlanNotFlyable if the plan does not satisfy or the floor cannot be met (naming the drone,
     the time and the atom that binds)."""
     if min_altitude_m is None:
         min_altitude_m = VO_MIN_ALTITUDE_M if estimator == "vo" else 0.0
     floors = {d.id: tube_floor_m for d in mission.drones} if tube_floor_m > 0 else None
-    _, result = plan_with_fallback(flight_mission(mission, min_altitude_m), mode=mode, max_starts=FLIGHT_MAX_STARTS,
+    _, result = plan_with_fallback(flight_mission(mission, min_altitude_m), solver=solver, mode=mode,
+                                   max_starts=FLIGHT_MAX_STARTS,
                                    target_rho=FLIGHT_TARGET_RHO_M if mode == "R" else 0.0, tube_floor_m=floors,
                                    say=say)
     if not result.satisfied:
@@ -299,9 +302,10 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
                 drones: int | None = None, min_altitude_m: float | None = None, mode: str = "R",
                 camera: str = "render", record_camera: bool = False, calm: bool = False,
                 calibration: bool = False, commands: str | None = None, autopilot: str = "emulator",
-                position_source: str = "mocap", secure: bool = False, progress=print) -> FlightReport:
+                position_source: str = "mocap", secure: bool = False, solver: str = "slp",
+                progress=print) -> FlightReport:
     """Plan and fly a mission (``drones`` = N: only its first N drones; ``min_altitude_m`` and
-    the planner's ``mode``: see :func:`plan_flight`; ``camera`` ``render`` or ``replay:DIR``,
+    the planner's ``mode`` and ``solver``: see :func:`plan_flight`; ``camera`` ``render`` or ``replay:DIR``,
     ``record_camera``: see :mod:`sitl.recordings`); see the module. ``estimator``: ``vo``
     (the downward camera), ``lidar`` (kiss-icp; the vehicles publish LiDAR sweeps of the
     arena around the workspace, :func:`sitl.sensors.lidar.arena_boxes`) or ``autopilot``;
@@ -354,7 +358,7 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
         raise ValueError(f"the faults {', '.join(emulator_only)} are the emulator's; PX4 SIH cannot inject them")
     control = flight_controller_config(calibration, autopilot)
     floor = 0.0 if calibration else flight_tube_floor_m(contracts, estimator, autopilot)
-    result = plan_flight(mission, estimator, min_altitude_m, mode, floor, say=progress)
+    result = plan_flight(mission, estimator, min_altitude_m, mode, floor, say=progress, solver=solver)
     write_plan(result, out / "plan.json")
     progress(f"planned {mission.name}: {len(mission.drones)} drones, robustness {result.rho:+.4f}"
              + (f", every tube ≥ {floor:.3f} m (what the controller needs)" if floor > 0 else ""))

@@ -110,6 +110,8 @@ def test_sitl_says_no_to_an_unsatisfiable_plan_with_plans_exit_code(tmp_path):
     r = run("sitl", str(tmp_path / "m.yaml"), "--out", str(tmp_path / "out"))
     assert r.returncode == 1 and "the plan does not satisfy" in r.stderr and "not flying it" in r.stderr, r.stderr
     assert "slp-joint did not satisfy the spec" in r.stdout and "trying slp-blocks" in r.stdout
+    r = run("sitl", str(tmp_path / "m.yaml"), "--out", str(tmp_path / "out"), "--solver", "slp-blocks")
+    assert r.returncode == 1 and "slp-blocks did not satisfy the spec" in r.stdout and "trying slp-joint" in r.stdout
 
 
 def test_plan_bounds_name_a_task_no_plan_can_satisfy(tmp_path):
@@ -144,6 +146,16 @@ def test_lf_runs_from_any_directory_with_paths_relative_to_the_caller(tmp_path):
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stdout + r.stderr
     assert (tmp_path / "plan.json").is_file()
+
+
+def test_enumerated_options_are_choices_checked_before_any_work(tmp_path):
+    for args in (["profile", "rendered", "--estimator", "sonar", "-o", str(tmp_path / "c.json")],
+                 ["plan", "no-such.yaml", "--solver", "simplex"], ["plan", "no-such.yaml", "--mode", "C"]):
+        r = run(*args)
+        assert r.returncode == 2 and "Invalid value for '--" in r.stderr and "is not one of" in r.stderr, (args, r.stderr)
+    assert not (tmp_path / "c.json").exists()
+    r = run("sitl", "-h")
+    assert "[default: R]" in r.stdout and "<R|B>" in r.stdout
 
 
 def test_an_endpoint_without_its_protocol_gets_a_hint():
@@ -223,11 +235,12 @@ def test_sitl_refuses_bad_flight_options_before_starting_anything(tmp_path):
     from groundstation.examples import MISSIONS_DIR
 
     mission = str(MISSIONS_DIR / "reach-avoid-2.yaml")
-    for args, words in [(["--mode", "X"], "--mode must be R or B, got 'X'"),
+    for args, words in [(["--mode", "X"], "Invalid value for '--mode'"),
                         (["--camera", "rendered"], "expected 'render' or 'replay:DIR'"),
                         (["--camera", f"replay:{tmp_path}"], "no recording.json"),
                         (["--estimator", "lidar", "--record-camera"], "for the camera; a LiDAR flight"),
-                        (["--estimator", "sonar"], "estimator must be vo, lidar or autopilot")]:
+                        (["--estimator", "sonar"], "Invalid value for '--estimator'"),
+                        (["--autopilot", "ardupilot"], "Invalid value for '--autopilot'")]:
         r = run("sitl", mission, "--out", str(tmp_path / "out"), *args)
         assert r.returncode == 2 and words in r.stderr, (args, r.stderr)
     assert not (tmp_path / "out").exists()  # nothing was planned or started
