@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -472,8 +473,19 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
             proxy.close()
         for f in logs:
             f.close()
+            _strip_terminal_colours(Path(f.name))
     progress("all processes stopped; scoring the flight")
     return _score(mission, result, out, ids, codes, time.monotonic() - started)
+
+
+ANSI_ESCAPE = re.compile(r"\x1b\[[0-9;]*[A-Za-z]")
+
+
+def _strip_terminal_colours(log: Path) -> None:
+    """Rewrite a process log as plain text (MAVSDK colours its lines even into a file)."""
+    text = log.read_text(errors="replace")
+    if "\x1b" in text:
+        log.write_text(ANSI_ESCAPE.sub("", text))
 
 
 def _flight_pki(out: Path, ids: list[str]) -> tuple[Path, dict[str, dict]]:

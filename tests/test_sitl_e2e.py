@@ -27,6 +27,7 @@ def test_demo_flies_the_mission_end_to_end(tmp_path):
     for d in ("d1", "d2"):
         log = (tmp_path / f"onboard_{d}.log").read_text()
         assert "plan flown" in log and "landed" in log, log[-2000:]
+        assert "\x1b" not in log and "MAVSDK version" in log  # plain text: MAVSDK's colours stripped
         rows = [json.loads(line) for line in (tmp_path / f"onboard_{d}.jsonl").read_text().splitlines()]
         cpu = [r["est_cpu_s"] for r in rows]
         assert cpu[-1] > 0 and all(b >= a for a, b in zip(cpu, cpu[1:]))  # the estimator's CPU time, growing
