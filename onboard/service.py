@@ -440,26 +440,7 @@ class OnboardService:
         await ap.arm()
         await ap.takeoff(float(start[2] - cfg.home_enu_m[2]))
         await ap.start_offboard(SetpointENU(position_m=start))
-        anchored = worker is None  # the estimator ran while hovering; it restarts from the autopilot's pose
-        restarted = False  # a silent sensor bus gets one new estimator process (a new session)
-        while time.time() < plan.t0 - cfg.control.period_s:
-            if worker is not None and not worker.ready:
-                try:
-                    worker.check_ready(None if restarted else ESTIMATOR_FIRST_WAIT_S)
-                except EstimatorError as exc:
-                    if restarted or time.time() > plan.t0 - ESTIMATOR_RESTART_LEAD_S:
-                        raise ServiceError(f"{self._sensor_key}: {exc}") from None
-                    self._event(f"{self._sensor_key}: {exc}; the estimator starts again")
-                    worker.stop()
-                    worker = self._worker = self._start_estimator(ctl, ap)
-                    restarted = True
-            if not anchored and time.time() >= plan.t0 - VO_ANCHOR_LEAD_S:
-                _reanchor(worker, ap.latest, cfg.estimator)
-                anchored = True
-            await ap.setpoint(SetpointENU(position_m=start))
-            await asyncio.sleep(min(cfg.control.period_s, max(0.0, plan.t0 - cfg.control.period_s - time.time())))
-        if not anchored:
-            _reanchor(worker, ap.latest, cfg.estimator)
+        worker = await self._hover_until_t0(ap, ctl, plan, worker)
         tel = ap.latest
         notes = ctl.start(ref, tel.position_m, tel.velocity_mps, phase_s=cfg.tick_offset_s)
         for n in notes:
@@ -479,6 +460,51 @@ class OnboardService:
     @property
     def _sensor_key(self) -> str:
         return vehicle_key(self.cfg.fleet, self.cfg.vehicle, "lidar" if self.cfg.estimator == "lidar" else "camera")
+
+    async def _hover_until_t0(self, ap: AutopilotLink, ctl: ContractMPC, plan: Plan,
+                              worker: EstimatorProcess | None) -> EstimatorProcess | None:
+        """Hold the plan's start in offboard until t0, streaming setpoints every period; an
+        estimator with no sensor frame within ESTIMATOR_FIRST_WAIT_S is started again once,
+        off the loop; the VO restarts from the autopilot's pose just before t0. Returns the
+        estimator that flies (ServiceError if it cannot be ready)."""
+        cfg, start = self.cfg, plan.p_m[0]
+        anchored = worker is None  # the estimator ran while hovering; it restarts from the autopilot's pose
+        restarted = False  # a silent sensor bus gets one new estimator process (a new session)
+        restarting: asyncio.Task | None = None  # that process, being started off the loop
+        while time.time() < plan.t0 - cfg.control.period_s:
+            if restarting is not None and restarting.done():
+                worker, restarting = restarting.result(), None
+                self._worker = worker
+            if worker is not None and restarting is None and not worker.ready:
+                try:
+                    worker.check_ready(None if restarted else ESTIMATOR_FIRST_WAIT_S)
+                except EstimatorError as exc:
+                    if restarted or time.time() > plan.t0 - ESTIMATOR_RESTART_LEAD_S:
+                        raise ServiceError(f"{self._sensor_key}: {exc}") from None
+                    self._event(f"{self._sensor_key}: {exc}; the estimator starts again")
+                    self._worker = None  # the restart owns it now
+                    restarting = asyncio.create_task(self._restart_estimator(worker, ctl, ap))
+                    restarted = True
+            if not anchored and restarting is None and time.time() >= plan.t0 - VO_ANCHOR_LEAD_S:
+                _reanchor(worker, ap.latest, cfg.estimator)
+                anchored = True
+            await ap.setpoint(SetpointENU(position_m=start))
+            await asyncio.sleep(min(cfg.control.period_s, max(0.0, plan.t0 - cfg.control.period_s - time.time())))
+        if restarting is not None:
+            worker = self._worker = await restarting
+        if not anchored:
+            _reanchor(worker, ap.latest, cfg.estimator)
+        return worker
+
+    async def _restart_estimator(self, old: EstimatorProcess, ctl: ContractMPC, ap: AutopilotLink) -> EstimatorProcess:
+        """Stop ``old`` and start a new estimator process, in a thread: stopping waits up to
+        3 s for the old process and starting spawns an interpreter, and the hover setpoints
+        must stream on meanwhile (a blocked loop is a stalled one to the watchdog)."""
+        def restart() -> EstimatorProcess:
+            old.stop()
+            return self._start_estimator(ctl, ap)
+
+        return await asyncio.to_thread(restart)
 
     def _start_estimator(self, ctl: ContractMPC, ap: AutopilotLink) -> EstimatorProcess:
         """The estimator in its own process on the sensor's bus, from the autopilot's pose."""
