@@ -27,7 +27,8 @@ import numpy as np
 
 from onboard.estimation.base import PoseEstimate
 
-READY_TIMEOUT_S = 10.0  # start-up (imports, Zenoh session) plus the first sensor frame
+STARTUP_TIMEOUT_S = 30.0  # s from the process's start to its listening on the bus (imports on a busy computer)
+READY_TIMEOUT_S = 10.0  # s from listening on the bus to the first sensor frame processed
 ANCHOR_CARRY_MAX_S = 0.5  # an anchor is carried to the restart frame's time by at most this
 
 
@@ -87,11 +88,13 @@ class EstimatorProcess:
         self._process.start()
         child_conn.close()
         self._started = time.monotonic()
+        self._listening: float | None = None  # when the child subscribed to its sensor (monotonic s)
 
     def check_ready(self, timeout_s: float | None = None) -> bool:
         """Whether the child has processed its first sensor frame (non-blocking);
-        EstimatorError if it failed, ended, or saw no frame within ``timeout_s`` of its start
-        (default READY_TIMEOUT_S)."""
+        EstimatorError if it failed, ended, did not listen on its bus within STARTUP_TIMEOUT_S
+        of its start (its imports), or saw no frame within ``timeout_s`` (default
+        READY_TIMEOUT_S) of listening: a silent bus, not a slow start."""
         timeout_s = READY_TIMEOUT_S if timeout_s is None else timeout_s
         self.poll()
         if self.ready:
@@ -100,7 +103,11 @@ class EstimatorProcess:
             raise EstimatorError(self._failure)
         if not self._process.is_alive():
             raise EstimatorError(f"the estimator process ended (exit code {self._process.exitcode})")
-        if time.monotonic() - self._started > timeout_s:
+        now = time.monotonic()
+        if self._listening is None and now - self._started > STARTUP_TIMEOUT_S:
+            raise EstimatorError(f"the estimator did not listen on its {SENSOR_NAMES[self.kind][0]} bus within "
+                                 f"{STARTUP_TIMEOUT_S:g} s of its start")
+        if self._listening is not None and now - self._listening > timeout_s:
             raise EstimatorError(f"no {SENSOR_NAMES[self.kind][1]} reached the estimator within {timeout_s:g} s"
                                  + (f" (last error: {self.error})" if self.error else ""))
         return False
@@ -153,6 +160,8 @@ class EstimatorProcess:
             self.error = msg[1]
         elif kind == "ready":
             self.ready = True
+        elif kind == "listening":
+            self._listening = time.monotonic()
         elif kind == "failed":
             self._failure = self.error = msg[1]
         return msg
@@ -204,6 +213,7 @@ def _child(conn: Connection, connect: list[str], key: str, settings: list[str], 
     except Exception as exc:  # noqa: BLE001 — reported to the service, which stops
         conn.send(("failed", f"{SENSOR_NAMES[kind][0]} bus {connect}: {exc}"))
         return
+    conn.send(("listening",))
     estimator, anchors, cpu_s, frames, stop = None, 0, 0.0, 0, False
     anchor = (pose, None, None)  # (T_world_cam, t_s, velocity): the VO restarts there at the next frame
     try:

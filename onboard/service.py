@@ -76,7 +76,7 @@ from wire.validation import YAMLInputError, describe, load_yaml_file
 
 
 VO_ANCHOR_LEAD_S = 0.3  # s before t0: the VO restarts from the autopilot's pose (its first estimates are ready by t0)
-ESTIMATOR_FIRST_WAIT_S = 6.0  # s: a first estimator process with no sensor frame by then is started again
+ESTIMATOR_FIRST_WAIT_S = 6.0  # s after listening: a first estimator process that heard no frame is started again
 ESTIMATOR_RESTART_LEAD_S = 2.0  # s before t0: the latest it is
 CLOCK_ATTEMPTS = 3  # rounds of clock queries before the offset counts as unmeasurable
 

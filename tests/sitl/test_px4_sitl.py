@@ -115,7 +115,8 @@ async def _until(cond, timeout_s: float, what: str) -> None:
 
 @needs_px4
 def test_px4_refuses_arming_on_a_parameter_mismatch_and_holds_when_offboard_is_lost():
-    v, cfg, claimed = _px4(params={"COM_OBL_RC_ACT": 5, "COM_OF_LOSS_T": 0.5})
+    # on motion capture: with GPS, EKF2's estimate (and so where Hold holds) wanders by decimetres
+    v, cfg, claimed = _px4(params={"COM_OBL_RC_ACT": 5, "COM_OF_LOSS_T": 0.5}, position_source="mocap")
 
     async def go():
         wrong = cfg.model_copy(update={"expected_params": {"COM_OBL_RC_ACT": 4}})
