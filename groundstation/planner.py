@@ -181,7 +181,6 @@ class FleetPlan(SolverStats):
 # --- the planner -------------------------------------------------------------------------
 
 
-
 def resolved_solver(solver: str, n_drones: int) -> str:
     """The solver that runs: "slp" is "slp-joint" up to JOINT_MAX_DRONES drones, else "slp-blocks"."""
     if solver == "slp":
@@ -196,6 +195,7 @@ def _rows_times(A: sparse.csr_matrix, X: np.ndarray) -> np.ndarray:
         return A @ X
     flat = np.moveaxis(X, -2, 0).reshape(X.shape[-2], -1)
     return np.moveaxis((A @ flat).reshape(A.shape[0], *X.shape[:-2], X.shape[-1]), 0, -2)
+
 
 class FleetPlanner:
     """Build once per mission; :meth:`plan` solves, :meth:`replan` re-solves the rest.
@@ -225,7 +225,7 @@ class FleetPlanner:
             ``time_limit_s``), no start begins once it is spent, and the best plan found
             so far is returned (its ``status`` says "time budget spent" when that cut a
             start short or left starts untried). The sequential LPs check it between LPs and
-            hand it to HiGHS; IPOPT gets it as its wall-time limit.
+            hand what is left to HiGHS; IPOPT stops at its first iterate past it.
         tube_floor_m: least tube half-width per drone id (metres), on top of the mission's
             ``tube: {min: ...}``: the planner then maximises the robustness of the floored
             spec (:mod:`groundstation.tube_floor`), so that every drone's tube is at least
