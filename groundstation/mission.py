@@ -40,6 +40,7 @@ from groundstation.stl import (
     Always, And, Distance, Forall, Formula, STLSyntaxError, Spec, SpecError, parse,
 )
 from groundstation.stl.sets import Box, Set, set_from_dict
+from groundstation.stl.spec import did_you_mean
 from wire.validation import YAMLInputError, load_yaml_file, size_limit
 
 DRONE_ID = r"^[A-Za-z_][A-Za-z0-9_]*$"
@@ -175,13 +176,28 @@ def _multiple(a: float, b: float) -> bool:
     return n >= 1 and abs(n * b - a) <= 1e-9 * max(1.0, a)
 
 
+MISSION_KEYS = sorted({name for model in (MissionFile, DroneConfig, Limits, LimitsOverride, Workspace, TubeFloor, Origin)
+                       for name in model.model_fields})
+
+
 def _format_validation(source: str, err: ValidationError) -> str:
+    """One line per problem; a key not allowed is matched against the keys missing beside it
+    (a misspelt required key), else against every key a mission may have."""
+    errors = err.errors()
+    missing = {tuple(e["loc"][:-1]): [] for e in errors}
+    for e in errors:
+        if e["type"] == "missing":
+            missing[tuple(e["loc"][:-1])].append(str(e["loc"][-1]))
     lines = []
-    for e in err.errors():
+    for e in errors:
         path = ".".join(str(p) for p in e["loc"]) or "(top level)"
         got = e.get("input")
         got_text = "" if e["type"] == "missing" else f" (got {got!r})"
-        lines.append(f"{source}: {path}: {e['msg']}{got_text}")
+        hint = ""
+        if e["type"] == "extra_forbidden":
+            key = str(e["loc"][-1])
+            hint = did_you_mean(key, missing[tuple(e["loc"][:-1])]) or did_you_mean(key, MISSION_KEYS)
+        lines.append(f"{source}: {path}: {e['msg']}{got_text}{hint}")
     return "\n".join(lines)
 
 

@@ -10,6 +10,7 @@ components (positions first: a set of dimension m applies to the first m compone
 
 from __future__ import annotations
 
+import difflib
 import itertools
 import math
 from dataclasses import dataclass, field, replace
@@ -38,6 +39,12 @@ from groundstation.stl.syntax import (
 )
 
 DEFAULT_COMPONENTS = ("x", "y", "z")
+
+
+def did_you_mean(name: str, known) -> str:
+    """", did you mean 'x'?" for the known name closest to a misspelt one, else ""."""
+    close = difflib.get_close_matches(name, list(known), n=1, cutoff=0.7)
+    return f", did you mean {close[0]!r}?" if close else ""
 
 
 class SpecError(ValueError):
@@ -134,7 +141,8 @@ class _Grounder:
         name = env.get(name, name)
         if name not in self.signals:
             known = ", ".join(sorted(self.signals)) or "none"
-            raise SpecError(f"unknown signal {name!r} (known signals: {known})", node)
+            raise SpecError(f"unknown signal {name!r}{did_you_mean(name, self.signals)} (known signals: {known})",
+                            node)
         return name
 
     def ground(self, f: Formula, env: Mapping[str, str]) -> Formula:
@@ -145,7 +153,8 @@ class _Grounder:
             signal = self.signal(f.signal, env, f)
             if f.set_name not in self.sets:
                 known = ", ".join(sorted(self.sets)) or "none"
-                raise SpecError(f"unknown set {f.set_name!r} (known sets: {known})", f)
+                raise SpecError(f"unknown set {f.set_name!r}{did_you_mean(f.set_name, self.sets)} "
+                                f"(known sets: {known})", f)
             dim = self.sets[f.set_name].dim
             if dim > len(self.signals[signal]):
                 raise SpecError(

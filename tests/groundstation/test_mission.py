@@ -118,3 +118,17 @@ def test_hostile_yaml_is_refused_quickly_and_named(tmp_path):
     (tmp_path / "bin.yaml").write_bytes(b"\xff\xfe\x00garbage")
     with pytest.raises(MissionError, match="bin.yaml"):
         load_mission(tmp_path / "bin.yaml")
+
+
+@pytest.mark.parametrize("change, words", [
+    (lambda d: d.update(horizn=d.pop("horizon")), "m.yaml: horizn: Extra inputs are not permitted (got 6.0), "
+                                                  "did you mean 'horizon'?"),
+    (lambda d: d["limits"].update(vmax=d["limits"].pop("v_max")), "did you mean 'v_max'?"),
+    (lambda d: d.update(seperation=d.pop("separation")), "did you mean 'separation'?"),  # an optional key
+    (lambda d: d.update(spec=d["spec"].replace("(d in goal)", "(d in gaol)")),
+     "unknown set 'gaol', did you mean 'goal'? (known sets: goal, unsafe)"),
+    (lambda d: d.update(zzz=1), "zzz: Extra inputs are not permitted (got 1)\n"),  # nothing close: no guess
+])
+def test_a_misspelt_name_gets_the_nearest_known_one(change, words):
+    message = _bad(change) + "\n"
+    assert words in message, message
