@@ -196,13 +196,18 @@ def flight_controller_config(calibration: bool = False, autopilot: str = "emulat
     return cfg.with_vehicle_model(read_vehicle_model(model))
 
 
+def flight_contract_table(contracts: str | Path):
+    """A SITL flight's contract table: ``published`` (the SVO paper's) or a table's path."""
+    return published_svo_table() if str(contracts) == "published" else read_contracts(contracts)
+
+
 def flight_tube_floor_m(contracts: str | Path, estimator: str = "vo", autopilot: str = "emulator") -> float:
     """The least tube a SITL flight's controller can keep: what its most accurate setting
     needs (:meth:`ContractMPC.tube_needed_m`) with the flight's model and contract table;
     0 for flights on the autopilot's position."""
     if estimator == "autopilot":
         return 0.0
-    table = published_svo_table() if str(contracts) == "published" else read_contracts(contracts)
+    table = flight_contract_table(contracts)
     return ContractMPC(table, flight_controller_config(autopilot=autopilot)).tube_needed_m()
 
 
@@ -345,8 +350,7 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
         contracts = str(LIDAR_CONTRACTS) if estimator == "lidar" else str(VO_CONTRACTS)
     only = controller_kind(controller)[1]  # before anything is planned or started
     if only is not None:
-        table = published_svo_table() if contracts == "published" else read_contracts(contracts)
-        if only not in (names := [s.setting for s in table.admissible()]):
+        if only not in (names := [s.setting for s in flight_contract_table(contracts).admissible()]):
             raise ValueError(f"controller {controller}: {only!r} is not a setting of {contracts} ({', '.join(names)})")
     mission = load_mission(mission_path, drones)
     ids = [d.id for d in mission.drones]

@@ -234,6 +234,7 @@ def test_the_planning_problem_grows_linearly_with_the_horizon():
     for horizon in (20.0, 80.0):
         doc["horizon"] = horizon
         planner = FleetPlanner(mission_from_dict(doc))
+        assert sparse.issparse(planner._A_p) and planner._A_p.nnz <= 2 * planner._A_p.shape[0]
         sizes[horizon] = (planner._A_p.nnz, planner._D_p.nnz, planner._linear.J.nnz)
     assert all(big <= 4.2 * small for small, big in zip(sizes[20.0], sizes[80.0])), sizes
 
