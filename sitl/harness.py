@@ -375,6 +375,9 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
                      "emulated, " + ("calm" if calm else
                                      "wind, gusts, telemetry noise and latency (SITL_DISTURBANCES)"))
     progress(f"controllers: {model_note}, contracts {Path(contracts).name}; vehicles: {vehicles_note}")
+    if replay_dir is not None and not calm and autopilot != "px4":
+        progress("note: the replayed frames show the recorded flight's path, so this flight's own wind and "
+                 "gusts go uncorrected; --calm (recorded calm too) flies the recorded flight again")
     keys = out / "keys"
     for name in ["groundstation"] + [d.id for d in mission.drones]:  # each drone signs its own telemetry
         if not (keys / f"{name}.key").exists():

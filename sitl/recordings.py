@@ -8,8 +8,9 @@ flight's t0 (UNIX s), its drones and mission. ``--camera replay:DIR`` (DIR: such
 same times relative to its t0: the estimator then sees the recorded images instead of new
 renderings (the same input for every controller compared, or a real flight's logged frames
 in this layout). The replay is only as good as the new flight's match of the recorded one:
-where they part by more than the estimator gate (0.5 m), the estimates are rejected and the
-estimator-loss failsafe acts.
+its estimate follows the recorded flight's true path, so disturbances of its own (wind,
+gusts) go uncorrected; record and replay calm. Where they part by more than the estimator
+gate (0.5 m), the estimates are rejected and the estimator-loss failsafe acts.
 """
 
 from __future__ import annotations

@@ -91,11 +91,13 @@ def test_a_recorded_flight_replays_into_a_new_one(tmp_path):
 
     mission = str(MISSIONS_DIR / "reach-avoid-2.yaml")
     a, b = tmp_path / "a", tmp_path / "b"
-    r = run("sitl", mission, "--drones", "1", "--out", str(a), "--record-camera", timeout=240)
+    # both calm: b's estimate follows a's images, i.e. a's true path, so wind and gusts of b's
+    # own would go uncorrected (open loop); in the same calm world b flies a's flight again
+    r = run("sitl", mission, "--drones", "1", "--out", str(a), "--record-camera", "--calm", timeout=240)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     # b replays a's frames (and records what its camera published, to compare)
     r = run("sitl", mission, "--drones", "1", "--out", str(b), "--camera", f"replay:{a}", "--record-camera",
-            timeout=240)
+            "--calm", timeout=240)
     assert r.returncode == 0 and "(satisfied)" in r.stdout, r.stdout[-3000:] + r.stderr[-3000:]
     log = (b / "onboard_d1.log").read_text()
     assert "plan flown" in log and "0 rejected by the gate" in log and "landed" in log, log[-2000:]

@@ -154,6 +154,9 @@ def test_motion_capture_is_what_px4_flies_on():
         async with AutopilotLink(cfg.model_copy(update={"expected_params": {}})) as link:
             await link.arm()
             await link.takeoff(1.5)
+            # compared at rest: while PX4 still settles from the climb, the telemetry's age alone
+            # puts centimetres between it and the truth
+            await _until(lambda: np.linalg.norm(v.v) < 0.05, 10, "at rest after the takeoff")
             errors = []
             for _ in range(40):
                 await asyncio.sleep(0.05)
