@@ -154,11 +154,8 @@ def test_motion_capture_is_what_px4_flies_on():
         async with AutopilotLink(cfg.model_copy(update={"expected_params": {}})) as link:
             await link.arm()
             await link.takeoff(1.5)
-            # compared at rest: while PX4 still settles from the climb, the telemetry's age alone
-            # puts centimetres between it and the truth
-            await _until(lambda: np.linalg.norm(v.v) < 0.05, 10, "at rest after the takeoff")
             errors = []
-            for _ in range(40):
+            for _ in range(180):  # 9 s: two periods of the sway below
                 await asyncio.sleep(0.05)
                 errors.append(link.latest.position_m - v.p)
             return np.array(errors)
@@ -169,9 +166,13 @@ def test_motion_capture_is_what_px4_flies_on():
         v.stop()
         for _, lock in claimed:
             lock.close()
-    # EKF2 on 2 mm motion capture: centimetres (telemetry age and 1 cm truth steps included),
-    # where SIH's GPS leaves it decimetres off
-    assert np.abs(errors.mean(axis=0)).max() < 0.03, errors.mean(axis=0)
+    # EKF2 on 2 mm motion capture: centimetres, where SIH's GPS leaves it 0.2–0.7 m off and a
+    # wrong frame or origin metres. Not millimetres: EKF2's estimate lags the truth by about
+    # 0.28 s (PX4's own LOCAL_POSITION_NED against SIH's truth), and PX4 hovers on it swaying
+    # ±0.1–0.2 m, so the error follows the sway's speed (4 cm rms measured)
+    assert np.abs(errors.mean(axis=0)).max() < 0.03, errors.mean(axis=0)  # no offset
+    rms = np.sqrt(np.mean(errors ** 2, axis=0))
+    assert rms.max() < 0.06, rms
     assert np.isfinite(errors).all()
 
 
