@@ -813,7 +813,14 @@ def sitl(
     base_port: int = typer.Option(14540, "--base-port", help="Companion port of vehicle 1 (vehicle i: +i-1)."),
     duration: Optional[float] = typer.Option(None, "--duration", help="Stop after this many seconds."),
     no_gps: bool = typer.Option(False, "--no-gps", help="Fly on vision only (VISION_POSITION, no GPS)."),
-    wind: float = typer.Option(0.0, "--wind", help="Steady wind from the west, m/s."),
+    wind: Optional[str] = typer.Option(None, "--wind", help="Steady wind, m/s: SPEED (from the west) or E,N,U "
+                                       "(default: none for vehicles, a mission's 0.2 m/s breeze)."),
+    plan: Optional[Path] = typer.Option(None, "--plan", help="Mission: fly this plan file (the mission's, e.g. "
+                                        "an earlier flight's plan.json) instead of planning."),
+    seed: int = typer.Option(0, "--seed", help="Mission: seeds the vehicles' gusts, telemetry noise and start "
+                             "error (the same seed, the same disturbances)."),
+    start_error: float = typer.Option(0.0, "--start-error", min=0.0, help="Mission: each vehicle starts up to "
+                                      "this far (m, horizontally, drawn from --seed) from its planned start."),
     gust: float = typer.Option(0.0, "--gust", help="Gust σ, m/s."),
     log_dir: Optional[Path] = typer.Option(None, "--log-dir", help="Write each vehicle's true state (CSV) here."),
     camera_port: Optional[int] = typer.Option(None, "--camera-port", help="Publish each vehicle's rendered downward "
@@ -830,10 +837,12 @@ def sitl(
     udpin://0.0.0.0:14540). 'logicflight sitl MISSION.yaml': plan the mission and fly it with
     the ground station, one emulated vehicle and one onboard service per drone, all on
     loopback; write flight.csv and a report to --out."""
+    wind_mps = None if wind is None else _wind_vector(wind)
     if target != "vehicles":
         _fly(Path(target), out, controller, estimator, contracts, start_in, timeout, faults, drones, min_altitude,
              mode=mode, solver=solver, camera=camera_source, record_camera=record_camera, calm=calm, calibration=calibration,
-             commands=commands, autopilot=autopilot, position_source=position_source, secure=secure)
+             commands=commands, autopilot=autopilot, position_source=position_source, secure=secure,
+             plan_path=plan, seed=seed, wind_mps=wind_mps, start_error_m=start_error)
         return
     import time
 
@@ -842,9 +851,9 @@ def sitl(
 
     from sitl.vehicle.px4_sitl import PX4NotFound
 
-    if autopilot == "px4" and (no_gps or wind or gust):
+    if autopilot == "px4" and (no_gps or wind_mps is not None or gust):
         _fail("--no-gps, --wind and --gust are the emulator's; PX4 SIH flies on its own simulated sensors")
-    template = VehicleConfig(gps=not no_gps, wind_mps=(wind, 0.0, 0.0), gust_sigma_mps=gust)
+    template = VehicleConfig(gps=not no_gps, wind_mps=wind_mps or (0.0, 0.0, 0.0), gust_sigma_mps=gust)
     try:
         fleet = Fleet(count, base_port=base_port, template=template, duration_s=duration,
                       log_dir=None if log_dir is None else str(log_dir),
@@ -867,12 +876,26 @@ def sitl(
     typer.echo("all vehicles stopped")
 
 
+def _wind_vector(text: str) -> tuple[float, float, float]:
+    """``--wind``: SPEED (m/s, from the west: blowing east) or E,N,U (m/s)."""
+    try:
+        parts = [float(x) for x in text.split(",")]
+    except ValueError:
+        parts = []
+    if len(parts) == 1:
+        parts += [0.0, 0.0]
+    if len(parts) != 3 or not all(math.isfinite(x) for x in parts):
+        _fail(f"--wind {text!r}: expected SPEED or E,N,U in m/s, e.g. 0.5 or 0.3,-0.2,0")
+    return tuple(parts)
+
+
 def _fly(mission: Path, out: Path, controller: str, estimator: str, contracts: Optional[str], start_in: float,
          timeout: float, faults: Optional[str] = None, drones: Optional[int] = None,
          min_altitude: Optional[float] = None, mode: str = "R", camera: str = "render",
          record_camera: bool = False, calm: bool = False, calibration: bool = False,
          commands: Optional[str] = None, autopilot: str = "emulator", position_source: str = "mocap",
-         secure: bool = False, solver: str = "slp") -> None:
+         secure: bool = False, solver: str = "slp", plan_path: Optional[Path] = None, seed: int = 0,
+         wind_mps: tuple[float, float, float] | None = None, start_error_m: float = 0.0) -> None:
     from groundstation.mission import MissionError
     from sitl.harness import PlanNotFlyable, fly_mission
 
@@ -881,10 +904,11 @@ def _fly(mission: Path, out: Path, controller: str, estimator: str, contracts: O
                         start_in_s=start_in, timeout_s=timeout, faults=faults, drones=drones,
                         min_altitude_m=min_altitude, mode=mode, camera=camera, record_camera=record_camera,
                         calm=calm, calibration=calibration, commands=commands, autopilot=autopilot,
-                        position_source=position_source, secure=secure, solver=solver, progress=typer.echo)
+                        position_source=position_source, secure=secure, solver=solver, plan_path=plan_path,
+                        seed=seed, wind_mps=wind_mps, start_error_m=start_error_m, progress=typer.echo)
     except PlanNotFlyable as e:  # the same "no" as plan's
         _fail(str(e), 1)
-    except (MissionError, RuntimeError, ValueError) as e:
+    except (MissionError, RuntimeError, ValueError) as e:  # PlanFileError too
         _fail(str(e))
     typer.echo(f"flown robustness {r.rho_flown:+.4f} ({'satisfied' if r.satisfied else 'VIOLATED'}), "
                f"planned {r.rho_planned:+.4f}; max tracking error "
@@ -897,6 +921,93 @@ def _fly(mission: Path, out: Path, controller: str, estimator: str, contracts: O
                                            for k in r.drones))
     typer.echo(f"report: {r.out_dir / 'report.md'}")
     raise typer.Exit(0 if r.satisfied else 1)
+
+
+@app.command()
+def campaign(
+    target: Path = typer.Argument(..., help="The mission YAML, or a plan.json of a built-in mission or with its "
+                                  "mission.yaml beside it."),
+    runs: int = typer.Option(..., "--runs", min=1, help="How many seeded flights."),
+    out: Path = typer.Option(..., "--out", help="The campaign's folder: runs/NNNN, runs.jsonl, campaign.md and .png "
+                             "(a campaign there is resumed)."),
+    plan: Optional[Path] = typer.Option(None, "--plan", help="Fly this plan (the mission's) in every run "
+                                        "(default: planned once into OUT/plan.json)."),
+    faults: Optional[str] = typer.Option(None, "--faults", help="Faults as logicflight sitl's; alternatives "
+                                         "separated by '|' are flown in turn ('none': without), e.g. "
+                                         "'none|d1:camera-blackout@1+2'."),
+    wind: str = typer.Option("0..0.4", "--wind", help="Steady wind speed range LO..HI, m/s, from a uniform "
+                             "direction (or one speed)."),
+    start_error: float = typer.Option(0.0, "--start-error", min=0.0, help="Each vehicle starts up to this far "
+                                      "(m, horizontally) from its planned start."),
+    seed: int = typer.Option(0, "--seed", help="The campaign's seed: every run's disturbances are drawn from it."),
+    workers: int = typer.Option(1, "--workers", min=1, max=64, help="Flights at a time on this machine (each "
+                                "needs its vehicles, services and estimators in real time: about a core per "
+                                "2-drone flight)."),
+    cluster: Optional[str] = typer.Option(None, "--cluster", help="A Dask scheduler's address "
+                                          "(tcp://HOST:PORT); its workers fly the runs."),
+    replan_each: bool = typer.Option(False, "--replan-each", help="Every run plans the mission itself."),
+    drones: Optional[int] = typer.Option(None, "--drones", min=1, help="Fly only the mission's first N drones."),
+    controller: str = typer.Option("rampc", "--controller", help="rampc, sampc or fixed:SETTING."),
+    start_in: float = typer.Option(FLIGHT_START_IN_S, "--start-in", help="Seconds from a run's launch to its t0."),
+    deadline: float = typer.Option(240.0, "--deadline", help="A run still going after this many seconds is "
+                                   "killed and counted as an error."),
+) -> None:
+    """Fly a mission many times under drawn wind, start errors, seeds and faults, and say how
+    often it keeps its spec (a 95 % interval), how badly the worst runs fail and why."""
+    import signal
+
+    from groundstation.mission import MissionError
+    from sitl.campaign import CampaignConfig, CampaignError, run_campaign, write_verdict
+    from sitl.harness import PlanNotFlyable
+
+    def stop(signum, frame):  # SIGTERM as Ctrl-C: the campaign kills its flights on the way out
+        raise KeyboardInterrupt
+    signal.signal(signal.SIGTERM, stop)
+
+    mission, plan = _campaign_mission(target, plan)
+    try:
+        lo, _, hi = wind.partition("..")
+        wind_range = (float(lo), float(hi or lo))
+    except ValueError:
+        _fail(f"--wind {wind!r}: expected LO..HI or one speed in m/s, e.g. 0..0.5")
+    alternatives = (None,) if faults is None else tuple(None if f.strip() in ("", "none") else f.strip()
+                                                        for f in faults.split("|"))
+    try:
+        cfg = CampaignConfig(mission=mission.resolve(), plan=None if plan is None else plan.resolve(), runs=runs,
+                             seed=seed, wind_mps=wind_range, start_error_m=start_error, faults=alternatives,
+                             replan_each=replan_each, drones=drones, controller=controller, start_in_s=start_in,
+                             run_deadline_s=deadline)
+        rows = run_campaign(cfg, out, workers=workers, cluster=cluster, say=typer.echo)
+    except PlanNotFlyable as e:
+        _fail(str(e), 1)
+    except (CampaignError, MissionError, ValueError, OSError) as e:
+        _fail(str(e))
+    s = write_verdict(cfg, rows, out)
+    typer.echo(f"satisfied {s['satisfied']} of {s['flown']} flights ({s['satisfied_rate']:.1%}, 95 % interval "
+               f"{s['ci_low']:.1%}–{s['ci_high']:.1%}), {s['errors']} errors; worst flown ρ "
+               + (f"{s['rho_quantiles']['p0']:+.4f}" if s["rho_quantiles"] else "-")
+               + f"; verdict: {out / 'campaign.md'}")
+
+
+def _campaign_mission(target: Path, plan: Optional[Path]) -> tuple[Path, Optional[Path]]:
+    """(mission YAML, plan) of ``logicflight campaign``'s target: a mission, or a plan whose
+    mission is built in (by its name) or lies beside it as mission.yaml."""
+    if target.suffix != ".json":
+        return target, plan
+    if plan is not None:
+        _fail(f"{target} is a plan already; --plan goes with a mission YAML")
+    from groundstation.examples import MISSIONS_DIR
+    from groundstation.plan_file import read_plan
+
+    try:
+        name = read_plan(target)["mission"]
+    except ValueError as e:
+        _fail(str(e))
+    for candidate in (target.parent / "mission.yaml", MISSIONS_DIR / f"{name}.yaml"):
+        if candidate.is_file():
+            return candidate, target
+    _fail(f"{target}: a plan of the mission {name!r}, which is neither built in nor beside it as mission.yaml; "
+          "give the mission: logicflight campaign MISSION.yaml --plan PLAN.json")
 
 
 @app.command()

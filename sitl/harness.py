@@ -23,6 +23,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import shutil
 import signal
 import socket
 import subprocess
@@ -36,8 +37,10 @@ import numpy as np
 import yaml
 
 from groundstation.mission import Mission, load_mission
-from groundstation.plan_file import write_plan
+from groundstation.plan_file import read_plan, write_plan
 from groundstation.planner import FleetPlan, plan_with_fallback
+from groundstation.stl.exact import explain
+from groundstation.stl.syntax import Not
 from groundstation.stl.sets import Box
 from groundstation.stl.trace import write_csv
 from onboard.control.config import ControllerConfig
@@ -258,6 +261,8 @@ class FlightReport:
     tube_excess_m: dict[str, float]  # max over the 20 Hz samples of |true − planned|∞ − tube (≤ 0: inside)
     fallback_share: dict[str, float]  # share of control periods on the soft fallback or braking
     periods: dict[str, int]  # control periods flown
+    deadline_misses: dict[str, int]  # control periods that started more than one period late
+    decided_by: str  # the atom that decides the flown robustness, at its time (stl.exact.explain)
 
     @property
     def satisfied(self) -> bool:
@@ -270,6 +275,11 @@ class FlightReport:
 
     def settings_used(self, drone: str) -> int:
         return len(self.setting_share[drone])
+
+    def to_json(self) -> dict:
+        """The report as written to ``report.json`` beside ``report.md``."""
+        doc = {k: v for k, v in self.__dict__.items() if k != "out_dir"}
+        return {**doc, "satisfied": self.satisfied, "tube_kept": self.tube_kept}
 
 
 def _free_udp_block(n: int) -> int:
@@ -309,6 +319,8 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
                 camera: str = "render", record_camera: bool = False, calm: bool = False,
                 calibration: bool = False, commands: str | None = None, autopilot: str = "emulator",
                 position_source: str = "mocap", secure: bool = False, solver: str = "slp",
+                plan_path: str | Path | None = None, seed: int = 0,
+                wind_mps: tuple[float, float, float] | None = None, start_error_m: float = 0.0,
                 progress=print) -> FlightReport:
     """Plan and fly a mission (``drones`` = N: only its first N drones; ``min_altitude_m`` and
     the planner's ``mode`` and ``solver``: see :func:`plan_flight`; ``camera`` ``render`` or ``replay:DIR``,
@@ -330,11 +342,18 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
     ``secure``: the fleet's Zenoh as deployed: mutual TLS with a PKI generated for the flight
     (``out/pki``, :mod:`wire.pki`) and the router's per-drone ACL (:mod:`wire.acl`), the ground
     station and the onboard services configured through their security settings.
+    ``plan_path``: fly this plan file (the mission's, e.g. an earlier flight's ``plan.json``)
+    instead of planning. ``seed``: the vehicles' disturbances (gusts, telemetry noise) and the
+    start error; the same seed draws the same ones. ``wind_mps``: the steady wind (ENU, m/s) in
+    place of the default breeze. ``start_error_m``: each vehicle starts up to this far
+    (horizontally, uniform in the disc, drawn from ``seed``) from its planned start.
 
     Raises:
         RecordingError: ``camera`` is neither, or DIR is not a recording of these drones.
         ValueError: an unknown estimator, autopilot or controller (or a fixed setting the
-            table lacks), camera options with the LiDAR, or an emulator-only fault on PX4.
+            table lacks), camera options with the LiDAR, an emulator-only fault or disturbance
+            on PX4, or a plan file of other drones.
+        groundstation.plan_file.PlanFileError: ``plan_path`` cannot be read as a plan.
         sitl.vehicle.px4_sitl.PX4NotFound: ``autopilot="px4"`` without a PX4 SITL build.
     """
     started = time.monotonic()
@@ -356,6 +375,10 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
     ids = [d.id for d in mission.drones]
     if replay_dir is not None:
         replay_sources(replay_dir, ids, 0.0)  # fails here, before anything starts, if it cannot be played
+    if plan_path is not None:
+        planned_rho = _given_plan_rho(plan_path, ids)
+    if autopilot == "px4" and (wind_mps is not None or start_error_m > 0):
+        raise ValueError("wind and start error are the emulator's; PX4 SIH starts where its home is, without wind")
     out.mkdir(parents=True, exist_ok=True)
     injected = parse_faults(faults, ids)
     emulator_only = sorted({f.kind for f in injected if f.kind in EMULATOR_FAULTS})
@@ -363,17 +386,28 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
         raise ValueError(f"the faults {', '.join(emulator_only)} are the emulator's; PX4 SIH cannot inject them")
     control = flight_controller_config(calibration, autopilot)
     floor = 0.0 if calibration else flight_tube_floor_m(contracts, estimator, autopilot)
-    result = plan_flight(mission, estimator, min_altitude_m, mode, floor, say=progress, solver=solver)
-    write_plan(result, out / "plan.json")
-    progress(f"planned {mission.name}: {len(mission.drones)} drones, robustness {result.rho:+.4f}"
-             + (f", every tube ≥ {floor:.3f} m (what the controller needs)" if floor > 0 else ""))
+    if plan_path is None:
+        result = plan_flight(mission, estimator, min_altitude_m, mode, floor, say=progress, solver=solver)
+        write_plan(result, out / "plan.json")
+        planned_rho = float(result.rho)
+        progress(f"planned {mission.name}: {len(mission.drones)} drones, robustness {planned_rho:+.4f}"
+                 + (f", every tube ≥ {floor:.3f} m (what the controller needs)" if floor > 0 else ""))
+    else:
+        if Path(plan_path).resolve() != (out / "plan.json").resolve():
+            shutil.copyfile(plan_path, out / "plan.json")
+        if any(line == "replan" for _, line in parse_commands(commands, ids)):
+            raise ValueError("--commands replan re-plans the mission; it needs a flight that plans (no plan file)")
+        progress(f"flying the plan {plan_path}: {len(ids)} drones, robustness {planned_rho:+.4f}")
     model = vehicle_model_path(autopilot)
     model_note = (f"the identified vehicle model sitl/models/{model.name}" if not calibration and model.exists()
                   else f"a {control.lag_s[0]:g} s lag, no identified model (calibration)")
     vehicles_note = (f"PX4 SITL with SIH (EKF2 on {'motion capture' if position_source == 'mocap' else 'GPS'})"
                      if autopilot == "px4" else
                      "emulated, " + ("calm" if calm else
-                                     "wind, gusts, telemetry noise and latency (SITL_DISTURBANCES)"))
+                                     "wind, gusts, telemetry noise and latency (SITL_DISTURBANCES)")
+                     + ("" if wind_mps is None else f", wind ({', '.join(f'{x:g}' for x in wind_mps)}) m/s ENU")
+                     + (f", seed {seed}" if seed else "")
+                     + (f", starts up to {start_error_m:g} m off" if start_error_m > 0 else ""))
     progress(f"controllers: {model_note}, contracts {Path(contracts).name}; vehicles: {vehicles_note}")
     if replay_dir is not None and not calm and autopilot != "px4":
         progress("note: the replayed frames show the recorded flight's path, so this flight's own wind and "
@@ -413,15 +447,19 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
     starts = [tuple(float(x) for x in d.start) for d in mission.drones]
     origin = {} if mission.origin is None else {"home_lat": mission.origin.lat, "home_lon": mission.origin.lon,
                                                 "home_alt": mission.origin.alt}
-    template = VehicleConfig(**origin, params=dict(PX4_PARAMS),
-                             **({} if calm or autopilot == "px4" else SITL_DISTURBANCES))
+    disturbances = {} if calm or autopilot == "px4" else dict(SITL_DISTURBANCES)
+    if wind_mps is not None:
+        disturbances["wind_mps"] = tuple(float(x) for x in wind_mps)
+    template = VehicleConfig(**origin, params=dict(PX4_PARAMS), seed=seed, **disturbances)
+    offsets = start_offsets_m(len(ids), start_error_m, seed)
     recording = script = None
     if record_camera:
         recording = [str(out / "camera" / vid) for vid in ids]
         write_recording_index(out / "camera", t0, ids, mission.name)
     fleet_runner = Fleet(len(ids), base_port=base, vehicle_port=base + len(ids), template=template,
                          log_dir=str(out / "vehicles"), camera=(fleet, cameras),
-                         starts=[(s[0], s[1], 0.0) for s in starts], names=ids, faults=vehicle_faults,
+                         starts=[(s[0] + dx, s[1] + dy, 0.0) for s, (dx, dy) in zip(starts, offsets)],
+                         names=ids, faults=vehicle_faults,
                          camera_replay=None if replay_dir is None else replay_sources(replay_dir, ids, t0),
                          camera_record=recording,
                          lidar_scene=arena_boxes(mission.workspace.lo, mission.workspace.hi)
@@ -482,7 +520,26 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
             f.close()
             _strip_terminal_colours(Path(f.name))
     progress("all processes stopped; scoring the flight")
-    return _score(mission, result, out, ids, codes, time.monotonic() - started)
+    return _score(mission, planned_rho, out, ids, codes, time.monotonic() - started, control.period_s)
+
+
+def start_offsets_m(n: int, radius_m: float, seed: int) -> np.ndarray:
+    """(n, 2) horizontal offsets (east, north; m) of n vehicles' starts, uniform in the disc of
+    ``radius_m``, drawn from ``seed`` (zeros when the radius is 0)."""
+    if radius_m <= 0:
+        return np.zeros((n, 2))
+    rng = np.random.default_rng([seed, 0x57A127])  # a stream of its own beside the vehicles'
+    r, angle = radius_m * np.sqrt(rng.uniform(size=n)), rng.uniform(0.0, 2 * np.pi, size=n)
+    return np.column_stack([r * np.cos(angle), r * np.sin(angle)])
+
+
+def _given_plan_rho(plan_path: str | Path, ids: list[str]) -> float:
+    """The planned robustness of a plan file, checked to be one of these drones (``ids``, in order)."""
+    doc = read_plan(plan_path)
+    planned = [d["id"] for d in doc["drones"]]
+    if planned != ids:
+        raise ValueError(f"{plan_path}: a plan of the drones {', '.join(planned)}; this flight flies {', '.join(ids)}")
+    return float(doc["robustness"]["rho"])
 
 
 ANSI_ESCAPE = re.compile(r"\x1b\[[0-9;]*[A-Za-z]")
@@ -529,7 +586,8 @@ def _write_flight_mission(mission_path: str | Path, out: Path, ids: list[str], r
     return path
 
 
-def _score(mission, result, out: Path, ids: list[str], codes: dict, wall_s: float) -> FlightReport:
+def _score(mission, rho_planned: float, out: Path, ids: list[str], codes: dict, wall_s: float,
+           period_s: float) -> FlightReport:
     t0 = None
     per_drone_logs = {}
     for vid in ids:
@@ -571,9 +629,14 @@ def _score(mission, result, out: Path, ids: list[str], codes: dict, wall_s: floa
         excess[d["id"]] = float((error - tube).max())
     cpu = {vid: next((r["est_cpu_s"] for r in reversed(per_drone_logs[vid]) if r.get("est_cpu_s") is not None),
                      None) for vid in ids}
-    report = FlightReport(out, float(result.rho), rho, ids, errors, fallbacks, shares, codes, wall_s, cpu, excess,
-                          {vid: fallbacks[vid] / max(periods[vid], 1) for vid in ids}, periods)
+    misses = {vid: sum(1 for r in per_drone_logs[vid] if r.get("late_s", 0.0) > period_s) for vid in ids}
+    chain = explain(mission.spec, signals)
+    atom = chain[-2] if len(chain) > 1 and isinstance(chain[-2].formula, Not) else chain[-1]  # "!(d1 in unsafe)"
+    report = FlightReport(out, rho_planned, rho, ids, errors, fallbacks, shares, codes, wall_s, cpu, excess,
+                          {vid: fallbacks[vid] / max(periods[vid], 1) for vid in ids}, periods, misses,
+                          f"{atom.formula} at t = {atom.time_s:.2f} s (ρ {atom.value:+.4f})")
     _write_report(report, doc, signals, t, per_drone_logs)
+    (out / "report.json").write_text(json.dumps(report.to_json(), indent=1))
     return report
 
 
@@ -628,7 +691,7 @@ def _write_report(r: FlightReport, doc: dict, signals: dict, t: np.ndarray, logs
     lines = [f"# SITL flight: {doc['mission']}", "",
              f"- planned robustness (continuous-time bound): {r.rho_planned:+.4f}",
              f"- **flown robustness** (exact, true state at {1 / doc['sample_period_s']:g} Hz): {r.rho_flown:+.4f} "
-             f"({'satisfied' if r.satisfied else 'VIOLATED'})",
+             f"({'satisfied' if r.satisfied else 'VIOLATED'}), decided by {r.decided_by}",
              f"- wall time {r.wall_s:.0f} s; exit codes {r.exit_codes}", "",
              "| drone | max tracking error m | narrowest tube m | tube excess m (≤ 0: inside) | controller "
              f"fallbacks | setting share | estimator CPU s (energy J at {CORE_WATTS:g} W) |",

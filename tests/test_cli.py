@@ -235,12 +235,18 @@ def test_sitl_refuses_bad_flight_options_before_starting_anything(tmp_path):
     from groundstation.examples import MISSIONS_DIR
 
     mission = str(MISSIONS_DIR / "reach-avoid-2.yaml")
+    both = tmp_path / "both.json"
+    assert run("plan", mission, "-o", str(both)).returncode == 0
     for args, words in [(["--mode", "X"], "Invalid value for '--mode'"),
                         (["--camera", "rendered"], "expected 'render' or 'replay:DIR'"),
                         (["--camera", f"replay:{tmp_path}"], "no recording.json"),
                         (["--estimator", "lidar", "--record-camera"], "for the camera; a LiDAR flight"),
                         (["--estimator", "sonar"], "Invalid value for '--estimator'"),
-                        (["--autopilot", "ardupilot"], "Invalid value for '--autopilot'")]:
+                        (["--autopilot", "ardupilot"], "Invalid value for '--autopilot'"),
+                        (["--wind", "north"], "--wind 'north': expected SPEED or E,N,U in m/s"),
+                        (["--plan", str(tmp_path / "none.json")], "none.json: cannot read"),
+                        (["--plan", str(both), "--drones", "1"], "a plan of the drones d1, d2; this flight flies d1"),
+                        (["--autopilot", "px4", "--wind", "0.3"], "wind and start error are the emulator's")]:
         r = run("sitl", mission, "--out", str(tmp_path / "out"), *args)
         assert r.returncode == 2 and words in r.stderr, (args, r.stderr)
     assert not (tmp_path / "out").exists()  # nothing was planned or started
