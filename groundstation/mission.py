@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import math
 import re
+import typing
 from pathlib import Path
 from typing import Literal
 
@@ -176,13 +177,31 @@ def _multiple(a: float, b: float) -> bool:
     return n >= 1 and abs(n * b - a) <= 1e-9 * max(1.0, a)
 
 
+def _keys_at(loc: tuple) -> list[str]:
+    """The keys a mission may have at ``loc`` (a pydantic error location without its last
+    part: ``("workspace",)``, ``("drones", 0)``); every mission key where it is not a model."""
+    model: type[BaseModel] = MissionFile
+    for part in loc:
+        if isinstance(part, int):
+            continue  # a list index: the list's items are the model already
+        field = model.model_fields.get(part)
+        inner = None if field is None else next(
+            (t for t in (field.annotation, *typing.get_args(field.annotation),
+                         *(a for t in typing.get_args(field.annotation) for a in typing.get_args(t)))
+             if isinstance(t, type) and issubclass(t, BaseModel)), None)
+        if inner is None:
+            return MISSION_KEYS
+        model = inner
+    return sorted(model.model_fields)
+
+
 MISSION_KEYS = sorted({name for model in (MissionFile, DroneConfig, Limits, LimitsOverride, Workspace, TubeFloor, Origin)
                        for name in model.model_fields})
 
 
 def _format_validation(source: str, err: ValidationError) -> str:
     """One line per problem; a key not allowed is matched against the keys missing beside it
-    (a misspelt required key), else against every key a mission may have."""
+    (a misspelt required key), else against the keys allowed where it is."""
     errors = err.errors()
     missing = {tuple(e["loc"][:-1]): [] for e in errors}
     for e in errors:
@@ -196,13 +215,16 @@ def _format_validation(source: str, err: ValidationError) -> str:
         hint = ""
         if e["type"] == "extra_forbidden":
             key = str(e["loc"][-1])
-            hint = did_you_mean(key, missing[tuple(e["loc"][:-1])]) or did_you_mean(key, MISSION_KEYS)
+            hint = did_you_mean(key, missing[tuple(e["loc"][:-1])]) or did_you_mean(key, _keys_at(e["loc"][:-1]))
         lines.append(f"{source}: {path}: {e['msg']}{got_text}{hint}")
     return "\n".join(lines)
 
 
-def mission_from_dict(doc: object, source: str = "<mission>") -> Mission:
-    """Validate a parsed mission document; raises MissionError listing every problem found."""
+def mission_from_dict(doc: object, source: str = "<mission>",
+                      spec_at: tuple[int, int] | None = None) -> Mission:
+    """Validate a parsed mission document; raises MissionError listing every problem found.
+    ``spec_at``: (line, column), 1-based, of the spec text's first character in the source
+    file, so that a syntax error in the spec names the file's line (default: the spec's own)."""
     if not isinstance(doc, dict):
         raise MissionError(f"{source}: expected a mapping of mission keys at the top level")
     try:
@@ -272,7 +294,9 @@ def mission_from_dict(doc: object, source: str = "<mission>") -> Mission:
                 formula = And((formula, separation))
             spec = Spec.build(formula, signals={d.id: POSITION for d in drones}, sets=sets,
                               period=sample_period)
-        except (STLSyntaxError, SpecError) as e:
+        except STLSyntaxError as e:
+            problem("spec", _in_file(e, spec_at))
+        except SpecError as e:
             problem("spec", str(e))
         else:
             if spec.horizon_steps * sample_period > raw.horizon + 1e-9:
@@ -286,6 +310,41 @@ def mission_from_dict(doc: object, source: str = "<mission>") -> Mission:
         trajectory=raw.trajectory, sets=sets, drones=drones, separation=raw.separation,
         spec_text=spec_text, formula=formula, spec=spec,
     )
+
+
+def _in_file(e: STLSyntaxError, spec_at: tuple[int, int] | None) -> str:
+    """The syntax error with its line and column in the file (``spec_at``: :func:`_spec_position`)."""
+    if spec_at is None:
+        return str(e)
+    line, column = spec_at
+    detail = str(e).split(": ", 1)[1]  # after "line L, column C"
+    return f"line {line + e.line - 1}, column {column + e.column - 1}: {detail}"
+
+
+def _spec_position(text: str) -> tuple[int, int] | None:
+    """(line, column), 1-based, of the first character of the top-level ``spec`` text in a
+    mission file, as the parser sees it (blank lines before it skipped); every line of a ``|``
+    or ``>`` block shares that column. None where it cannot be told (a multi-line plain or
+    quoted scalar)."""
+    try:
+        root = yaml.compose(text, Loader=yaml.SafeLoader)
+    except yaml.YAMLError:
+        return None
+    value = next((v for k, v in getattr(root, "value", []) if isinstance(root, yaml.MappingNode)
+                  and isinstance(k, yaml.ScalarNode) and k.value == "spec"), None)
+    if not isinstance(value, yaml.ScalarNode):
+        return None
+    if value.style is None and value.start_mark.line == value.end_mark.line:
+        return value.start_mark.line + 1, value.start_mark.column + 1
+    if value.style not in ("|", ">"):
+        return None
+    lines = text.split("\n")
+    i = value.start_mark.line + 1  # the line after the block indicator
+    while i < len(lines) and not lines[i].strip():
+        i += 1
+    if i >= len(lines):
+        return None
+    return i + 1, len(lines[i]) - len(lines[i].lstrip()) + 1
 
 
 def load_mission(path: str | Path, drones: int | None = None) -> Mission:
@@ -308,5 +367,5 @@ def load_mission(path: str | Path, drones: int | None = None) -> Mission:
             raise MissionError(f"{path}: drones: cannot keep the first {drones} of "
                                f"{len(listed) if isinstance(listed, list) else 'no'} drones")
         doc = {**doc, "drones": listed[:drones]}
-    return mission_from_dict(doc, str(path))
+    return mission_from_dict(doc, str(path), _spec_position(path.read_text()))
 

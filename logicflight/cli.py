@@ -777,7 +777,8 @@ def identify(
 
 @app.command()
 def sitl(
-    target: str = typer.Argument(..., help="'vehicles' (start emulated PX4s) or a mission YAML (fly it end to end)."),
+    target: str = typer.Argument(..., help="'vehicles' (start emulated PX4s), a mission YAML (plan and fly it end "
+                                 "to end) or a plan.json (fly it: its mission built in or beside it as mission.yaml)."),
     out: Path = typer.Option(Path("out/sitl"), "--out", help="Mission: where the logs, flight.csv and report go."),
     controller: str = typer.Option("rampc", "--controller", help="Mission: rampc, sampc or fixed:SETTING."),
     estimator: Literal["vo", "lidar", "autopilot"] = typer.Option("vo", "--estimator", help="Mission: vo (downward camera), lidar (kiss-icp on "
@@ -839,7 +840,8 @@ def sitl(
     loopback; write flight.csv and a report to --out."""
     wind_mps = None if wind is None else _wind_vector(wind)
     if target != "vehicles":
-        _fly(Path(target), out, controller, estimator, contracts, start_in, timeout, faults, drones, min_altitude,
+        mission, plan, drones = _mission_and_plan(Path(target), plan, drones)
+        _fly(mission, out, controller, estimator, contracts, start_in, timeout, faults, drones, min_altitude,
              mode=mode, solver=solver, camera=camera_source, record_camera=record_camera, calm=calm, calibration=calibration,
              commands=commands, autopilot=autopilot, position_source=position_source, secure=secure,
              plan_path=plan, seed=seed, wind_mps=wind_mps, start_error_m=start_error)
@@ -964,7 +966,7 @@ def campaign(
         raise KeyboardInterrupt
     signal.signal(signal.SIGTERM, stop)
 
-    mission, plan = _campaign_mission(target, plan)
+    mission, plan, drones = _mission_and_plan(target, plan, drones)
     try:
         lo, _, hi = wind.partition("..")
         wind_range = (float(lo), float(hi or lo))
@@ -989,25 +991,34 @@ def campaign(
                + f"; verdict: {out / 'campaign.md'}")
 
 
-def _campaign_mission(target: Path, plan: Optional[Path]) -> tuple[Path, Optional[Path]]:
-    """(mission YAML, plan) of ``logicflight campaign``'s target: a mission, or a plan whose
-    mission is built in (by its name) or lies beside it as mission.yaml."""
-    if target.suffix != ".json":
-        return target, plan
-    if plan is not None:
-        _fail(f"{target} is a plan already; --plan goes with a mission YAML")
-    from groundstation.examples import MISSIONS_DIR
+def _mission_and_plan(target: Path, plan: Optional[Path],
+                      drones: Optional[int]) -> tuple[Path, Optional[Path], Optional[int]]:
+    """(mission YAML, plan, drones) of a flight's target: a mission (with ``--plan`` or not), or
+    a plan file whose mission is built in (by its name) or lies beside it as mission.yaml; a
+    plan flies its own drones (the mission's first N) unless ``--drones`` says otherwise."""
     from groundstation.plan_file import read_plan
 
-    try:
-        name = read_plan(target)["mission"]
-    except ValueError as e:
-        _fail(str(e))
-    for candidate in (target.parent / "mission.yaml", MISSIONS_DIR / f"{name}.yaml"):
-        if candidate.is_file():
-            return candidate, target
-    _fail(f"{target}: a plan of the mission {name!r}, which is neither built in nor beside it as mission.yaml; "
-          "give the mission: logicflight campaign MISSION.yaml --plan PLAN.json")
+    if target.suffix == ".json":
+        if plan is not None:
+            _fail(f"{target} is a plan already; --plan goes with a mission YAML")
+        from groundstation.examples import MISSIONS_DIR
+
+        try:
+            name = read_plan(target)["mission"]
+        except ValueError as e:
+            _fail(str(e))
+        found = next((c for c in (target.parent / "mission.yaml", MISSIONS_DIR / f"{name}.yaml") if c.is_file()),
+                     None)
+        if found is None:
+            _fail(f"{target}: a plan of the mission {name!r}, which is neither built in nor beside it as "
+                  "mission.yaml; give the mission and the plan: MISSION.yaml --plan PLAN.json")
+        target, plan = found, target
+    if plan is not None and drones is None:
+        try:
+            drones = len(read_plan(plan)["drones"])
+        except ValueError as e:
+            _fail(str(e))
+    return target, plan, drones
 
 
 @app.command()

@@ -250,3 +250,19 @@ def test_sitl_refuses_bad_flight_options_before_starting_anything(tmp_path):
         r = run("sitl", mission, "--out", str(tmp_path / "out"), *args)
         assert r.returncode == 2 and words in r.stderr, (args, r.stderr)
     assert not (tmp_path / "out").exists()  # nothing was planned or started
+
+
+def test_sitl_flies_a_plan_file_only_with_its_mission(tmp_path):
+    import json
+
+    from groundstation.examples import MISSIONS_DIR
+
+    plan = tmp_path / "p.json"
+    assert run("plan", str(MISSIONS_DIR / "reach-avoid-2.yaml"), "-o", str(plan)).returncode == 0
+    doc = json.loads(plan.read_text())
+    (tmp_path / "other.json").write_text(json.dumps({**doc, "mission": "my-own"}))
+    r = run("sitl", str(tmp_path / "other.json"), "--out", str(tmp_path / "out"))
+    assert r.returncode == 2 and "a plan of the mission 'my-own', which is neither built in nor beside it" in r.stderr
+    r = run("sitl", str(plan), "--plan", str(plan), "--out", str(tmp_path / "out"))
+    assert r.returncode == 2 and "is a plan already; --plan goes with a mission YAML" in r.stderr
+    assert not (tmp_path / "out").exists()

@@ -95,10 +95,13 @@ def test_a_recorded_flight_replays_into_a_new_one(tmp_path):
     # own would go uncorrected (open loop); in the same calm world b flies a's flight again
     r = run("sitl", mission, "--drones", "1", "--out", str(a), "--record-camera", "--calm", timeout=240)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
-    # b replays a's frames (and records what its camera published, to compare)
-    r = run("sitl", mission, "--drones", "1", "--out", str(b), "--camera", f"replay:{a}", "--record-camera",
+    # b flies a's plan (a plan file as the target: its mission is the built-in one it names),
+    # replays a's frames and records what its camera published, to compare
+    r = run("sitl", str(a / "plan.json"), "--out", str(b), "--camera", f"replay:{a}", "--record-camera",
             "--calm", timeout=240)
     assert r.returncode == 0 and "(satisfied)" in r.stdout, r.stdout[-3000:] + r.stderr[-3000:]
+    assert f"flying the plan {a / 'plan.json'}: 1 drones" in r.stdout
+    assert json.loads((b / "plan.json").read_text()) == json.loads((a / "plan.json").read_text())
     log = (b / "onboard_d1.log").read_text()
     assert "plan flown" in log and "0 rejected by the gate" in log and "landed" in log, log[-2000:]
     ra, rb = read_euroc(a / "camera" / "d1"), read_euroc(b / "camera" / "d1")

@@ -128,7 +128,24 @@ def test_hostile_yaml_is_refused_quickly_and_named(tmp_path):
     (lambda d: d.update(spec=d["spec"].replace("(d in goal)", "(d in gaol)")),
      "unknown set 'gaol', did you mean 'goal'? (known sets: goal, unsafe)"),
     (lambda d: d.update(zzz=1), "zzz: Extra inputs are not permitted (got 1)\n"),  # nothing close: no guess
+    (lambda d: d["drones"][0].update(sysd=1), "drones.0.sysd: Extra inputs are not permitted (got 1), "
+                                             "did you mean 'sysid'?"),  # an optional key of a drone
+    # the keys where it is: a workspace written with a box's lo/hi gets no guess from elsewhere (origin.lon)
+    (lambda d: d.update(workspace={"lo": [-2, -2, 0], "hi": [2, 2, 2]}), "workspace.lo: Extra inputs are not "
+                                                                        "permitted (got [-2, -2, 0])\n"),
 ])
 def test_a_misspelt_name_gets_the_nearest_known_one(change, words):
     message = _bad(change) + "\n"
     assert words in message, message
+
+
+def test_a_spec_syntax_error_names_the_line_and_column_of_the_file(tmp_path):
+    head = ("name: t\nhorizon: 6\nperiod: 1\nworkspace: {min: [-3, -3, 0], max: [3, 3, 3]}\n"
+            "limits: {v_max: 1, a_max: 1}\nsets:\n  goal: {box: {min: [1, 1, 0], max: [2, 2, 2]}}\n"
+            "drones:\n  - {id: d1, start: [-2, -2, 0]}\n")
+    (tmp_path / "block.yaml").write_text(head + "spec: |\n\n  F[0,6] (d1 in goal)\n  & G[0,6] (d1 in goal &)\n")
+    with pytest.raises(MissionError, match=r"block.yaml: spec: line 13, column 25: expected a formula, found '\)'"):
+        load_mission(tmp_path / "block.yaml")  # the ')' of line 13, behind its two spaces of indentation
+    (tmp_path / "plain.yaml").write_text(head + "spec: F[0,6] (d1 in goal) &\n")
+    with pytest.raises(MissionError, match="plain.yaml: spec: line 10, column 28: expected a formula, found end"):
+        load_mission(tmp_path / "plain.yaml")
