@@ -277,6 +277,7 @@ def _flight_floor(for_flight: Optional[tuple[Path, Path]]) -> float:
     return floor
 
 
+QGC_PORT = 14550  # where QGroundControl listens for vehicles (UDP), as PX4 SITL's ground-station link sends
 FLIGHT_START_IN_S = 30.0  # s from a SITL flight's launch to t0: on a busy 2-core machine the processes take 10–15 s
 FOR_FLIGHT_HELP = ("CONTRACTS MODEL: leave every drone the tube the onboard controller needs with this "
                    "contract table (logicflight profile) and vehicle model (logicflight identify).")
@@ -405,7 +406,7 @@ def demo(
                               allow_violating=False, live=False, plot=out / "plan.png")
         raise typer.Exit(0 if ok else 1)
     _fly(MISSIONS_DIR / "reach-avoid-2.yaml", out, controller, "vo", None, FLIGHT_START_IN_S, 150.0, mode=mode,
-         calm=calm, autopilot=autopilot, position_source=position_source)
+         calm=calm, autopilot=autopilot, position_source=position_source, gcs_port=QGC_PORT)
 
 
 def _wide_console():
@@ -824,6 +825,9 @@ def sitl(
                                       "this far (m, horizontally, drawn from --seed) from its planned start."),
     gust: float = typer.Option(0.0, "--gust", help="Gust σ, m/s."),
     log_dir: Optional[Path] = typer.Option(None, "--log-dir", help="Write each vehicle's true state (CSV) here."),
+    gcs_port: int = typer.Option(QGC_PORT, "--gcs-port", min=0, max=65535, help="Each emulated vehicle's "
+                                 "ground-station link sends to 127.0.0.1:PORT, as PX4 SITL's does (QGroundControl "
+                                 "listens on 14550, so it shows the fleet); 0: no such link."),
     camera_port: Optional[int] = typer.Option(None, "--camera-port", help="Publish each vehicle's rendered downward "
                                          "camera on <fleet>/v/d<i>/camera from a Zenoh peer listening on "
                                          "tcp/127.0.0.1:(PORT+i-1)."),
@@ -844,7 +848,7 @@ def sitl(
         _fly(mission, out, controller, estimator, contracts, start_in, timeout, faults, drones, min_altitude,
              mode=mode, solver=solver, camera=camera_source, record_camera=record_camera, calm=calm, calibration=calibration,
              commands=commands, autopilot=autopilot, position_source=position_source, secure=secure,
-             plan_path=plan, seed=seed, wind_mps=wind_mps, start_error_m=start_error)
+             plan_path=plan, seed=seed, wind_mps=wind_mps, start_error_m=start_error, gcs_port=gcs_port or None)
         return
     import time
 
@@ -855,7 +859,8 @@ def sitl(
 
     if autopilot == "px4" and (no_gps or wind_mps is not None or gust):
         _fail("--no-gps, --wind and --gust are the emulator's; PX4 SIH flies on its own simulated sensors")
-    template = VehicleConfig(gps=not no_gps, wind_mps=wind_mps or (0.0, 0.0, 0.0), gust_sigma_mps=gust)
+    template = VehicleConfig(gps=not no_gps, wind_mps=wind_mps or (0.0, 0.0, 0.0), gust_sigma_mps=gust,
+                             gcs_port=gcs_port or None)
     try:
         fleet = Fleet(count, base_port=base_port, template=template, duration_s=duration,
                       log_dir=None if log_dir is None else str(log_dir),
@@ -897,7 +902,8 @@ def _fly(mission: Path, out: Path, controller: str, estimator: str, contracts: O
          record_camera: bool = False, calm: bool = False, calibration: bool = False,
          commands: Optional[str] = None, autopilot: str = "emulator", position_source: str = "mocap",
          secure: bool = False, solver: str = "slp", plan_path: Optional[Path] = None, seed: int = 0,
-         wind_mps: tuple[float, float, float] | None = None, start_error_m: float = 0.0) -> None:
+         wind_mps: tuple[float, float, float] | None = None, start_error_m: float = 0.0,
+         gcs_port: int | None = None) -> None:
     from groundstation.mission import MissionError
     from sitl.harness import PlanNotFlyable, fly_mission
 
@@ -907,7 +913,8 @@ def _fly(mission: Path, out: Path, controller: str, estimator: str, contracts: O
                         min_altitude_m=min_altitude, mode=mode, camera=camera, record_camera=record_camera,
                         calm=calm, calibration=calibration, commands=commands, autopilot=autopilot,
                         position_source=position_source, secure=secure, solver=solver, plan_path=plan_path,
-                        seed=seed, wind_mps=wind_mps, start_error_m=start_error_m, progress=typer.echo)
+                        seed=seed, wind_mps=wind_mps, start_error_m=start_error_m, gcs_port=gcs_port,
+                        progress=typer.echo)
     except PlanNotFlyable as e:  # the same "no" as plan's
         _fail(str(e), 1)
     except (MissionError, RuntimeError, ValueError) as e:  # PlanFileError too

@@ -321,7 +321,7 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
                 position_source: str = "mocap", secure: bool = False, solver: str = "slp",
                 plan_path: str | Path | None = None, seed: int = 0,
                 wind_mps: tuple[float, float, float] | None = None, start_error_m: float = 0.0,
-                progress=print) -> FlightReport:
+                gcs_port: int | None = None, progress=print) -> FlightReport:
     """Plan and fly a mission (``drones`` = N: only its first N drones; ``min_altitude_m`` and
     the planner's ``mode`` and ``solver``: see :func:`plan_flight`; ``camera`` ``render`` or ``replay:DIR``,
     ``record_camera``: see :mod:`sitl.recordings`); see the module. ``estimator``: ``vo``
@@ -347,6 +347,8 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
     start error; the same seed draws the same ones. ``wind_mps``: the steady wind (ENU, m/s) in
     place of the default breeze. ``start_error_m``: each vehicle starts up to this far
     (horizontally, uniform in the disc, drawn from ``seed``) from its planned start.
+    ``gcs_port``: each emulated vehicle's ground-station link sends there (QGroundControl's
+    14550: it shows the fleet flying); PX4 SITL keeps its own.
 
     Raises:
         RecordingError: ``camera`` is neither, or DIR is not a recording of these drones.
@@ -450,7 +452,7 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
     disturbances = {} if calm or autopilot == "px4" else dict(SITL_DISTURBANCES)
     if wind_mps is not None:
         disturbances["wind_mps"] = tuple(float(x) for x in wind_mps)
-    template = VehicleConfig(**origin, params=dict(PX4_PARAMS), seed=seed, **disturbances)
+    template = VehicleConfig(**origin, params=dict(PX4_PARAMS), seed=seed, gcs_port=gcs_port, **disturbances)
     offsets = start_offsets_m(len(ids), start_error_m, seed)
     recording = script = None
     if record_camera:

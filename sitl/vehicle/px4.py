@@ -2,7 +2,10 @@
 
 Instance i (system id i) sends from its own port to the companion's port
 ``14540 + i − 1`` on 127.0.0.1 (PX4 SITL's onboard link) and answers whoever writes to it.
-What it implements (see notes/ecosystem.md §1.1 and notes/libraries.md):
+With ``gcs_port`` (QGroundControl's 14550) it also keeps a ground-station link, as PX4 SITL
+does: from a port of its own, every stream goes there too, and what the ground station
+sends is answered on that link only (a QGC heartbeat makes it the data link whose loss
+triggers NAV_DLL_ACT, as on PX4). What it implements (see notes/ecosystem.md §1.1 and notes/libraries.md):
 
 * HEARTBEAT as a PX4 quadrotor with PX4 custom modes (main << 16 | sub << 24);
   SYS_STATUS health bits (gyro/accel/mag/baro, GPS when enabled, VISION_POSITION when
@@ -35,6 +38,7 @@ import collections
 import json
 import math
 import os
+import socket
 import struct
 import threading
 import time
@@ -108,6 +112,8 @@ class VehicleConfig:
     log_path: str | None = None  # true state CSV
     seed: int = 0
     faults: tuple = ()  # ((kind, start UNIX s, end UNIX s, value), ...): gust, mavlink-loss, camera faults
+    gcs_port: int | None = None  # the ground-station link's destination (QGroundControl: 14550); None: none
+    gcs_host: str = "127.0.0.1"
 
     def __post_init__(self) -> None:
         if self.companion_port is None:
@@ -159,6 +165,14 @@ class EmulatedPX4:
                                                source_system=self.sysid, source_component=1, dialect="common")
         self.link.port.bind(("127.0.0.1", c.port))
         self.link.port.settimeout(0.1)
+        self.gcs: socket.socket | None = None  # the ground-station link (``gcs_port``)
+        self._gcs_parser = mav.MAVLink(None, srcSystem=self.sysid, srcComponent=1)
+        if c.gcs_port is not None:
+            self.gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            self.gcs.bind((c.companion_host, 0))
+            self.gcs.settimeout(0.1)
+        self._route: str | None = None  # while handling a message: the link it came on, for the replies
+        self._gcs_rx: threading.Thread | None = None
         self.inbox: collections.deque = collections.deque()
         self.setpoint_receipts: collections.deque = collections.deque(maxlen=100_000)  # (monotonic, x, vx, afx)
         # ODOMETRY from the companion: (monotonic, frame_id, estimator_type, xyz NED, vxyz, pose covariance)
@@ -175,9 +189,12 @@ class EmulatedPX4:
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=5)
-        if self._rx is not None:
-            self._rx.join(timeout=1)
+        for rx in (self._rx, self._gcs_rx):
+            if rx is not None:
+                rx.join(timeout=1)
         self.link.close()
+        if self.gcs is not None:
+            self.gcs.close()
         if self._log:
             self._log.close()
             # what the vehicle received, for the harness and tests: MAVLink message counts
@@ -192,8 +209,13 @@ class EmulatedPX4:
             Path(self.cfg.log_path).parent.mkdir(parents=True, exist_ok=True)
             self._log = open(self.cfg.log_path, "w")
             self._log.write("t_unix,x,y,z,vx,vy,vz,qw,qx,qy,qz,mode,armed\n")
-        self._rx = threading.Thread(target=self._rx_loop, name=f"px4-rx-{self.sysid}", daemon=True)
+        self._rx = threading.Thread(target=self._rx_loop, args=(self.link.port, self.link.mav, "companion"),
+                                    name=f"px4-rx-{self.sysid}", daemon=True)
         self._rx.start()
+        if self.gcs is not None:
+            self._gcs_rx = threading.Thread(target=self._rx_loop, args=(self.gcs, self._gcs_parser, "gcs"),
+                                            name=f"px4-gcs-rx-{self.sysid}", daemon=True)
+            self._gcs_rx.start()
         next_tick = time.monotonic()
         physics_dt = 1.0 / PHYSICS_HZ
         steps = int(round(TICK_S / physics_dt))
@@ -225,7 +247,7 @@ class EmulatedPX4:
 
     def _event(self, text: str, severity: int = mav.MAV_SEVERITY_INFO) -> None:
         self.events.append((self.now(), text))
-        self._send(self.link.mav.statustext_encode(severity, text[:50].encode()))
+        self._send(self.link.mav.statustext_encode(severity, text[:50].encode()), broadcast=True)
 
     def fault(self, kind: str) -> float | None:
         """The value of an active injected fault of this kind (see sitl.faults), else None."""
@@ -336,11 +358,11 @@ class EmulatedPX4:
         return problems
 
     # ------------------------------------------------------------------ MAVLink in
-    def _rx_loop(self) -> None:
-        """Receiver thread: block on the socket, parse each datagram on its own (it holds
-        whole frames, so a truncated or garbled one cannot swallow the next), timestamp and
-        queue the messages; whatever fails to parse is counted, never raised."""
-        sock, parser = self.link.port, self.link.mav
+    def _rx_loop(self, sock: socket.socket, parser, route: str) -> None:
+        """Receiver thread of one link (``route``: ``companion`` or ``gcs``): block on the
+        socket, parse each datagram on its own (it holds whole frames, so a truncated or garbled
+        one cannot swallow the next), timestamp and queue the messages; whatever fails to parse
+        is counted, never raised."""
         while not self._stop.is_set():
             try:
                 data, addr = sock.recvfrom(65535)
@@ -368,15 +390,17 @@ class EmulatedPX4:
                 if msg.get_type() == "BAD_DATA":
                     self.counters["malformed"] += 1
                 else:
-                    self.inbox.append((stamp, msg))
+                    self.inbox.append((stamp, msg, route))
 
     def _receive(self) -> None:
         while self.inbox:
-            stamp, msg = self.inbox.popleft()
+            stamp, msg, self._route = self.inbox.popleft()
             try:
                 self._handle(msg, stamp)
             except Exception:  # noqa: BLE001
                 self.counters["rejected"] += 1
+            finally:
+                self._route = None
 
     def _handle(self, msg, stamp: float) -> None:
         kind = msg.get_type()
@@ -545,20 +569,32 @@ class EmulatedPX4:
         self.offboard_sp = Setpoint(attitude=R, thrust=float(msg.thrust))
 
     # ------------------------------------------------------------------ MAVLink out
-    def _send(self, message) -> None:
+    def _send(self, message, broadcast: bool = False) -> None:
+        """Send on every link, or (while a message is handled, unless ``broadcast``) as a reply
+        on the link it came on."""
+        route = None if broadcast else self._route
         if self.cfg.latency_s > 0:
-            self.outbox.append((self.now() + self.cfg.latency_s, message))
+            self.outbox.append((self.now() + self.cfg.latency_s, message, route))
         else:
-            self._write(message)
+            self._write(message, route)
 
-    def _write(self, message) -> None:
+    def _write(self, message, route: str | None = None) -> None:
         loss = self.fault("mavlink-loss")
         if loss is not None and self.rng.random() < loss:
             return
-        try:
-            self.link.mav.send(message)
-        except OSError:
-            self.counters["send failed"] += 1  # the companion is not listening yet
+        mav_ = self.link.mav
+        buf = message.pack(mav_)  # one sequence number for the frame on every link
+        mav_.seq = (mav_.seq + 1) % 256
+        if route != "gcs":
+            try:
+                self.link.write(buf)
+            except OSError:
+                self.counters["send failed"] += 1  # the companion is not listening yet
+        if route != "companion" and self.gcs is not None:
+            try:
+                self.gcs.sendto(buf, (self.cfg.gcs_host, self.cfg.gcs_port))
+            except OSError:
+                self.counters["gcs send failed"] += 1
 
     def _send_param(self, name: str, index: int | None = None) -> None:
         value, ptype = self.params[name]
@@ -579,7 +615,7 @@ class EmulatedPX4:
 
     def _telemetry(self, t: float) -> None:
         while self.outbox and self.outbox[0][0] <= t:
-            self._write(self.outbox.popleft()[1])
+            self._write(*self.outbox.popleft()[1:])
         for name, rate in self.rates.items():
             if rate > 0 and t >= self.next_send.get(name, 0.0):
                 self.next_send[name] = t + 1.0 / rate

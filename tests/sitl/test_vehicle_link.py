@@ -368,3 +368,64 @@ def test_data_link_loss_counts_the_ground_stations_heartbeats_only():
     finally:
         v.stop()
     assert any("data link lost" in e for _, e in v.events)
+
+
+def test_a_ground_station_on_its_own_link_watches_the_flight_and_gets_its_own_answers():
+    """QGroundControl's view (`gcs_port`, 14550 in a flight): every stream comes to it too,
+    what it asks is answered to it alone, and MAVSDK flies as before."""
+    from pymavlink import mavutil
+
+    qgc_port = free_port()
+    qgc = mavutil.mavlink_connection(f"udpin:127.0.0.1:{qgc_port}", source_system=255, dialect="common")
+    v, cfg = _vehicle(gcs_port=qgc_port)
+
+    async def go():
+        async with AutopilotLink(cfg) as link:
+            seen = {}
+            deadline = time.monotonic() + 5
+            while len(seen) < 3 and time.monotonic() < deadline:
+                m = qgc.recv_match(type=["HEARTBEAT", "LOCAL_POSITION_NED", "ATTITUDE_QUATERNION"], blocking=True,
+                                   timeout=0.5)
+                if m is not None and m.get_srcSystem() == 1:
+                    seen[m.get_type()] = m
+                await asyncio.sleep(0)
+            assert set(seen) == {"HEARTBEAT", "LOCAL_POSITION_NED", "ATTITUDE_QUATERNION"}, seen
+            qgc.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+            qgc.mav.param_request_read_send(1, 1, b"COM_OBL_RC_ACT", -1)
+            answer = qgc.recv_match(type="PARAM_VALUE", blocking=True, timeout=3)
+            assert answer is not None and answer.param_id == "COM_OBL_RC_ACT"
+            await link.arm()  # MAVSDK's link flies on
+            await link.takeoff(1.0)
+            armed = qgc.recv_match(type="HEARTBEAT", blocking=True, timeout=2,
+                                   condition="HEARTBEAT.base_mode & 128")  # the ground station sees it armed
+            assert armed is not None
+            await link.land()
+
+    try:
+        asyncio.run(go())
+    finally:
+        v.stop()
+        qgc.close()
+    assert v.counters["PARAM_REQUEST_READ"] >= 1 and v.last_gcs_hb is not None  # the GCS counts as the data link
+
+
+def test_answers_go_back_on_the_link_that_asked():
+    from pymavlink import mavutil
+
+    qgc_port, companion_port = free_port(), free_port()
+    qgc = mavutil.mavlink_connection(f"udpin:127.0.0.1:{qgc_port}", source_system=255, dialect="common")
+    companion = mavutil.mavlink_connection(f"udpin:127.0.0.1:{companion_port}", source_system=254, dialect="common")
+    v = EmulatedPX4(VehicleConfig(companion_port=companion_port, port=free_port(), gcs_port=qgc_port)).start()
+    try:
+        for link in (qgc, companion):  # each hears the vehicle, so it knows where to write
+            assert link.recv_match(type="HEARTBEAT", blocking=True, timeout=3) is not None
+        qgc.mav.param_request_read_send(1, 1, b"COM_OBL_RC_ACT", -1)
+        assert qgc.recv_match(type="PARAM_VALUE", blocking=True, timeout=3) is not None
+        assert companion.recv_match(type="PARAM_VALUE", blocking=True, timeout=1) is None  # not asked: not told
+        companion.mav.param_request_read_send(1, 1, b"COM_OF_LOSS_T", -1)
+        assert companion.recv_match(type="PARAM_VALUE", blocking=True, timeout=3).param_id == "COM_OF_LOSS_T"
+        assert qgc.recv_match(type="PARAM_VALUE", blocking=True, timeout=1) is None
+    finally:
+        v.stop()
+        qgc.close()
+        companion.close()
