@@ -949,9 +949,9 @@ def campaign(
     start_error: float = typer.Option(0.0, "--start-error", min=0.0, help="Each vehicle starts up to this far "
                                       "(m, horizontally) from its planned start."),
     seed: int = typer.Option(0, "--seed", help="The campaign's seed: every run's disturbances are drawn from it."),
-    workers: int = typer.Option(1, "--workers", min=1, max=64, help="Flights at a time on this machine (each "
-                                "needs its vehicles, services and estimators in real time: about a core per "
-                                "2-drone flight)."),
+    workers: Optional[int] = typer.Option(None, "--workers", min=1, max=64, help="Flights at a time on this "
+                                          "machine (default: a core per two drones; each flight needs its "
+                                          "vehicles, services and estimators in real time)."),
     cluster: Optional[str] = typer.Option(None, "--cluster", help="A Dask scheduler's address "
                                           "(tcp://HOST:PORT); its workers fly the runs."),
     replan_each: bool = typer.Option(False, "--replan-each", help="Every run plans the mission itself."),

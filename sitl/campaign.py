@@ -25,6 +25,7 @@ deciding atom, fault), outcomes per fault, deadline misses and fallbacks.
 from __future__ import annotations
 
 import json
+import math
 import os
 import shlex
 import signal
@@ -201,10 +202,18 @@ def _check_resume(cfg: CampaignConfig, out: Path) -> None:
     path.write_text(json.dumps(mine, indent=1))
 
 
-def run_campaign(cfg: CampaignConfig, out: str | Path, *, workers: int = 1, cluster: str | None = None,
+def default_workers(drones: int, cores: int | None = None) -> int:
+    """How many flights of ``drones`` drones this machine flies at a time in real time: a core
+    per two drones (measured: two 2-drone flights at a time on 2 cores miss no control period,
+    ``benchmarks/campaign.py``; one 4-drone flight alone overloads them, README)."""
+    return max(1, (cores or os.cpu_count() or 1) // math.ceil(drones / 2))
+
+
+def run_campaign(cfg: CampaignConfig, out: str | Path, *, workers: int | None = None, cluster: str | None = None,
                  say: Callable[[str], None] = print) -> list[dict]:
-    """Fly the campaign's runs that ``out`` lacks, ``workers`` at a time (on this machine) or on
-    the Dask cluster at ``cluster``; returns every run's row, in run order."""
+    """Fly the campaign's runs that ``out`` lacks, ``workers`` at a time on this machine (default:
+    :func:`default_workers`) or on the Dask cluster at ``cluster``; returns every run's row, in
+    run order."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     _check_resume(cfg, out)
@@ -217,6 +226,11 @@ def run_campaign(cfg: CampaignConfig, out: str | Path, *, workers: int = 1, clus
     plan = cfg.plan
     if todo and plan is None and not cfg.replan_each:
         plan = plan_once(cfg, out, say)
+    if todo and workers is None and cluster is None:
+        from groundstation.mission import load_mission
+
+        workers = default_workers(len(load_mission(cfg.mission, cfg.drones).drones))
+        say(f"flying {workers} run{'s' if workers > 1 else ''} at a time (a core per two drones)")
     tasks = [(run_command(cfg, s, plan, out / "runs" / f"{s.run:04d}"), str(out / "runs" / f"{s.run:04d}"),
               cfg.run_deadline_s, json.loads(s.model_dump_json())) for s in todo]
     with open(out / RUNS_FILE, "a") as sink:
@@ -245,7 +259,7 @@ def plan_once(cfg: CampaignConfig, out: Path, say: Callable[[str], None]) -> Pat
     return path
 
 
-def execute(tasks: Iterable[tuple], *, workers: int = 1, cluster: str | None = None) -> Iterator[dict]:
+def execute(tasks: Iterable[tuple], *, workers: int | None = 1, cluster: str | None = None) -> Iterator[dict]:
     """:func:`fly_run` of every task on Dask, yielding the rows as the runs end. Locally: a
     cluster in this process with ``workers`` threads (each run is a process tree of its own)."""
     from dask.distributed import Client, LocalCluster, as_completed
@@ -255,7 +269,7 @@ def execute(tasks: Iterable[tuple], *, workers: int = 1, cluster: str | None = N
         return
     local = None
     if cluster is None:
-        local = LocalCluster(n_workers=1, threads_per_worker=workers, processes=False,  # in-process: no ports
+        local = LocalCluster(n_workers=1, threads_per_worker=workers or 1, processes=False,  # in-process: no ports
                              dashboard_address=None)
     try:
         with Client(local if cluster is None else cluster, timeout=30) as client:

@@ -180,6 +180,26 @@ def test_a_campaign_of_four_flights_two_at_a_time_interrupted_and_resumed(tmp_pa
     assert "satisfied" in r.stdout and "95 % interval" in r.stdout
 
 
+def test_a_real_flight_past_its_deadline_is_killed_with_every_process_and_counted_as_an_error(tmp_path):
+    out = tmp_path / "c"
+    r = _campaign(out, "--runs", "1", "--deadline", "12", timeout=240)  # the flight needs 15 s to its t0 alone
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    (row,) = read_rows(out)
+    assert row["status"] == "error" and row["reason"] == "still running at the 12 s deadline: killed", row
+    assert "0 of 0 flights" in (out / "campaign.md").read_text() and "1 errors" in r.stdout
+    time.sleep(1.0)
+    left = subprocess.run(["pgrep", "-f", str(out)], capture_output=True, text=True).stdout.split()
+    assert not left, f"processes of the killed run are still there: {left}"
+    started = (Path(row["out"]) / "sitl.log").read_text()
+    assert "started the ground station, 1 vehicles and 1 onboard services" in started  # it was flying
+
+
+def test_the_default_is_a_flight_per_core_per_two_drones():
+    from sitl.campaign import default_workers
+
+    assert (default_workers(2, 2), default_workers(1, 2), default_workers(4, 2), default_workers(4, 16)) == (2, 2, 1, 8)
+
+
 def _port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
