@@ -379,6 +379,8 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
         replay_sources(replay_dir, ids, 0.0)  # fails here, before anything starts, if it cannot be played
     if plan_path is not None:
         planned_rho = _given_plan_rho(plan_path, ids)
+        if any(line == "replan" for _, line in parse_commands(commands, ids)):
+            raise ValueError("--commands replan re-plans the mission; it needs a flight that plans (no plan file)")
     if autopilot == "px4" and (wind_mps is not None or start_error_m > 0):
         raise ValueError("wind and start error are the emulator's; PX4 SIH starts where its home is, without wind")
     out.mkdir(parents=True, exist_ok=True)
@@ -397,8 +399,6 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
     else:
         if Path(plan_path).resolve() != (out / "plan.json").resolve():
             shutil.copyfile(plan_path, out / "plan.json")
-        if any(line == "replan" for _, line in parse_commands(commands, ids)):
-            raise ValueError("--commands replan re-plans the mission; it needs a flight that plans (no plan file)")
         progress(f"flying the plan {plan_path}: {len(ids)} drones, robustness {planned_rho:+.4f}")
     model = vehicle_model_path(autopilot)
     model_note = (f"the identified vehicle model sitl/models/{model.name}" if not calibration and model.exists()

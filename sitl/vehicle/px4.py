@@ -166,7 +166,8 @@ class EmulatedPX4:
         self.link.port.bind(("127.0.0.1", c.port))
         self.link.port.settimeout(0.1)
         self.gcs: socket.socket | None = None  # the ground-station link (``gcs_port``)
-        self._gcs_parser = mav.MAVLink(None, srcSystem=self.sysid, srcComponent=1)
+        self._gcs_parser = mav.MAVLink(None, srcSystem=self.sysid, srcComponent=1)  # its receiver thread's
+        self._gcs_encoder = mav.MAVLink(None, srcSystem=self.sysid, srcComponent=1)  # its own sequence numbers
         if c.gcs_port is not None:
             self.gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
             self.gcs.bind((c.companion_host, 0))
@@ -582,15 +583,14 @@ class EmulatedPX4:
         loss = self.fault("mavlink-loss")
         if loss is not None and self.rng.random() < loss:
             return
-        mav_ = self.link.mav
-        buf = message.pack(mav_)  # one sequence number for the frame on every link
-        mav_.seq = (mav_.seq + 1) % 256
         if route != "gcs":
             try:
-                self.link.write(buf)
+                self.link.mav.send(message)
             except OSError:
                 self.counters["send failed"] += 1  # the companion is not listening yet
         if route != "companion" and self.gcs is not None:
+            buf = message.pack(self._gcs_encoder)  # each link counts its own sequence
+            self._gcs_encoder.seq = (self._gcs_encoder.seq + 1) % 256
             try:
                 self.gcs.sendto(buf, (self.cfg.gcs_host, self.cfg.gcs_port))
             except OSError:
