@@ -965,9 +965,12 @@ def campaign(
     often it keeps its spec (a 95 % interval), how badly the worst runs fail and why."""
     import signal
 
+    from pydantic import ValidationError
+
     from groundstation.mission import MissionError
     from sitl.campaign import CampaignConfig, CampaignError, run_campaign, write_verdict
     from sitl.harness import PlanNotFlyable
+    from wire.validation import describe
 
     def stop(signum, frame):  # SIGTERM as Ctrl-C: the campaign kills its flights on the way out
         raise KeyboardInterrupt
@@ -986,6 +989,9 @@ def campaign(
                              seed=seed, wind_mps=wind_range, start_error_m=start_error, faults=alternatives,
                              replan_each=replan_each, drones=drones, controller=controller, start_in_s=start_in,
                              run_deadline_s=deadline)
+    except ValidationError as e:
+        _fail(describe(e).replace("Value error, ", ""))
+    try:
         rows = run_campaign(cfg, out, workers=workers, cluster=cluster, say=typer.echo)
     except PlanNotFlyable as e:
         _fail(str(e), 1)
