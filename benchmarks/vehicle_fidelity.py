@@ -233,13 +233,15 @@ def main() -> None:
     header = f"{'axis':4} {'metric':20} {'unit':5}" + "".join(f"{a:>10}" for a in autopilots)
     print(header + (f"{'emu/px4':>10}  target" if both else ""))
     out = []
-    misses = 0
+    misses = unmet = 0
     for axis, metric in keys:
         line = f"{axis:4} {metric:20} {UNITS[metric]:5}"
         for a in autopilots:
             value = results[a].get((axis, metric), float("nan"))
-            line += f"{value:10.3f}"
-            out.append({"autopilot": a, "axis": axis, "metric": metric, "value": value, "unit": UNITS[metric]})
+            line += f"{value:10.3f}" if np.isfinite(value) else f"{'not met':>10}"
+            unmet += not np.isfinite(value)
+            out.append({"autopilot": a, "axis": axis, "metric": metric,
+                        "value": value if np.isfinite(value) else None, "unit": UNITS[metric]})
         if both:
             e, x = results["emulator"].get((axis, metric), np.nan), results["px4"].get((axis, metric), np.nan)
             ratio = e / x if x else float("nan")
@@ -248,9 +250,13 @@ def main() -> None:
                 ok = TARGET[0] <= ratio <= TARGET[1]
                 misses += not ok
                 verdict = "  ok" if ok else f"  MISSED [{TARGET[0]}, {TARGET[1]}]"
-            line += f"{ratio:10.2f}{verdict}"
-            out.append({"autopilot": "ratio", "axis": axis, "metric": metric, "value": ratio, "unit": "1"})
+            line += (f"{ratio:10.2f}" if np.isfinite(ratio) else f"{'-':>10}") + verdict
+            out.append({"autopilot": "ratio", "axis": axis, "metric": metric,
+                        "value": ratio if np.isfinite(ratio) else None, "unit": "1"})
         print(line)
+    if unmet:
+        print("not met: the response never reached the level the metric needs (e.g. 90 % of a step for the "
+              "rise time) within its phase; JSON: null")
     if both:
         print(f"targeted ratios outside [{TARGET[0]}, {TARGET[1]}]: {misses} of {3 * len(TARGETED)}")
     if args.json:
