@@ -244,7 +244,7 @@ def main() -> None:
                         "value": value if np.isfinite(value) else None, "unit": UNITS[metric]})
         if both:
             e, x = results["emulator"].get((axis, metric), np.nan), results["px4"].get((axis, metric), np.nan)
-            ratio = e / x if x else float("nan")
+            ratio = 1.0 if e == x == 0 else e / x if x else float("nan")  # both nil (no dead time): equal
             verdict = ""
             if metric in TARGETED:
                 ok = TARGET[0] <= ratio <= TARGET[1]

@@ -109,7 +109,7 @@ def draw_runs(cfg: CampaignConfig) -> list[RunSpec]:
 
 def run_command(cfg: CampaignConfig, spec: RunSpec, plan: Path | None, run_dir: Path) -> list[str]:
     """The ``logicflight sitl`` command line of one run (``plan``: the plan every run flies)."""
-    cmd = [sys.executable, "-m", "logicflight", "sitl", str(cfg.mission), "--out", str(run_dir),
+    cmd = ["logicflight", "sitl", str(cfg.mission), "--out", str(run_dir),
            "--seed", str(spec.seed), "--wind=" + ",".join(f"{x:g}" for x in spec.wind_mps),  # "=": it may start with -
            "--start-error", f"{cfg.start_error_m:g}", "--controller", cfg.controller,
            "--start-in", f"{cfg.start_in_s:g}", "--timeout", f"{cfg.flight_timeout_s:g}"]
@@ -123,15 +123,17 @@ def run_command(cfg: CampaignConfig, spec: RunSpec, plan: Path | None, run_dir: 
 
 
 def fly_run(cmd: list[str], run_dir: str, deadline_s: float, spec: dict) -> dict:
-    """Fly one run (``cmd``, writing into ``run_dir``) and return its verdict row; a run still
-    going after ``deadline_s`` is killed with its whole process group (an error). Runs on a
-    Dask worker: plain arguments, nothing of this process's state."""
+    """Fly one run (``cmd``: a ``logicflight …`` command line, run by this Python; writing
+    into ``run_dir``) and return its verdict row; a run still going after ``deadline_s`` is
+    killed with its whole process group (an error). Runs on a Dask worker: plain arguments,
+    nothing of the campaign process's state."""
     out = Path(run_dir)
     out.mkdir(parents=True, exist_ok=True)
     (out / "report.json").unlink(missing_ok=True)  # an interrupted earlier try's
     started = time.monotonic()
     with open(out / "sitl.log", "w") as log:
-        proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+        argv = [sys.executable, "-m", *cmd] if cmd[0] == "logicflight" else cmd
+        proc = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                                 start_new_session=True, env=dict(os.environ, PYTHONUNBUFFERED="1"))
         with _FLYING_LOCK:
             _FLYING.add(proc)
@@ -145,7 +147,7 @@ def fly_run(cmd: list[str], run_dir: str, deadline_s: float, spec: dict) -> dict
         finally:
             with _FLYING_LOCK:
                 _FLYING.discard(proc)
-    row = {**spec, "command": shlex.join(["logicflight", *cmd[cmd.index("sitl"):]]), "out": str(out), "wall_s": round(time.monotonic() - started, 1), "exit_code": code}
+    row = {**spec, "command": shlex.join(cmd), "out": str(out), "wall_s": round(time.monotonic() - started, 1), "exit_code": code}
     report = out / "report.json"
     if hung:
         return {**row, "status": "error", "reason": f"still running at the {deadline_s:g} s deadline: killed"}

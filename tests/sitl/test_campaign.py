@@ -109,7 +109,7 @@ def test_a_run_past_its_deadline_is_killed_with_its_children_and_counted_as_an_e
     marker = tmp_path / "child.pid"
     cmd = [sys.executable, "-c", "import subprocess, sys, time; "
            f"p = subprocess.Popen([sys.executable, '-c', 'import time; time.sleep(60)']); "
-           f"open({str(marker)!r}, 'w').write(str(p.pid)); time.sleep(60)", "sitl"]
+           f"open({str(marker)!r}, 'w').write(str(p.pid)); time.sleep(60)"]
     started = time.monotonic()
     row = fly_run(cmd, str(tmp_path / "run"), 3.0, {"run": 0})
     assert time.monotonic() - started < 20
@@ -117,7 +117,7 @@ def test_a_run_past_its_deadline_is_killed_with_its_children_and_counted_as_an_e
     stat = Path(f"/proc/{int(marker.read_text())}/stat")
     time.sleep(0.5)
     assert not stat.exists() or stat.read_text().split(") ")[1][0] == "Z"  # its children went with it
-    row = fly_run([sys.executable, "-c", "print('no autopilot within 10 s')", "sitl"], str(tmp_path / "r2"), 30, {"run": 1})
+    row = fly_run([sys.executable, "-c", "print('no autopilot within 10 s')"], str(tmp_path / "r2"), 30, {"run": 1})
     assert row["status"] == "error" and "no report (exit code 0): no autopilot within 10 s" in row["reason"]
 
 
