@@ -497,6 +497,9 @@ def groundstation(
 
             mission = load_mission(source)
             floor = _flight_floor(for_flight)
+            typer.echo(f"planning {mission.name}: {len(mission.drones)} drones, {mission.horizon:g} s "
+                       f"({solver}{f', every tube ≥ {floor:g} m' if floor else ''})...")
+            started = time.monotonic()
             planner, current = plan_with_fallback(
                 mission, solver=solver, tube_floor_m={d.id: floor for d in mission.drones} if floor else None,
                 say=typer.echo)
@@ -505,6 +508,7 @@ def groundstation(
                       "not flying it", 1)
             if not current.floor_met:
                 _fail(f"{source}: {current.floor_failure()}; not flying it", 1)
+            typer.echo(f"planned in {time.monotonic() - started:.1f} s: robustness {current.rho:+.4f}")
             doc = validate_plan(plan_to_dict(current), str(source))
         session = open_session(_session_config("router", listen, [], zenoh_security, fleet))
     except (MissionError, PlanFileError, ValueError) as e:

@@ -120,4 +120,5 @@ def test_groundstation_replans_from_reported_states(tmp_path):
         send(gs, "quit")
         out, err = gs.communicate(timeout=30)
         assert "replanned: version" in out, out + err
+        assert "planning reach-avoid-2: 2 drones, 6 s (slp)..." in out and "planned in " in out  # not silently
         drone.close()
