@@ -180,19 +180,22 @@ def _multiple(a: float, b: float) -> bool:
 def _keys_at(loc: tuple) -> list[str]:
     """The keys a mission may have at ``loc`` (a pydantic error location without its last
     part: ``("workspace",)``, ``("drones", 0)``); every mission key where it is not a model."""
-    model: type[BaseModel] = MissionFile
+    model: type[BaseModel] | None = MissionFile
     for part in loc:
         if isinstance(part, int):
             continue  # a list index: the list's items are the model already
         field = model.model_fields.get(part)
-        inner = None if field is None else next(
-            (t for t in (field.annotation, *typing.get_args(field.annotation),
-                         *(a for t in typing.get_args(field.annotation) for a in typing.get_args(t)))
-             if isinstance(t, type) and issubclass(t, BaseModel)), None)
-        if inner is None:
+        model = None if field is None else _model_in(field.annotation)
+        if model is None:
             return MISSION_KEYS
-        model = inner
     return sorted(model.model_fields)
+
+
+def _model_in(annotation) -> type[BaseModel] | None:
+    """The pydantic model a field holds (``X``, ``X | None``, ``list[X]``), else None."""
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return annotation
+    return next((m for m in map(_model_in, typing.get_args(annotation)) if m is not None), None)
 
 
 MISSION_KEYS = sorted({name for model in (MissionFile, DroneConfig, Limits, LimitsOverride, Workspace, TubeFloor, Origin)
@@ -324,8 +327,8 @@ def _in_file(e: STLSyntaxError, spec_at: tuple[int, int] | None) -> str:
 def _spec_position(text: str) -> tuple[int, int] | None:
     """(line, column), 1-based, of the first character of the top-level ``spec`` text in a
     mission file, as the parser sees it (blank lines before it skipped); every line of a ``|``
-    or ``>`` block shares that column. None where it cannot be told (a multi-line plain or
-    quoted scalar)."""
+    block shares that column. None where it cannot be told (a folded ``>`` block, a
+    multi-line plain or quoted scalar: their lines are joined)."""
     try:
         root = yaml.compose(text, Loader=yaml.SafeLoader)
     except yaml.YAMLError:
@@ -336,7 +339,7 @@ def _spec_position(text: str) -> tuple[int, int] | None:
         return None
     if value.style is None and value.start_mark.line == value.end_mark.line:
         return value.start_mark.line + 1, value.start_mark.column + 1
-    if value.style not in ("|", ">"):
+    if value.style != "|":
         return None
     lines = text.split("\n")
     i = value.start_mark.line + 1  # the line after the block indicator
