@@ -147,7 +147,8 @@ def fly_run(cmd: list[str], run_dir: str, deadline_s: float, spec: dict) -> dict
         finally:
             with _FLYING_LOCK:
                 _FLYING.discard(proc)
-    row = {**spec, "command": shlex.join(cmd), "out": str(out), "wall_s": round(time.monotonic() - started, 1), "exit_code": code}
+    row = {**spec, "command": shlex.join(cmd), "out": str(out), "wall_s": round(time.monotonic() - started, 1),
+           "exit_code": code}
     report = out / "report.json"
     if hung:
         return {**row, "status": "error", "reason": f"still running at the {deadline_s:g} s deadline: killed"}
@@ -162,16 +163,17 @@ def fly_run(cmd: list[str], run_dir: str, deadline_s: float, spec: dict) -> dict
 
 
 def _kill_group(proc: subprocess.Popen) -> None:
-    for sig, wait_s in ((signal.SIGTERM, 10.0), (signal.SIGKILL, 10.0)):
+    """SIGTERM to a run's whole process group (the flight's own stop), then after up to 10 s
+    SIGKILL to whatever of the group is left."""
+    for sig in (signal.SIGTERM, signal.SIGKILL):
         try:
             os.killpg(proc.pid, sig)
         except ProcessLookupError:
-            return
+            return  # nothing of the group left
         try:
-            proc.wait(wait_s)
-            return
+            proc.wait(10.0)
         except subprocess.TimeoutExpired:
-            continue
+            pass
 
 
 def read_rows(out: Path) -> list[dict]:
