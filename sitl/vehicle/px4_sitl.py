@@ -83,8 +83,17 @@ MOCAP_ATTITUDE_NOISE_RAD = 0.01  # the attitude's stated σ (sent exact)
 ORIGIN_AFTER_S = 2.0  # the global origin is sent this long after the first ground truth (EKF2 is up)
 MOCAP_PARAMS = {"SENS_EN_GPSSIM": 0, "SYS_HAS_GPS": 0, "EKF2_GPS_CTRL": 0, "EKF2_EV_CTRL": 11,  # pos, hgt, yaw
                 "EKF2_HGT_REF": 3, "EKF2_EV_DELAY": 1e3 * MOCAP_DELAY_S, "EKF2_EVP_NOISE": 0.005,
-                "EKF2_EVA_NOISE": 0.02, "EKF2_BARO_CTRL": 0, "EKF2_RNG_CTRL": 0}
-"""PX4 parameters of the ``mocap`` position source (EKF2 on external vision only)."""
+                "EKF2_EVA_NOISE": 0.02, "EKF2_BARO_CTRL": 0, "EKF2_RNG_CTRL": 0,
+                "EKF2_ACC_NOISE": 1.0, "EKF2_GYR_NOISE": 0.1, "EKF2_TAU_POS": 0.1, "EKF2_TAU_VEL": 0.1}
+"""PX4 parameters of the ``mocap`` position source (EKF2 on external vision only).
+
+The last four match EKF2 to SIH's IMU: in flight SIH adds accelerometer noise of σ 0.5–1.7
+m/s² and gyro noise of σ 0.03–0.14 rad/s per axis (PX4's ``sih.cpp``), far above EKF2's
+defaults (0.35 m/s², 0.015 rad/s). On the defaults the IMU-propagated output drifts and
+EKF2's output filter (time constants 0.25 s) pulls it back with a lag: the estimate trails
+the truth by 0.25–0.3 s and the hover sways 0.42 m peak to peak. With these it trails by
+0.10–0.15 s, 1.9 cm rms, 0.28 m peak to peak (a 15 s hover at 1.5 m). A real vehicle's
+EKF2 is tuned to its own IMU; these values are SIH's."""
 
 
 class PX4NotFound(RuntimeError):

@@ -167,12 +167,12 @@ def test_motion_capture_is_what_px4_flies_on():
         for _, lock in claimed:
             lock.close()
     # EKF2 on 2 mm motion capture: centimetres, where SIH's GPS leaves it 0.2–0.7 m off and a
-    # wrong frame or origin metres. Not millimetres: EKF2's estimate lags the truth by about
-    # 0.28 s (PX4's own LOCAL_POSITION_NED against SIH's truth), and PX4 hovers on it swaying
-    # ±0.1–0.2 m, so the error follows the sway's speed (4 cm rms measured)
-    assert np.abs(errors.mean(axis=0)).max() < 0.03, errors.mean(axis=0)  # no offset
+    # wrong frame or origin metres. Not millimetres: PX4 hovers swaying ±0.14 m on SIH's noisy
+    # IMU and EKF2's estimate trails the truth by 0.10–0.15 s (px4_sitl.MOCAP_PARAMS), so the
+    # error follows the sway's speed (1.9 cm rms measured; 4 cm on EKF2's default IMU noise)
+    assert np.abs(errors.mean(axis=0)).max() < 0.02, errors.mean(axis=0)  # no offset
     rms = np.sqrt(np.mean(errors ** 2, axis=0))
-    assert rms.max() < 0.06, rms
+    assert rms.max() < 0.04, rms
     assert np.isfinite(errors).all()
 
 
