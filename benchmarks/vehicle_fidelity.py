@@ -1,6 +1,7 @@
 """Benchmark: the emulated vehicle against the real PX4 (SITL with SIH), flown the same way.
 
-    python benchmarks/vehicle_fidelity.py [--autopilots emulator,px4] [--json PATH] [--keep DIR]
+    python benchmarks/vehicle_fidelity.py [--autopilots emulator,emulator:sih,px4] [--repeat N] [--json PATH]
+        [--keep DIR]
 
 One vehicle per autopilot, through the onboard service's own link (MAVSDK,
 :class:`onboard.vehicle.link.AutopilotLink`): arm, take off to 2 m, offboard, then the same
@@ -15,11 +16,16 @@ setpoint sequences on every ENU axis (x east, y north, z up), each from a hover:
 * the built-in mission's first drone's planned trajectory (position, velocity and
   acceleration setpoints, shifted to start at the hover): tracking RMS of the true position.
 
+``emulator:AIRFRAME`` flies the emulator with one of :data:`sitl.vehicle.dynamics.AIRFRAMES`
+(``emulator`` is its default airframe; ``emulator:sih`` PX4 SIH's quadrotor and gains).
 The true state is each autopilot's own: the emulator's rigid body, SIH's ground truth
 (HIL_STATE_QUATERNION, :mod:`sitl.vehicle.px4_sitl`). Prints per axis and metric the value on
-each autopilot and emulator/PX4; targets: dead time, lag and tracking RMS within [0.8, 1.25].
-JSON rows: {"autopilot", "axis", "metric", "value", "unit"} (with "autopilot": "ratio" for
-emulator/PX4). A flight takes about 80 s per autopilot.
+each autopilot and, for each emulator, emulator/PX4; targets: dead time, lag and tracking RMS
+within [0.8, 1.25]. Two values both under a metric's resolution (:data:`RESOLUTION`: a dead
+time under one 5 ms physics step) count as equal (ratio 1). JSON rows: {"autopilot", "axis",
+"metric", "value", "unit"} (with "autopilot": "EMULATOR/px4" for the ratios). A flight takes
+about 90 s per autopilot; ``--repeat N`` flies each N times and reports the medians (PX4's own
+lag and tracking differ by up to a fifth, and its y tracking by half, from flight to flight).
 """
 
 from __future__ import annotations
@@ -52,6 +58,8 @@ ACCEL_PATTERN = [(1.0, 0.0), (0.6, 1.0), (1.2, -1.0), (0.6, 1.0), (0.6, -1.0), (
 MAX_DEAD_TIME_S = 0.15
 TARGET = (0.8, 1.25)
 TARGETED = ("dead_time", "lag", "tracking_rms")
+RESOLUTION = {"dead_time": 0.005}
+"""Per metric: values below it are indistinguishable from zero (one physics step of the emulator)."""
 UNITS = {"position_rise": "s", "position_overshoot": "%", "position_settling": "s", "velocity_rise": "s",
          "velocity_overshoot": "%", "dead_time": "s", "lag": "s", "drag": "1/s", "w": "m/s²",
          "tracking_rms": "m"}
@@ -155,9 +163,11 @@ def fly(autopilot: str, workdir: Path, trajectory) -> tuple[list[Phase], np.ndar
 
     from sitl.ports import free_port
 
-    log_dir = workdir / autopilot
-    fleet = Fleet(1, base_port=free_port(), vehicle_port=free_port(), template=VehicleConfig(), log_dir=str(log_dir),
-                  autopilot=autopilot)
+    kind, _, airframe = autopilot.partition(":")
+    log_dir = workdir / autopilot.replace(":", "-")
+    template = VehicleConfig(airframe=airframe) if airframe else VehicleConfig()
+    fleet = Fleet(1, base_port=free_port(), vehicle_port=free_port(), template=template, log_dir=str(log_dir),
+                  autopilot=kind)
     cfg = fleet.configs[0]
     with fleet:
         phases = asyncio.run(_fly(f"udpin://127.0.0.1:{cfg.companion_port}", cfg.instance,
@@ -213,9 +223,18 @@ def analyse(phases: list[Phase], state: np.ndarray) -> list[tuple[str, str, floa
     return rows
 
 
+def _ratio(metric: str, emulated: float, px4: float) -> float:
+    """emulated / px4; 1 where both are under the metric's :data:`RESOLUTION` (or both zero)."""
+    floor = RESOLUTION.get(metric, 0.0)
+    if abs(emulated) <= floor and abs(px4) <= floor:
+        return 1.0
+    return emulated / px4 if px4 else float("nan")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--autopilots", default="emulator,px4", help="comma-separated: emulator, px4")
+    ap.add_argument("--autopilots", default="emulator,emulator:sih,px4", help="comma-separated: emulator, emulator:AIRFRAME, px4")
+    ap.add_argument("--repeat", type=int, default=1, help="flights per autopilot; each value is their median")
     ap.add_argument("--json", type=Path, help="write the rows here")
     ap.add_argument("--keep", type=Path, help="keep the flights' true-state CSVs and PX4 logs here")
     args = ap.parse_args()
@@ -225,40 +244,44 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         workdir = args.keep or Path(tmp)
         for autopilot in autopilots:
-            print(f"flying the sequences on {autopilot} ...", flush=True)
-            phases, state = fly(autopilot, workdir, trajectory)
-            results[autopilot] = {(axis, metric): value for axis, metric, value in analyse(phases, state)}
+            runs: dict[tuple[str, str], list[float]] = {}
+            for k in range(args.repeat):
+                print(f"flying the sequences on {autopilot} ({k + 1} of {args.repeat}) ...", flush=True)
+                phases, state = fly(autopilot, workdir / str(k), trajectory)
+                for axis, metric, value in analyse(phases, state):
+                    runs.setdefault((axis, metric), []).append(value)
+            # the median of the flights ('not met' where one of them never met it)
+            results[autopilot] = {key: float(np.median(values)) for key, values in runs.items()}
     keys = sorted({k for r in results.values() for k in r}, key=lambda k: (list(UNITS).index(k[1]), k[0]))
-    both = "emulator" in results and "px4" in results
-    header = f"{'axis':4} {'metric':20} {'unit':5}" + "".join(f"{a:>10}" for a in autopilots)
-    print(header + (f"{'emu/px4':>10}  target" if both else ""))
+    emulators = [a for a in autopilots if a.startswith("emulator")] if "px4" in results else []
+    header = f"{'axis':4} {'metric':20} {'unit':5}" + "".join(f"{a:>13}" for a in autopilots)
+    print(header + "".join(f"{a + '/px4':>17}  target" for a in emulators))
     out = []
-    misses = unmet = 0
+    misses, unmet = dict.fromkeys(emulators, 0), 0
     for axis, metric in keys:
         line = f"{axis:4} {metric:20} {UNITS[metric]:5}"
         for a in autopilots:
             value = results[a].get((axis, metric), float("nan"))
-            line += f"{value:10.3f}" if np.isfinite(value) else f"{'not met':>10}"
+            line += f"{value:13.3f}" if np.isfinite(value) else f"{'not met':>13}"
             unmet += not np.isfinite(value)
             out.append({"autopilot": a, "axis": axis, "metric": metric,
                         "value": value if np.isfinite(value) else None, "unit": UNITS[metric]})
-        if both:
-            e, x = results["emulator"].get((axis, metric), np.nan), results["px4"].get((axis, metric), np.nan)
-            ratio = 1.0 if e == x == 0 else e / x if x else float("nan")  # both nil (no dead time): equal
-            verdict = ""
+        for a in emulators:
+            ratio = _ratio(metric, results[a].get((axis, metric), np.nan), results["px4"].get((axis, metric), np.nan))
+            verdict = "        "
             if metric in TARGETED:
                 ok = TARGET[0] <= ratio <= TARGET[1]
-                misses += not ok
-                verdict = "  ok" if ok else f"  MISSED [{TARGET[0]}, {TARGET[1]}]"
-            line += (f"{ratio:10.2f}" if np.isfinite(ratio) else f"{'-':>10}") + verdict
-            out.append({"autopilot": "ratio", "axis": axis, "metric": metric,
+                misses[a] += not ok
+                verdict = "  ok    " if ok else "  MISSED"
+            line += (f"{ratio:17.2f}" if np.isfinite(ratio) else f"{'-':>17}") + verdict
+            out.append({"autopilot": f"{a}/px4", "axis": axis, "metric": metric,
                         "value": ratio if np.isfinite(ratio) else None, "unit": "1"})
         print(line)
     if unmet:
         print("not met: the response never reached the level the metric needs (e.g. 90 % of a step for the "
               "rise time) within its phase; JSON: null")
-    if both:
-        print(f"targeted ratios outside [{TARGET[0]}, {TARGET[1]}]: {misses} of {3 * len(TARGETED)}")
+    for a in emulators:
+        print(f"{a}: targeted ratios outside [{TARGET[0]}, {TARGET[1]}]: {misses[a]} of {3 * len(TARGETED)}")
     if args.json:
         args.json.write_text(json.dumps(out, indent=1))
         print(f"wrote {args.json}")

@@ -837,6 +837,9 @@ def sitl(
                                          "tcp/127.0.0.1:(PORT+i-1)."),
     fleet_name: str = typer.Option("fleet", "--fleet", help="Fleet id for the camera topics."),
     autopilot: Literal["emulator", "px4"] = typer.Option("emulator", "--autopilot", help=AUTOPILOT_HELP),
+    airframe: Literal["default", "sih"] = typer.Option("default", "--airframe", help="Vehicles: the emulator's "
+                                                       "airframe, default or sih (PX4 SIH's quadrotor under PX4's "
+                                                       "default gains, as slow as PX4 SIH; README, emulated PX4)."),
     position_source: Literal["mocap", "gps"] = typer.Option("mocap", "--position-source", help=POSITION_SOURCE_HELP),
     secure: bool = typer.Option(False, "--secure", help="Mission: the fleet's Zenoh as deployed, mutual TLS with "
                                 "a PKI generated for the flight and the router's per-drone ACL."),
@@ -848,6 +851,9 @@ def sitl(
     loopback; write flight.csv and a report to --out."""
     wind_mps = None if wind is None else _wind_vector(wind)
     if target != "vehicles":
+        if airframe != "default":
+            _fail("--airframe is for 'sitl vehicles': mission flights fly the default airframe, on which their "
+                  "vehicle model and contracts are identified (sitl/models/emulator.json)")
         mission, plan, drones = _mission_and_plan(Path(target), plan, drones)
         _fly(mission, out, controller, estimator, contracts, start_in, timeout, faults, drones, min_altitude,
              mode=mode, solver=solver, camera=camera_source, record_camera=record_camera, calm=calm, calibration=calibration,
@@ -861,10 +867,11 @@ def sitl(
 
     from sitl.vehicle.px4_sitl import PX4NotFound
 
-    if autopilot == "px4" and (no_gps or wind_mps is not None or gust):
-        _fail("--no-gps, --wind and --gust are the emulator's; PX4 SIH flies on its own simulated sensors")
+    if autopilot == "px4" and (no_gps or wind_mps is not None or gust or airframe != "default"):
+        _fail("--no-gps, --wind, --gust and --airframe are the emulator's; PX4 SIH flies its own quadrotor on its "
+              "own simulated sensors")
     template = VehicleConfig(gps=not no_gps, wind_mps=wind_mps or (0.0, 0.0, 0.0), gust_sigma_mps=gust,
-                             gcs_port=gcs_port or None)
+                             gcs_port=gcs_port or None, airframe=airframe)
     try:
         fleet = Fleet(count, base_port=base_port, template=template, duration_s=duration,
                       log_dir=None if log_dir is None else str(log_dir),

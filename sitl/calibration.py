@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from profiling.identify import FlightLog
-from sitl.vehicle.dynamics import CascadedController, Gains, QuadParams, Quadrotor, Setpoint
+from sitl.vehicle.dynamics import AIRFRAMES, CascadedController, Quadrotor, Setpoint
 
 PHYSICS_RATE_HZ = 200.0
 
@@ -27,13 +27,15 @@ def smooth_excitation(rng: np.random.Generator, steps: int, hold: int = 10, gain
     return out
 
 
-def emulator_log(seconds: float = 30.0, seed: int = 0, period_s: float = 0.05) -> FlightLog:
+def emulator_log(seconds: float = 30.0, seed: int = 0, period_s: float = 0.05, airframe: str = "default") -> FlightLog:
     """A calibration flight near hover at 1 m: acceleration setpoints every ``period_s`` (a
-    smooth excitation with a weak pull back to the start), the true velocity at 200 Hz."""
+    smooth excitation with a weak pull back to the start), the true velocity at 200 Hz, on one
+    of :data:`sitl.vehicle.dynamics.AIRFRAMES`."""
     rng = np.random.default_rng(seed)
     home = np.array([0.0, 0.0, 1.0])
-    quad = Quadrotor(p0=home.copy())
-    ctl = CascadedController(quad)
+    body, gains = AIRFRAMES[airframe]
+    quad = Quadrotor(body, p0=home.copy())
+    ctl = CascadedController(quad, gains)
     dt = 1.0 / PHYSICS_RATE_HZ
     t_cmd = np.arange(0.0, seconds, period_s)
     levels = smooth_excitation(rng, len(t_cmd))
@@ -48,12 +50,12 @@ def emulator_log(seconds: float = 30.0, seed: int = 0, period_s: float = 0.05) -
     return FlightLog(t_cmd, np.array(u_cmd), np.array(t_state), np.array(v), f"emulator (in process, seed {seed})")
 
 
-def emulator_truth(params: QuadParams | None = None, gains: Gains | None = None) -> dict[str, dict[str, float]]:
-    """What the identified parameters should be, per axis, from the emulator's configuration:
+def emulator_truth(airframe: str = "default") -> dict[str, dict[str, float]]:
+    """What the identified parameters should be, per axis, from the airframe's configuration:
     the drag; horizontally, dead time + lag = the attitude loop's time constant 1/att;
     vertically, dead time + lag = the motor lag less half a physics step (the rotor speed is
     updated before the step's acceleration is taken)."""
-    p, g = params or QuadParams(), gains or Gains()
+    p, g = AIRFRAMES[airframe]
     horizontal = {"drag_per_s": p.drag_per_s, "delay_s": 1.0 / g.att}
     return {"x": dict(horizontal), "y": dict(horizontal),
             "z": {"drag_per_s": p.drag_per_s, "delay_s": p.motor_tau_s - 0.5 / PHYSICS_RATE_HZ}}

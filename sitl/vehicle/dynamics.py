@@ -9,7 +9,8 @@ Controller (the structure of PX4's multicopter stack): position P → velocity P
 acceleration setpoint (plus feed-forward), limited → a thrust vector and a desired
 attitude with the setpoint yaw → attitude P (quaternion error) → body-rate P → torques →
 mixer → rotor commands, saturated. An attitude setpoint (SET_ATTITUDE_TARGET) enters at
-the attitude loop. Defaults are a 1.5 kg, 0.46 m quadrotor (about 2:1 thrust to weight).
+the attitude loop. Defaults are a 1.5 kg, 0.46 m quadrotor with a thrust-to-weight ratio of
+about 8 and stiff loops; :data:`AIRFRAMES` names them and PX4 SIH's quadrotor.
 """
 
 from __future__ import annotations
@@ -38,6 +39,8 @@ class Gains:
     pos: float = 1.0  # 1/s
     vel_p: float = 2.2
     vel_i: float = 0.4
+    vel_p_z: float | None = None  # vertical velocity gains (None: vel_p, vel_i)
+    vel_i_z: float | None = None
     att: float = 7.0  # 1/s, roll and pitch
     att_yaw: float = 2.5  # 1/s
     # rate loops well above the attitude loop (≈ 20 rad/s roll/pitch, ≈ 6 rad/s yaw with the
@@ -49,6 +52,22 @@ class Gains:
     tilt_max_rad: float = 0.6
     v_max_xy: float = 12.0
     v_max_z: float = 3.0
+
+
+AIRFRAMES: dict[str, tuple[QuadParams, Gains]] = {
+    "default": (QuadParams(), Gains()),
+    # PX4 SIH's quadrotor (SIH_MASS, SIH_IXX/IYY/IZZ, SIH_L_ROLL = arm/√2, SIH_T_MAX 5 N and
+    # SIH_Q_MAX 0.1 N·m per rotor at Ω_max, SIH_KDV / SIH_MASS, SIH_T_TAU) under PX4's default
+    # gains (MPC_XY_P, MPC_XY_VEL_P/I_ACC, MPC_Z_VEL_P/I_ACC, MC_ROLL_P, MC_YAW_P,
+    # MPC_TILTMAX_AIR); MC_ROLLRATE_P 0.15 per rad/s of PX4's normalised torque, which on this
+    # airframe is 2 N·m (each rotor ±half of SIH_T_MAX on a 0.2 m arm). PX4's rate D and I
+    # terms and its yaw-rate loop are not modelled (yaw: a stable 0.1 N·m per rad/s).
+    "sih": (QuadParams(mass_kg=1.0, inertia=(0.025, 0.025, 0.03), arm_m=0.2 * 2 ** 0.5, k_f=5e-6, k_m=1e-7,
+                       motor_tau_s=0.05, omega_max=1000.0, drag_per_s=1.0),
+            Gains(pos=0.95, vel_p=1.8, vel_i=0.4, vel_p_z=4.0, vel_i_z=2.0, att=4.0, att_yaw=2.8,
+                  rate=(0.3, 0.3, 0.1), tilt_max_rad=0.785)),
+}
+"""Airframes the emulator flies (``VehicleConfig.airframe``): rigid body and cascade gains."""
 
 
 @dataclass
@@ -147,6 +166,9 @@ class CascadedController:
 
     def __init__(self, quad: Quadrotor, gains: Gains | None = None) -> None:
         self.q, self.g = quad, gains or Gains()
+        g = self.g
+        self._vel_p = np.array([g.vel_p, g.vel_p, g.vel_p if g.vel_p_z is None else g.vel_p_z])
+        self._vel_i = np.array([g.vel_i, g.vel_i, g.vel_i if g.vel_i_z is None else g.vel_i_z])
         self.v_int = np.zeros(3)
 
     def reset(self) -> None:
@@ -164,7 +186,7 @@ class CascadedController:
         controlled = has_pos | has_vel
         err = np.where(controlled, v_sp - q.v, 0.0)
         self.v_int = np.clip(self.v_int + err * dt, -2.0, 2.0)
-        a += np.where(controlled, g.vel_p * err + g.vel_i * self.v_int, 0.0)
+        a += np.where(controlled, self._vel_p * err + self._vel_i * self.v_int, 0.0)
         a += np.where(np.isfinite(sp.acceleration), sp.acceleration, 0.0)
         a[:2] = _limit_norm(a[:2], g.a_max_xy)
         a[2] = np.clip(a[2], -g.a_max_down, g.a_max_up)

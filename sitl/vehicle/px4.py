@@ -54,7 +54,7 @@ from onboard.vehicle.frames import (  # noqa: E402
     enu_of, enu_to_ned, geodetic_of, ned_to_enu, quaternion_wxyz, rotation_enu_flu_to_ned_frd, rotation_from_wxyz,
     rotation_ned_frd_to_enu_flu, yaw_enu_to_ned, yaw_ned_to_enu)
 from sitl.faults import active_fault  # noqa: E402
-from sitl.vehicle.dynamics import CascadedController, Quadrotor, Setpoint, yaw_of  # noqa: E402
+from sitl.vehicle.dynamics import AIRFRAMES, CascadedController, Quadrotor, Setpoint, yaw_of  # noqa: E402
 
 # PX4 custom modes: (main, sub)
 MANUAL, ALTCTL, POSCTL, AUTO, OFFBOARD = 1, 2, 3, 4, 6
@@ -114,8 +114,11 @@ class VehicleConfig:
     faults: tuple = ()  # ((kind, start UNIX s, end UNIX s, value), ...): gust, mavlink-loss, camera faults
     gcs_port: int | None = None  # the ground-station link's destination (QGroundControl: 14550); None: none
     gcs_host: str = "127.0.0.1"
+    airframe: str = "default"  # a key of sitl.vehicle.dynamics.AIRFRAMES
 
     def __post_init__(self) -> None:
+        if self.airframe not in AIRFRAMES:
+            raise ValueError(f"airframe must be one of {', '.join(AIRFRAMES)}, got {self.airframe!r}")
         if self.companion_port is None:
             self.companion_port = 14540 + self.instance - 1
         if self.port is None:
@@ -136,8 +139,9 @@ class EmulatedPX4:
                 raise ValueError(f"unknown parameter {k!r}")
             self.params[k][0] = v
         self.rng = np.random.default_rng(c.seed)
-        self.quad = Quadrotor(p0=np.array(c.start_enu_m, float))
-        self.ctl = CascadedController(self.quad)
+        body, gains = AIRFRAMES[c.airframe]
+        self.quad = Quadrotor(body, p0=np.array(c.start_enu_m, float))
+        self.ctl = CascadedController(self.quad, gains)
         self.home_enu = np.array(c.start_enu_m, float)
         self.armed = False
         self.mode = (AUTO, AUTO_LOITER)

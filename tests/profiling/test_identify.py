@@ -9,6 +9,7 @@ from scipy.linalg import expm
 
 from profiling.identify import FlightLog, IdentifyError, fit_axis, identify, read_logs, read_ulog_flight
 from sitl.calibration import emulator_log, emulator_truth, smooth_excitation
+from sitl.vehicle.dynamics import AIRFRAMES
 from tests.data import ULOG, data
 from wire.vehicle_model import VehicleModel, VehicleModelError, read_vehicle_model
 
@@ -49,13 +50,15 @@ def test_recovers_a_known_model_within_ten_percent():
         assert fit.r2 > 0.95 and fit.w_mps2 <= fit.residual_max_mps2  # R² short of 1 by the velocity noise
 
 
-def test_recovers_the_emulators_dynamics_within_ten_percent():
-    """Against the emulator's configured truth (:func:`sitl.calibration.emulator_truth`): the
+@pytest.mark.parametrize("airframe", list(AIRFRAMES))
+def test_recovers_the_emulators_dynamics_within_ten_percent(airframe):
+    """Against the airframe's configured truth (:func:`sitl.calibration.emulator_truth`): the
     drag, and the sum of dead time and lag (the attitude loop's time constant horizontally,
-    the motor lag vertically)."""
-    model = identify([emulator_log(seed=s) for s in range(2)], max_dead_time_s=0.045)
-    for name, truth in emulator_truth().items():
-        a = model.axes[name]
+    the motor lag vertically), with the dead time searched as far as the vehicle fidelity
+    benchmark searches it (the sih airframe's is about two control periods)."""
+    logs = [emulator_log(seed=s, airframe=airframe) for s in range(2)]
+    for axis, (name, truth) in enumerate(emulator_truth(airframe).items()):
+        a = fit_axis(logs, axis, max_dead_time_s=0.15)
         assert a.drag_per_s == pytest.approx(truth["drag_per_s"], rel=0.1), name
         assert a.dead_time_s + a.lag_s == pytest.approx(truth["delay_s"], rel=0.1), name
 

@@ -429,3 +429,8 @@ def test_answers_go_back_on_the_link_that_asked():
         v.stop()
         qgc.close()
         companion.close()
+
+
+def test_an_unknown_airframe_is_named():
+    with pytest.raises(ValueError, match="airframe must be one of default, sih, got 'x500'"):
+        VehicleConfig(airframe="x500")
