@@ -837,9 +837,10 @@ def sitl(
                                          "tcp/127.0.0.1:(PORT+i-1)."),
     fleet_name: str = typer.Option("fleet", "--fleet", help="Fleet id for the camera topics."),
     autopilot: Literal["emulator", "px4"] = typer.Option("emulator", "--autopilot", help=AUTOPILOT_HELP),
-    airframe: Literal["default", "sih"] = typer.Option("default", "--airframe", help="Vehicles: the emulator's "
-                                                       "airframe, default or sih (PX4 SIH's quadrotor under PX4's "
-                                                       "default gains, as slow as PX4 SIH; README, emulated PX4)."),
+    airframe: Literal["default", "sih"] = typer.Option("default", "--airframe", help="The emulator's airframe: "
+                                                       "default, or sih (PX4 SIH's quadrotor under PX4's default "
+                                                       "gains, which responds as PX4 SIH does; a mission flight on "
+                                                       "it flies sitl/models/emulator-sih.json)."),
     position_source: Literal["mocap", "gps"] = typer.Option("mocap", "--position-source", help=POSITION_SOURCE_HELP),
     secure: bool = typer.Option(False, "--secure", help="Mission: the fleet's Zenoh as deployed, mutual TLS with "
                                 "a PKI generated for the flight and the router's per-drone ACL."),
@@ -851,14 +852,12 @@ def sitl(
     loopback; write flight.csv and a report to --out."""
     wind_mps = None if wind is None else _wind_vector(wind)
     if target != "vehicles":
-        if airframe != "default":
-            _fail("--airframe is for 'sitl vehicles': mission flights fly the default airframe, on which their "
-                  "vehicle model and contracts are identified (sitl/models/emulator.json)")
         mission, plan, drones = _mission_and_plan(Path(target), plan, drones)
         _fly(mission, out, controller, estimator, contracts, start_in, timeout, faults, drones, min_altitude,
              mode=mode, solver=solver, camera=camera_source, record_camera=record_camera, calm=calm, calibration=calibration,
              commands=commands, autopilot=autopilot, position_source=position_source, secure=secure,
-             plan_path=plan, seed=seed, wind_mps=wind_mps, start_error_m=start_error, gcs_port=gcs_port or None)
+             plan_path=plan, seed=seed, wind_mps=wind_mps, start_error_m=start_error, gcs_port=gcs_port or None,
+             airframe=airframe)
         return
     import time
 
@@ -914,7 +913,7 @@ def _fly(mission: Path, out: Path, controller: str, estimator: str, contracts: O
          commands: Optional[str] = None, autopilot: str = "emulator", position_source: str = "mocap",
          secure: bool = False, solver: str = "slp", plan_path: Optional[Path] = None, seed: int = 0,
          wind_mps: tuple[float, float, float] | None = None, start_error_m: float = 0.0,
-         gcs_port: int | None = None) -> None:
+         gcs_port: int | None = None, airframe: str = "default") -> None:
     from groundstation.mission import MissionError
     from sitl.harness import PlanNotFlyable, fly_mission
 
@@ -925,7 +924,7 @@ def _fly(mission: Path, out: Path, controller: str, estimator: str, contracts: O
                         calm=calm, calibration=calibration, commands=commands, autopilot=autopilot,
                         position_source=position_source, secure=secure, solver=solver, plan_path=plan_path,
                         seed=seed, wind_mps=wind_mps, start_error_m=start_error_m, gcs_port=gcs_port,
-                        progress=typer.echo)
+                        airframe=airframe, progress=typer.echo)
     except PlanNotFlyable as e:  # the same "no" as plan's
         _fail(str(e), 1)
     except (MissionError, RuntimeError, ValueError) as e:  # PlanFileError too
@@ -968,6 +967,8 @@ def campaign(
     replan_each: bool = typer.Option(False, "--replan-each", help="Every run plans the mission itself."),
     drones: Optional[int] = typer.Option(None, "--drones", min=1, help="Fly only the mission's first N drones."),
     controller: str = typer.Option("rampc", "--controller", help="rampc, sampc or fixed:SETTING."),
+    airframe: Literal["default", "sih"] = typer.Option("default", "--airframe", help="The emulator's airframe "
+                                                       "(as logicflight sitl's)."),
     start_in: float = typer.Option(FLIGHT_START_IN_S, "--start-in", help="Seconds from a run's launch to its t0."),
     deadline: float = typer.Option(240.0, "--deadline", help="A run still going after this many seconds is "
                                    "killed and counted as an error."),
@@ -998,8 +999,8 @@ def campaign(
     try:
         cfg = CampaignConfig(mission=mission.resolve(), plan=None if plan is None else plan.resolve(), runs=runs,
                              seed=seed, wind_mps=wind_range, start_error_m=start_error, faults=alternatives,
-                             replan_each=replan_each, drones=drones, controller=controller, start_in_s=start_in,
-                             run_deadline_s=deadline)
+                             replan_each=replan_each, drones=drones, controller=controller, airframe=airframe,
+                             start_in_s=start_in, run_deadline_s=deadline)
     except ValidationError as e:
         _fail(describe(e).replace("Value error, ", ""))
     try:

@@ -6,8 +6,9 @@
 #                                calibration flight of the built-in mission on the autopilot's
 #                                position, under the default disturbances
 #   sitl/models/px4-sih.json     the same for the real PX4 (SITL with SIH, motion capture)
+#   sitl/models/emulator-sih.json  the same for the emulator's sih airframe (PX4 SIH's quadrotor)
 # (the LiDAR table, sitl/contracts/lidar-arena.json, is made as sitl/harness.py says).
-# About 5 minutes on 2 cores. Usage: bash scripts/sitl_tables.sh
+# About 6 minutes on 2 cores. Usage: bash scripts/sitl_tables.sh
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ./lf profile rendered --camera sitl --repeat 3 -o sitl/contracts/vo-sitl.json
@@ -16,3 +17,6 @@ cd "$(dirname "$0")/.."
 ./lf sitl groundstation/missions/reach-avoid-2.yaml --autopilot px4 --estimator autopilot --calibration \
   --out out/calibration-px4
 ./lf identify out/calibration-px4 --max-dead-time 0.045 -o sitl/models/px4-sih.json --plot out/calibration-px4/fit.png
+./lf sitl groundstation/missions/reach-avoid-2.yaml --airframe sih --estimator autopilot --calibration \
+  --out out/calibration-sih
+./lf identify out/calibration-sih --max-dead-time 0.045 -o sitl/models/emulator-sih.json --plot out/calibration-sih/fit.png

@@ -65,6 +65,7 @@ class CampaignConfig(BaseModel):
     replan_each: bool = False
     drones: int | None = Field(None, ge=1)
     controller: str = "rampc"
+    airframe: str = "default"  # the emulator's (sitl.vehicle.dynamics.AIRFRAMES)
     start_in_s: float = Field(30.0, gt=0)
     flight_timeout_s: float = Field(150.0, gt=0)  # the flight's own stop (logicflight sitl --timeout)
     run_deadline_s: float = Field(240.0, gt=0)  # a run still going then is killed and counted as an error
@@ -74,6 +75,15 @@ class CampaignConfig(BaseModel):
     def _wind_range(cls, v: tuple[float, float]) -> tuple[float, float]:
         if not (0.0 <= v[0] <= v[1] and np.isfinite(v[1])):
             raise ValueError(f"wind range {v[0]:g}..{v[1]:g}: expected 0 ≤ LO ≤ HI m/s")
+        return v
+
+    @field_validator("airframe")
+    @classmethod
+    def _known_airframe(cls, v: str) -> str:
+        from sitl.vehicle.dynamics import AIRFRAMES
+
+        if v not in AIRFRAMES:
+            raise ValueError(f"airframe must be one of {', '.join(AIRFRAMES)}, got {v!r}")
         return v
 
     @model_validator(mode="after")
@@ -119,6 +129,8 @@ def run_command(cfg: CampaignConfig, spec: RunSpec, plan: Path | None, run_dir: 
         cmd += ["--drones", str(cfg.drones)]
     if spec.faults:
         cmd += ["--faults", spec.faults]
+    if cfg.airframe != "default":
+        cmd += ["--airframe", cfg.airframe]
     return cmd
 
 
@@ -256,8 +268,8 @@ def plan_once(cfg: CampaignConfig, out: Path, say: Callable[[str], None]) -> Pat
     path = out / "plan.json"
     if not path.exists():
         mission = load_mission(cfg.mission, cfg.drones)
-        result = plan_flight(mission, "vo", tube_floor_m=flight_tube_floor_m(str(VO_CONTRACTS), "vo", "emulator"),
-                             say=say)
+        floor = flight_tube_floor_m(str(VO_CONTRACTS), "vo", "emulator", cfg.airframe)
+        result = plan_flight(mission, "vo", tube_floor_m=floor, say=say)
         write_plan(result, path)
         say(f"planned {mission.name}: robustness {result.rho:+.4f}; every run flies {path}")
     return path

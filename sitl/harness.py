@@ -55,6 +55,7 @@ from sitl.operator import OperatorScript, parse_commands
 from sitl.ports import free_port, free_tcp_endpoint
 from sitl.recordings import parse_camera, replay_sources, write_recording_index
 from sitl.sensors.lidar import arena_boxes
+from sitl.vehicle.dynamics import AIRFRAMES
 from sitl.vehicle.fleet import AUTOPILOTS, Fleet
 from sitl.vehicle.px4 import VehicleConfig
 from wire.contracts import published_svo_table, read_contracts
@@ -73,6 +74,10 @@ SITL flight's controller flies with (``OnboardConfig.model``): ``logicflight ide
 a calibration flight of the built-in mission on the autopilot's position, under the
 default disturbances (:data:`SITL_DISTURBANCES`); ``scripts/sitl_tables.sh`` regenerates it."""
 
+SIH_AIRFRAME_MODEL = Path(__file__).resolve().parent / "models" / "emulator-sih.json"
+"""The same for the emulator's ``sih`` airframe (``--airframe sih``: PX4 SIH's quadrotor and
+gains, :data:`sitl.vehicle.dynamics.AIRFRAMES`), from its own calibration flight."""
+
 PX4_MODEL = Path(__file__).resolve().parent / "models" / "px4-sih.json"
 """The same for the real PX4 with SIH (``--autopilot px4``): identified from a calibration
 flight of the built-in mission on PX4 SIH (``scripts/sitl_tables.sh``)."""
@@ -85,9 +90,12 @@ ground-link-loss action (the onboard service decides: its ground link is Zenoh, 
 disarm 2 s after landing."""
 
 
-def vehicle_model_path(autopilot: str = "emulator") -> Path:
-    """The identified model SITL flights on ``autopilot`` fly with (:data:`SITL_MODEL`, :data:`PX4_MODEL`)."""
-    return PX4_MODEL if autopilot == "px4" else SITL_MODEL
+def vehicle_model_path(autopilot: str = "emulator", airframe: str = "default") -> Path:
+    """The identified model SITL flights on ``autopilot`` (the emulator: on ``airframe``) fly
+    with (:data:`SITL_MODEL`, :data:`SIH_AIRFRAME_MODEL`, :data:`PX4_MODEL`)."""
+    if autopilot == "px4":
+        return PX4_MODEL
+    return SIH_AIRFRAME_MODEL if airframe == "sih" else SITL_MODEL
 
 SITL_CONTROL = {"r_input": 0.3, "q_velocity": 2.0, "lqr_q": (400.0, 10.0, 0.0), "lag_s": 0.06,
                 "a_max_mps2": (4.0, 4.0, 3.0)}
@@ -182,18 +190,19 @@ def flight_mission(mission: Mission, min_altitude_m: float) -> Mission:
     return mission.model_copy(update={"workspace": Box(lo, hi)})
 
 
-def flight_control(autopilot: str = "emulator") -> dict:
+def flight_control(autopilot: str = "emulator", airframe: str = "default") -> dict:
     """The controller weights of SITL flights on ``autopilot``: :data:`SITL_CONTROL`, or
-    :data:`PX4_CONTROL` on PX4."""
-    return PX4_CONTROL if autopilot == "px4" else SITL_CONTROL
+    :data:`PX4_CONTROL` on PX4 and on the emulator's PX4-like ``sih`` airframe."""
+    return PX4_CONTROL if autopilot == "px4" or airframe == "sih" else SITL_CONTROL
 
 
-def flight_controller_config(calibration: bool = False, autopilot: str = "emulator") -> ControllerConfig:
+def flight_controller_config(calibration: bool = False, autopilot: str = "emulator",
+                             airframe: str = "default") -> ControllerConfig:
     """The controller configuration of SITL flights: :func:`flight_control` with the identified
-    model of ``autopilot`` (:func:`vehicle_model_path`; ``calibration`` or no model file: the
-    configured lag alone)."""
-    cfg = ControllerConfig(**flight_control(autopilot))
-    model = vehicle_model_path(autopilot)
+    model of ``autopilot`` and ``airframe`` (:func:`vehicle_model_path`; ``calibration`` or no
+    model file: the configured lag alone)."""
+    cfg = ControllerConfig(**flight_control(autopilot, airframe))
+    model = vehicle_model_path(autopilot, airframe)
     if calibration or not model.exists():
         return cfg
     return cfg.with_vehicle_model(read_vehicle_model(model))
@@ -204,14 +213,15 @@ def flight_contract_table(contracts: str | Path):
     return published_svo_table() if str(contracts) == "published" else read_contracts(contracts)
 
 
-def flight_tube_floor_m(contracts: str | Path, estimator: str = "vo", autopilot: str = "emulator") -> float:
+def flight_tube_floor_m(contracts: str | Path, estimator: str = "vo", autopilot: str = "emulator",
+                        airframe: str = "default") -> float:
     """The least tube a SITL flight's controller can keep: what its most accurate setting
     needs (:meth:`ContractMPC.tube_needed_m`) with the flight's model and contract table;
     0 for flights on the autopilot's position."""
     if estimator == "autopilot":
         return 0.0
     table = flight_contract_table(contracts)
-    return ContractMPC(table, flight_controller_config(autopilot=autopilot)).tube_needed_m()
+    return ContractMPC(table, flight_controller_config(autopilot=autopilot, airframe=airframe)).tube_needed_m()
 
 
 class PlanNotFlyable(RuntimeError):
@@ -321,7 +331,7 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
                 position_source: str = "mocap", secure: bool = False, solver: str = "slp",
                 plan_path: str | Path | None = None, seed: int = 0,
                 wind_mps: tuple[float, float, float] | None = None, start_error_m: float = 0.0,
-                gcs_port: int | None = None, progress=print) -> FlightReport:
+                gcs_port: int | None = None, airframe: str = "default", progress=print) -> FlightReport:
     """Plan and fly a mission (``drones`` = N: only its first N drones; ``min_altitude_m`` and
     the planner's ``mode`` and ``solver``: see :func:`plan_flight`; ``camera`` ``render`` or ``replay:DIR``,
     ``record_camera``: see :mod:`sitl.recordings`); see the module. ``estimator``: ``vo``
@@ -348,7 +358,8 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
     place of the default breeze. ``start_error_m``: each vehicle starts up to this far
     (horizontally, uniform in the disc, drawn from ``seed``) from its planned start.
     ``gcs_port``: each emulated vehicle's ground-station link sends there (QGroundControl's
-    14550: it shows the fleet flying); PX4 SITL keeps its own.
+    14550: it shows the fleet flying); PX4 SITL keeps its own. ``airframe``: the emulator's
+    (:data:`sitl.vehicle.dynamics.AIRFRAMES`; ``sih`` flies :data:`SIH_AIRFRAME_MODEL`).
 
     Raises:
         RecordingError: ``camera`` is neither, or DIR is not a recording of these drones.
@@ -381,15 +392,18 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
         planned_rho = _given_plan_rho(plan_path, ids)
         if any(line == "replan" for _, line in parse_commands(commands, ids)):
             raise ValueError("--commands replan re-plans the mission; it needs a flight that plans (no plan file)")
-    if autopilot == "px4" and (wind_mps is not None or start_error_m > 0):
-        raise ValueError("wind and start error are the emulator's; PX4 SIH starts where its home is, without wind")
+    if autopilot == "px4" and (wind_mps is not None or start_error_m > 0 or airframe != "default"):
+        raise ValueError("wind, start error and airframe are the emulator's; PX4 SIH flies its own quadrotor, "
+                         "from where its home is, without wind")
+    if airframe not in AIRFRAMES:
+        raise ValueError(f"airframe must be one of {', '.join(AIRFRAMES)}, got {airframe!r}")
     out.mkdir(parents=True, exist_ok=True)
     injected = parse_faults(faults, ids)
     emulator_only = sorted({f.kind for f in injected if f.kind in EMULATOR_FAULTS})
     if autopilot == "px4" and emulator_only:
         raise ValueError(f"the faults {', '.join(emulator_only)} are the emulator's; PX4 SIH cannot inject them")
-    control = flight_controller_config(calibration, autopilot)
-    floor = 0.0 if calibration else flight_tube_floor_m(contracts, estimator, autopilot)
+    control = flight_controller_config(calibration, autopilot, airframe)
+    floor = 0.0 if calibration else flight_tube_floor_m(contracts, estimator, autopilot, airframe)
     if plan_path is None:
         result = plan_flight(mission, estimator, min_altitude_m, mode, floor, say=progress, solver=solver)
         write_plan(result, out / "plan.json")
@@ -400,12 +414,13 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
         if Path(plan_path).resolve() != (out / "plan.json").resolve():
             shutil.copyfile(plan_path, out / "plan.json")
         progress(f"flying the plan {plan_path}: {len(ids)} drones, robustness {planned_rho:+.4f}")
-    model = vehicle_model_path(autopilot)
+    model = vehicle_model_path(autopilot, airframe)
     model_note = (f"the identified vehicle model sitl/models/{model.name}" if not calibration and model.exists()
                   else f"a {control.lag_s[0]:g} s lag, no identified model (calibration)")
     vehicles_note = (f"PX4 SITL with SIH (EKF2 on {'motion capture' if position_source == 'mocap' else 'GPS'})"
                      if autopilot == "px4" else
-                     "emulated, " + ("calm" if calm else
+                     "emulated" + (f" ({airframe} airframe)" if airframe != "default" else "") + ", "
+                     + ("calm" if calm else
                                      "wind, gusts, telemetry noise and latency (SITL_DISTURBANCES)")
                      + ("" if wind_mps is None else f", wind ({', '.join(f'{x:g}' for x in wind_mps)}) m/s ENU")
                      + (f", seed {seed}" if seed else "")
@@ -452,7 +467,8 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
     disturbances = {} if calm or autopilot == "px4" else dict(SITL_DISTURBANCES)
     if wind_mps is not None:
         disturbances["wind_mps"] = tuple(float(x) for x in wind_mps)
-    template = VehicleConfig(**origin, params=dict(PX4_PARAMS), seed=seed, gcs_port=gcs_port, **disturbances)
+    template = VehicleConfig(**origin, params=dict(PX4_PARAMS), seed=seed, gcs_port=gcs_port, airframe=airframe,
+                             **disturbances)
     offsets = start_offsets_m(len(ids), start_error_m, seed)
     recording = script = None
     if record_camera:
@@ -499,7 +515,7 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
                 # one machine hosts every drone: ticks staggered, one OpenCV thread each
                 "tick_offset_s": i * control.period_s / len(ids), "opencv_threads": 1,
                 "vo_tuning": SITL_VO_TUNING,
-                "control": flight_control(autopilot),
+                "control": flight_control(autopilot, airframe),
                 "model": None if calibration or not model.exists() else str(model),
                 "failsafe": {"estimate_max_age_s": LIDAR_MAX_AGE_S} if estimator == "lidar" else {},
                 "log_path": str(out / f"onboard_{vid}.jsonl"), "state_dir": str(out / "state")}))

@@ -246,9 +246,9 @@ def test_sitl_refuses_bad_flight_options_before_starting_anything(tmp_path):
                         (["--wind", "north"], "--wind 'north': expected SPEED or E,N,U in m/s"),
                         (["--plan", str(tmp_path / "none.json")], "none.json: cannot read"),
                         (["--plan", str(both), "--drones", "1"], "a plan of the drones d1, d2; this flight flies d1"),
-                        (["--autopilot", "px4", "--wind", "0.3"], "wind and start error are the emulator's"),
+                        (["--autopilot", "px4", "--wind", "0.3"], "wind, start error and airframe are the emulator's"),
                         (["--airframe", "x500"], "Invalid value for '--airframe'"),
-                        (["--airframe", "sih"], "--airframe is for 'sitl vehicles'")]:
+                        (["--autopilot", "px4", "--airframe", "sih"], "wind, start error and airframe are the emul")]:
         r = run("sitl", mission, "--out", str(tmp_path / "out"), *args)
         assert r.returncode == 2 and words in r.stderr, (args, r.stderr)
     assert not (tmp_path / "out").exists()  # nothing was planned or started

@@ -134,3 +134,22 @@ def test_lidar_flight_flies_on_kiss_icp(tmp_path):
         assert len(estimated) > 0.9 * len(rows)
         error = [np.abs(np.array(row["p_est"]) - row["p_ap"]).max() for row in estimated]
         assert np.percentile(error, 90) < 0.1  # kiss-icp against the autopilot's position
+
+
+def test_vo_flight_on_px4_sihs_airframe_keeps_its_tube(tmp_path):
+    """The emulator flying as PX4 SIH responds (the sih airframe: twice the lag of the default,
+    four times the drag), under the default wind, gusts and telemetry noise, with its own
+    identified model: the planner leaves the tube that controller needs and the flight keeps
+    it, the controller choosing among admissible settings. Not yet the default airframe's 5 %
+    fallback share: measured 2–3 % on d1 and 6–16 % on d2 over six flights, soft QPs over
+    their tube by ≤ 2 mm where the tube narrows to just what the controller needs (the
+    built-in mission leaves no more: a floor 8 mm wider cannot be planned), so this asserts
+    the 25 % it does keep."""
+    from groundstation.examples import MISSIONS_DIR
+
+    r = run("sitl", str(MISSIONS_DIR / "reach-avoid-2.yaml"), "--airframe", "sih", "--out", str(tmp_path),
+            timeout=240)
+    assert r.returncode == 0 and "(satisfied)" in r.stdout, r.stdout[-3000:] + r.stderr[-3000:]
+    assert "the identified vehicle model sitl/models/emulator-sih.json" in r.stdout
+    assert "vehicles: emulated (sih airframe), wind, gusts" in r.stdout
+    _assert_the_promise_was_kept(tmp_path, fallback_share_max=0.25)

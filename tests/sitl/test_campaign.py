@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from groundstation.examples import MISSIONS_DIR
-from sitl.campaign import (CampaignConfig, CampaignError, draw_runs, fly_run, read_rows, run_campaign,
+from sitl.campaign import (CampaignConfig, CampaignError, draw_runs, fly_run, read_rows, run_campaign, run_command,
                            summarise, wilson_interval, write_verdict)
 from sitl.harness import start_offsets_m
 from sitl.ports import free_port
@@ -66,6 +66,14 @@ def test_bad_settings_are_named():
         _cfg(plan=Path("plan.json"), replan_each=True)
     with pytest.raises(ValueError, match="runs"):
         _cfg(runs=0)
+    with pytest.raises(ValueError, match="airframe must be one of default, sih, got 'x500'"):
+        _cfg(airframe="x500")
+
+
+def test_a_run_flies_the_campaigns_airframe(tmp_path):
+    spec = draw_runs(_cfg())[0]
+    assert "--airframe" not in run_command(_cfg(), spec, None, tmp_path)
+    assert run_command(_cfg(airframe="sih"), spec, None, tmp_path)[-2:] == ["--airframe", "sih"]
 
 
 def test_the_wilson_interval():
