@@ -206,7 +206,7 @@ def simulate(ctl: ContractMPC, reference: Reference, plant, rng: np.random.Gener
         d = ctl.step(t, p_est, v_est, a_est)
         decisions.append(d)
         for e in d.events:
-            events[e.split(":")[0]] += 1
+            events[e.split(":")[0].split(" (")[0]] += 1  # the kind, without its numbers
         if isinstance(plant, DiscretePlant):
             plant.advance(d.u_mps2, d.delay_s, None if pushes is None else pushes.get(k))
         else:

@@ -141,10 +141,11 @@ def test_vo_flight_on_px4_sihs_airframe_keeps_its_tube(tmp_path):
     four times the drag), under the default wind, gusts and telemetry noise, with its own
     identified model: the planner leaves the tube that controller needs and the flight keeps
     it, the controller choosing among admissible settings. Not yet the default airframe's 5 %
-    fallback share: measured 2–3 % on d1 and 6–16 % on d2 over six flights, soft QPs over
-    their tube by ≤ 2 mm where the tube narrows to just what the controller needs (the
-    built-in mission leaves no more: a floor 8 mm wider cannot be planned), so this asserts
-    the 25 % it does keep."""
+    fallback share: measured 2–3 % on d1 and 5–16 % on d2 over nine flights. Those periods
+    break the input bound, not the tube: the acceleration the plan asks of this draggy,
+    lagging vehicle (drag 0.5–1 /s, lag 0.2 s) plus the input tightening exceeds the 4 m/s²
+    (z: 3) bound by up to 0.04 m/s², which the planner's own acceleration limit does not
+    foresee; so this asserts the 25 % it does keep."""
     from groundstation.examples import MISSIONS_DIR
 
     r = run("sitl", str(MISSIONS_DIR / "reach-avoid-2.yaml"), "--airframe", "sih", "--out", str(tmp_path),

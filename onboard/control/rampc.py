@@ -63,7 +63,8 @@ class Decision:
         setting: the setting chosen for the next frame.
         fallback: "" (tube MPC), "soft" (soft-constrained QP) or "brake".
         events: what happened ("deadline miss", "outside the deviation bound: nominal reset",
-            "no setting admissible for the tube ahead", ...).
+            "no setting admissible for the tube ahead (…)" with by how much the position and the
+            input needs break their bounds, "admissible, not solved: …" with the QPs' statuses, ...).
         costs: per setting, the total cost (inf if infeasible or not admissible, NaN if
             pruned: its constant term alone exceeded the best total).
         tube_margin_m: at the next frame, the smallest distance the true position is
@@ -304,7 +305,13 @@ class ContractMPC:
                 totals[cand.name] = res.cost + extra[cand.index]
                 best_total = min(best_total, totals[cand.name])
         if not active:
-            events.append("no setting admissible for the tube ahead")
+            pos_excess = min(t["pos_excess"] for t in tightening.values())
+            inp_excess = min(t["inp_excess"] for t in tightening.values())
+            events.append(f"no setting admissible for the tube ahead (position need over the tube by "
+                          f"{pos_excess:+.3f} m, input need over its bound by {inp_excess:+.2f} m/s², the least of the settings)")
+        unsolved = [f"{self.ings[i].name} ({r.status})" for i, r in results.items() if not r.ok]
+        if unsolved:
+            events.append("admissible, not solved: " + ", ".join(unsolved))
 
         best = min(results, key=lambda i: totals[self.ings[i].name], default=None)
         if best is not None and np.isfinite(totals[self.ings[best].name]):

@@ -150,7 +150,10 @@ def test_inadmissible_settings_are_named(table):
     late = [d for d in res.decisions if d.fallback]
     assert late, "the tube is narrower than every setting's bound: the fallback must act"
     d = late[0]
-    assert "no setting admissible for the tube ahead" in d.events and d.fallback == "soft"
+    assert d.fallback == "soft"
+    # which need breaks: here the position's (the tube is narrower than every bound)
+    why = next(e for e in d.events if e.startswith("no setting admissible for the tube ahead"))
+    assert float(why.split("position need over the tube by ")[1].split(" m")[0]) > 0, why
     assert d.admissible == [] and d.setting == "200"
     assert any("soft-constrained QP of setting 200" in e for e in d.events)
 
