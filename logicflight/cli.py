@@ -418,6 +418,12 @@ def _wide_console():
     return Console() if sys.stdout.isatty() else Console(width=120)
 
 
+def _is_loopback(endpoint: str) -> bool:
+    """Whether a Zenoh endpoint (``proto/host:port``) listens on a loopback address only."""
+    host = endpoint.split("/", 1)[-1].rsplit(":", 1)[0].strip("[]")
+    return host in ("localhost", "::1") or host.startswith("127.")
+
+
 def _session_config(mode: str, listen: list[str], connect: list[str], security: Optional[Path] = None,
                     fleet: str = "fleet"):
     """The session's config, with the security of a ``--zenoh-security`` file (ValueError if bad)."""
@@ -524,6 +530,10 @@ def groundstation(
         link.publish_plan(p)
     typer.echo(f"fleet {fleet}: {len(wire_plans)} plan(s) published, t0 in {t0 - time.time():.1f} s, "
                f"listening on {', '.join(listen)}")
+    if all(_is_loopback(e) for e in listen):
+        typer.echo("note: listening on loopback only, so only drones on this machine can connect; for drones "
+                   "on other hosts, --listen tls/0.0.0.0:7447 with --zenoh-security (mutual TLS and the "
+                   "per-drone ACL; README, Wire messages and signing: transport security)", err=True)
     lines: queue.Queue = queue.Queue()
 
     def read_stdin() -> None:

@@ -268,3 +268,10 @@ def test_sitl_flies_a_plan_file_only_with_its_mission(tmp_path):
     r = run("sitl", str(plan), "--plan", str(plan), "--out", str(tmp_path / "out"))
     assert r.returncode == 2 and "is a plan already; --plan goes with a mission YAML" in r.stderr
     assert not (tmp_path / "out").exists()
+
+
+def test_a_loopback_listen_endpoint_is_told_apart():
+    from logicflight.cli import _is_loopback
+
+    assert all(_is_loopback(e) for e in ("tcp/127.0.0.1:7447", "tls/localhost:7447", "tcp/[::1]:7447"))
+    assert not any(_is_loopback(e) for e in ("tcp/0.0.0.0:7447", "tls/192.168.1.10:7447", "tcp/[::]:7447"))
