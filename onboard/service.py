@@ -643,7 +643,9 @@ class OnboardService:
             fallback_count += bool(d.fallback)
             await ap.setpoint(SetpointENU(acceleration_mps2=d.u_mps2))
             if self._log:
+                p_ref, _, _, tube = ref.at(t_s)
                 self._log.write(json.dumps({"t": tick, "late_s": now - tick, "plan_version": plan.version,
+                                            "t_plan": t_s, "p_ref": p_ref[0].tolist(), "tube_m": float(tube[0]),
                                             "p_est": None if p_est is None else p_est.tolist(), "missing": missing,
                                             "p_ap": tel.position_m.tolist(), "u": d.u_mps2.tolist(),
                                             "setting": d.setting, "admissible": d.admissible,

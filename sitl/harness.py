@@ -724,7 +724,8 @@ def _write_report(r: FlightReport, doc: dict, signals: dict, t: np.ndarray, logs
         lines += [f"- {e}" for e in events]
     lines += ["", "Files: plan.json, flight.csv (`logicflight check` reads it), flight.mcap (plans, true and",
               "estimated states, contracts, events; opens in Foxglove), vehicles/*.csv (true state),",
-              "onboard_*.jsonl (every period: estimate, autopilot position, setpoint, setting, fallback, solve",
+              "onboard_*.jsonl (every period: reference and tube, estimate, autopilot position, setpoint, "
+              "setting, fallback, solve",
               "time, lateness, the estimator's CPU time so far), *.log. flight.png: planned and flown paths,",
               "tracking error against the tube, the contract (setting) over time, the estimator's energy."]
     (r.out_dir / "report.md").write_text("\n".join(lines) + "\n")

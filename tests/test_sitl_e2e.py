@@ -71,6 +71,8 @@ def _assert_the_promise_was_kept(out, fallback_share_max=0.05):
         excess = np.abs(true - p_ref).max(axis=1) - tube
         assert excess.max() <= 0, f"{d['id']} left its tube by {excess.max():.4f} m at t = {flown['t'][excess.argmax()]:.2f} s"
         rows = [json.loads(line) for line in (out / f"onboard_{d['id']}.jsonl").read_text().splitlines()]
+        logged_ref, _, _, logged_tube = ref.at(np.array([r["t_plan"] for r in rows]))  # the log's reference columns
+        assert np.allclose([r["p_ref"] for r in rows], logged_ref) and np.allclose([r["tube_m"] for r in rows], logged_tube)
         fallback = np.mean([bool(r["fallback"]) for r in rows])
         assert fallback <= fallback_share_max, f"{d['id']}: {fallback:.0%} of the periods on the fallback"
         chosen = [r for r in rows if not r["fallback"] and r["p_est"] is not None]  # the periods that decided
