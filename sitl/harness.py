@@ -106,9 +106,10 @@ the acceleration bound is the emulated vehicle's (PX4's MPC_ACC_HOR_MAX 5 m/s² 
 calibration flight)."""
 
 PX4_CONTROL = {**SITL_CONTROL, "lqr_q": (200.0, 10.0, 0.0)}
-"""The controller weights of flights on PX4 SIH: its identified response (:data:`PX4_MODEL`: a
-0.22–0.24 s lag after 45 ms in x/y, against the emulator's 0.09 s after 58 ms) leaves no box
-that the 400-weighted LQR gain contracts; 200 contracts (tube 0.20 m with the VO table)."""
+"""The controller weights of flights on PX4 SIH and on the emulator's ``sih`` airframe: their
+identified response (:data:`PX4_MODEL`: a 0.22–0.24 s lag after 45 ms in x/y; :data:`SIH_AIRFRAME_MODEL`:
+0.20–0.22 s; the default airframe's 0.09 s after 58 ms) leaves no box that the 400-weighted LQR
+gain contracts; 200 contracts (tube 0.20 m with the VO table on PX4, 0.146 m on the airframe)."""
 
 SITL_DISTURBANCES = {"wind_mps": (0.2, 0.0, 0.0), "gust_sigma_mps": 0.1, "position_noise_m": 0.003,
                      "velocity_noise_mps": 0.01, "latency_s": 0.005}
