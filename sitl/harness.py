@@ -52,7 +52,7 @@ from sitl.faults import EMULATOR_FAULTS, LOOP_FAULTS, parse_faults
 from sitl.flight_log import write_flight_mcap
 from sitl.link_proxy import LinkProxy
 from sitl.operator import OperatorScript, parse_commands
-from sitl.ports import free_port, free_tcp_endpoint
+from sitl.ports import claim_udp_block, free_port, free_tcp_endpoint
 from sitl.recordings import parse_camera, replay_sources, write_recording_index
 from sitl.sensors.lidar import arena_boxes
 from sitl.vehicle.dynamics import AIRFRAMES
@@ -293,25 +293,6 @@ class FlightReport:
         return {**doc, "satisfied": self.satisfied, "tube_kept": self.tube_kept}
 
 
-def _free_udp_block(n: int) -> int:
-    """A base port with n free consecutive UDP ports above it."""
-    for _ in range(50):
-        base = int(np.random.default_rng().integers(20000, 40000))
-        socks = []
-        try:
-            for i in range(n):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("127.0.0.1", base + i))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no block of free UDP ports")
-
-
 def _kill(proc: subprocess.Popen) -> int | None:
     if proc.poll() is None:
         proc.send_signal(signal.SIGINT)
@@ -457,7 +438,7 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
                               [(window(f)[1], window(f)[2]) for f in injected if f.drone == vid and f.kind == "link"])
                for vid in ids}
     cameras = [free_tcp_endpoint() for _ in ids]
-    base = _free_udp_block(2 * len(ids))
+    base, port_locks = claim_udp_block(2 * len(ids))  # held until the flight's processes have stopped
     py = [sys.executable, "-m", "logicflight"]
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1", PYTHONUNBUFFERED="1")
     procs: dict[str, subprocess.Popen] = {}
@@ -533,6 +514,8 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
             script.stop()
         codes = {name: _kill(p) for name, p in procs.items()}
         fleet_runner.stop()
+        for lock in port_locks:
+            lock.close()
         for proxy in proxies.values():
             proxy.close()
         for f in logs:

@@ -361,13 +361,25 @@ class AutopilotLink:
 
     async def start_offboard(self, initial: SetpointENU, stream_s: float | None = None) -> None:
         """Stream ``initial`` for ``stream_s`` (default ``offboard_stream_s``), then enter
-        OFFBOARD; start the watchdog. Re-entering (after Hold) needs only a short stream:
-        MAVSDK has kept the setpoint stream alive."""
-        end = time.monotonic() + (self.cfg.offboard_stream_s if stream_s is None else stream_s)
-        while time.monotonic() < end:
-            await self._send(initial)
-            await asyncio.sleep(self.cfg.period_s)
-        await self._call("offboard start", self.offboard.start())
+        OFFBOARD (refused: once more after another ``offboard_stream_s`` of streaming); start
+        the watchdog. Re-entering (after Hold) needs only a short stream: MAVSDK has kept the
+        setpoint stream alive."""
+        stream = self.cfg.offboard_stream_s if stream_s is None else stream_s
+        for attempt in (1, 2):
+            end = time.monotonic() + stream
+            while time.monotonic() < end:
+                await self._send(initial)
+                await asyncio.sleep(self.cfg.period_s)
+            try:
+                await self._call("offboard start", self.offboard.start())
+                break
+            except LinkError as exc:
+                # PX4 refuses OFFBOARD unless the stream it saw was steady; a loaded computer's
+                # first setpoints can come late, so the stream is sent once more, as long again
+                if attempt == 2 or "DENIED" not in str(exc):
+                    raise
+                stream = self.cfg.offboard_stream_s
+                self._event(f"{exc}: streaming the setpoint {stream:g} s more, then once again")
         if self.watchdog is None:
             c = self.cfg
             self.watchdog = SetpointWatchdog(self.offboard._plugin, self.action._plugin, c.period_s, c.deadline_s,

@@ -434,3 +434,41 @@ def test_answers_go_back_on_the_link_that_asked():
 def test_an_unknown_airframe_is_named():
     with pytest.raises(ValueError, match="airframe must be one of default, sih, got 'x500'"):
         VehicleConfig(airframe="x500")
+
+
+def test_offboard_refused_on_a_short_stream_is_streamed_again_and_entered():
+    """PX4 enters OFFBOARD only on a steady stream (the emulator: above 2 Hz for a second); a
+    stream cut short, as a loaded computer's can be, is refused once and then streamed again."""
+    v, cfg = _vehicle()
+
+    async def fly():
+        async with AutopilotLink(cfg) as link:
+            await link.arm()
+            await link.takeoff(1.5)
+            await link.start_offboard(SetpointENU(position_m=v.quad.p.copy()), stream_s=0.3)
+            assert v.mode_name == "OFFBOARD"
+            assert any("offboard start refused" in e and "streaming the setpoint 1.2 s more" in e
+                       for _, e in link.events), link.events
+
+    try:
+        asyncio.run(fly())
+    finally:
+        v.stop()
+
+
+def test_side_by_side_flights_never_claim_the_same_ports():
+    from sitl.ports import claim_udp_block
+
+    # 12 ports: wherever the first block of 4 lies, another 4 fit beside it, but never 9
+    a, locks_a = claim_udp_block(4, 30000, 30012)
+    try:
+        b, locks_b = claim_udp_block(4, 30000, 30012)
+        assert not set(range(a, a + 4)) & set(range(b, b + 4))
+        assert 30000 <= min(a, b) and max(a, b) + 4 <= 30012
+        for f in locks_b:
+            f.close()
+        with pytest.raises(RuntimeError, match="no block of 9 free UDP ports in 30000..30012"):
+            claim_udp_block(9, 30000, 30012)
+    finally:
+        for f in locks_a:
+            f.close()
