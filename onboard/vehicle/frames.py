@@ -10,7 +10,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 EARTH_RADIUS_M = 6378137.0  # WGS-84 equatorial radius
 
@@ -35,13 +34,33 @@ rotation_ned_frd_to_enu_flu = rotation_enu_flu_to_ned_frd  # the same map both w
 
 
 def quaternion_wxyz(R: np.ndarray) -> np.ndarray:
-    x, y, z, w = Rotation.from_matrix(R).as_quat()
-    return np.array([w, x, y, z])
+    """The unit quaternion (w, x, y, z) of a rotation matrix (3, 3), by Shepperd's method
+    (the largest of w, x, y, z first, as SciPy's ``Rotation.from_matrix``, which gives the
+    same numbers). Written out because the emulator and the link convert every telemetry
+    message, and SciPy's per-call overhead (about 0.1 ms) was a tenth of the emulator's time."""
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = np.asarray(R, dtype=float).tolist()
+    trace = r00 + r11 + r22
+    largest = max(r00, r11, r22, trace)
+    if largest == trace:
+        w, x, y, z = 1.0 + trace, r21 - r12, r02 - r20, r10 - r01
+    elif largest == r00:
+        w, x, y, z = r21 - r12, 1.0 - trace + 2.0 * r00, r10 + r01, r20 + r02
+    elif largest == r11:
+        w, x, y, z = r02 - r20, r01 + r10, 1.0 - trace + 2.0 * r11, r21 + r12
+    else:
+        w, x, y, z = r10 - r01, r02 + r20, r12 + r21, 1.0 - trace + 2.0 * r22
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    return np.array([w / n, x / n, y / n, z / n])
 
 
 def rotation_from_wxyz(q: np.ndarray) -> np.ndarray:
-    w, x, y, z = q
-    return Rotation.from_quat([x, y, z, w]).as_matrix()
+    """The rotation matrix (3, 3) of a quaternion (w, x, y, z), normalised first."""
+    w, x, y, z = (float(c) for c in q)
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    w, x, y, z = w / n, x / n, y / n, z / n
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
 
 
 def yaw_enu_to_ned(yaw_enu_rad: float) -> float:

@@ -15,6 +15,7 @@ about 8 and stiff loops; :data:`AIRFRAMES` names them and PX4 SIH's quadrotor.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -106,6 +107,7 @@ class Quadrotor:
         self.mix_inv = np.linalg.inv(self.mix)
         self.accel = np.zeros(3)
         self.on_ground = True
+        self._lag_key, self._lag_k = (None, None), float("nan")
 
     @property
     def max_thrust_n(self) -> float:
@@ -114,11 +116,13 @@ class Quadrotor:
     def step(self, dt: float, omega_cmd: np.ndarray) -> None:
         """Advance dt seconds with rotor-speed commands (4,) rad/s."""
         P = self.P
-        omega_cmd = np.clip(omega_cmd, 0.0, P.omega_max)
-        self.omega += (omega_cmd - self.omega) * (1.0 - np.exp(-dt / P.motor_tau_s))
-        f = self.mix @ (self.omega ** 2)  # thrust, τx, τy, τz
-        thrust_w = self.R[:, 2] * f[0]
-        a = thrust_w / P.mass_kg - np.array([0.0, 0.0, G]) - P.drag_per_s * (self.v - self.wind)
+        if (dt, P.motor_tau_s) != self._lag_key:  # the motor lag's factor, for this step
+            self._lag_key, self._lag_k = (dt, P.motor_tau_s), 1.0 - math.exp(-dt / P.motor_tau_s)
+        omega_cmd = np.minimum(np.maximum(omega_cmd, 0.0), P.omega_max)
+        self.omega += (omega_cmd - self.omega) * self._lag_k
+        f = self.mix @ (self.omega * self.omega)  # thrust, τx, τy, τz
+        a = self.R[:, 2] * (f[0] / P.mass_kg) - P.drag_per_s * (self.v - self.wind)
+        a[2] -= G
         if self.on_ground and a[2] <= 0:
             a[:] = 0.0
             self.v[:] = 0.0
@@ -142,12 +146,16 @@ class Quadrotor:
 
 
 def _exp_so3(phi: np.ndarray) -> np.ndarray:
-    angle = np.linalg.norm(phi)
-    K = np.array([[0, -phi[2], phi[1]], [phi[2], 0, -phi[0]], [-phi[1], phi[0], 0]])
+    x, y, z = phi.tolist()
+    angle = math.sqrt(x * x + y * y + z * z)
+    K = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
     if angle < 1e-9:
-        return np.eye(3) + K
+        return _EYE3 + K
     K /= angle
-    return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
+    return _EYE3 + math.sin(angle) * K + (1.0 - math.cos(angle)) * (K @ K)
+
+
+_EYE3 = np.eye(3)
 
 
 def _level(R: np.ndarray) -> np.ndarray:
@@ -169,6 +177,8 @@ class CascadedController:
         g = self.g
         self._vel_p = np.array([g.vel_p, g.vel_p, g.vel_p if g.vel_p_z is None else g.vel_p_z])
         self._vel_i = np.array([g.vel_i, g.vel_i, g.vel_i if g.vel_i_z is None else g.vel_i_z])
+        self._att_gain = -0.5 * np.array([g.att, g.att, g.att_yaw])
+        self._rate_gain = np.array(g.rate)
         self.v_int = np.zeros(3)
 
     def reset(self) -> None:
@@ -176,20 +186,18 @@ class CascadedController:
 
     def acceleration_for(self, sp: Setpoint, dt: float) -> np.ndarray:
         q, g = self.q, self.g
-        a = np.zeros(3)
-        v_sp = np.where(np.isfinite(sp.velocity), sp.velocity, 0.0)
         has_pos = np.isfinite(sp.position)
         has_vel = np.isfinite(sp.velocity)
-        v_sp = v_sp + np.where(has_pos, g.pos * (np.nan_to_num(sp.position) - q.p), 0.0)
+        v_sp = np.where(has_vel, sp.velocity, 0.0) + np.where(has_pos, g.pos * (sp.position - q.p), 0.0)
         v_sp[:2] = _limit_norm(v_sp[:2], g.v_max_xy)
-        v_sp[2] = np.clip(v_sp[2], -g.v_max_z, g.v_max_z)
+        v_sp[2] = min(max(v_sp[2], -g.v_max_z), g.v_max_z)
         controlled = has_pos | has_vel
         err = np.where(controlled, v_sp - q.v, 0.0)
-        self.v_int = np.clip(self.v_int + err * dt, -2.0, 2.0)
-        a += np.where(controlled, self._vel_p * err + self._vel_i * self.v_int, 0.0)
+        self.v_int = np.minimum(np.maximum(self.v_int + err * dt, -2.0), 2.0)
+        a = np.where(controlled, self._vel_p * err + self._vel_i * self.v_int, 0.0)
         a += np.where(np.isfinite(sp.acceleration), sp.acceleration, 0.0)
         a[:2] = _limit_norm(a[:2], g.a_max_xy)
-        a[2] = np.clip(a[2], -g.a_max_down, g.a_max_up)
+        a[2] = min(max(a[2], -g.a_max_down), g.a_max_up)
         return a
 
     def rotor_commands(self, sp: Setpoint, dt: float) -> np.ndarray:
@@ -197,31 +205,38 @@ class CascadedController:
         if sp.idle:
             self.reset()
             return np.zeros(4)
-        m = q.P.mass_kg
         if sp.attitude is not None:
             R_d = sp.attitude
-            thrust = float(np.clip(sp.thrust, 0.0, 1.0)) * q.max_thrust_n
+            thrust = min(max(float(sp.thrust), 0.0), 1.0) * q.max_thrust_n
         else:
-            a = self.acceleration_for(sp, dt)
-            f = m * (a + np.array([0.0, 0.0, G]))
-            z_b = f / max(np.linalg.norm(f), 1e-6)
-            tilt = np.arccos(np.clip(z_b[2], -1, 1))
-            if tilt > g.tilt_max_rad:  # keep altitude authority: limit the tilt
-                h = z_b[:2] / max(np.linalg.norm(z_b[:2]), 1e-9)
-                z_b = np.array([h[0] * np.sin(g.tilt_max_rad), h[1] * np.sin(g.tilt_max_rad), np.cos(g.tilt_max_rad)])
-            yaw = sp.yaw if np.isfinite(sp.yaw) else yaw_of(q.R)
-            x_c = np.array([np.cos(yaw), np.sin(yaw), 0.0])
-            y_b = _cross(z_b, x_c)
-            y_b /= np.linalg.norm(y_b)
-            R_d = np.column_stack([_cross(y_b, z_b), y_b, z_b])
-            thrust = float(np.clip(f @ q.R[:, 2], 0.0, q.max_thrust_n))
-        e_R = 0.5 * _vee(R_d.T @ q.R - q.R.T @ R_d)
-        w_sp = -np.array([g.att, g.att, g.att_yaw]) * e_R
-        if np.isfinite(sp.yaw_rate):
+            m = q.P.mass_kg
+            fx, fy, fz = (m * self.acceleration_for(sp, dt)).tolist()
+            fz += m * G
+            # the thrust axis z_b (tilt limited: keep altitude authority), heading x_c, y_b = z_b × x_c
+            n = max(math.sqrt(fx * fx + fy * fy + fz * fz), 1e-6)
+            zx, zy, zz = fx / n, fy / n, fz / n
+            if math.acos(min(max(zz, -1.0), 1.0)) > g.tilt_max_rad:
+                h = max(math.hypot(zx, zy), 1e-9)
+                s_t = math.sin(g.tilt_max_rad)
+                zx, zy, zz = zx / h * s_t, zy / h * s_t, math.cos(g.tilt_max_rad)
+            yaw = sp.yaw if math.isfinite(sp.yaw) else yaw_of(q.R)
+            cx, cy = math.cos(yaw), math.sin(yaw)
+            yx, yy, yz = -zz * cy, zz * cx, zx * cy - zy * cx
+            n = math.sqrt(yx * yx + yy * yy + yz * yz)
+            yx, yy, yz = yx / n, yy / n, yz / n
+            R_d = np.array([[yy * zz - yz * zy, yx, zx],  # columns x_b = y_b × z_b, y_b, z_b
+                            [yz * zx - yx * zz, yy, zy],
+                            [yx * zy - yy * zx, yz, zz]])
+            r = q.R[:, 2]
+            thrust = min(max(fx * r[0] + fy * r[1] + fz * r[2], 0.0), q.max_thrust_n)
+        E = R_d.T @ q.R
+        E = E - E.T  # R_dᵀR − RᵀR_d
+        w_sp = self._att_gain * np.array([E[2, 1], E[0, 2], E[1, 0]])  # −k · ½ vee(E)
+        if math.isfinite(sp.yaw_rate):
             w_sp[2] = sp.yaw_rate
-        tau = np.array(g.rate) * (w_sp - q.w) + _cross(q.w, q.J @ q.w)
-        omega_sq = q.mix_inv @ np.concatenate([[thrust], tau])
-        return np.sqrt(np.clip(omega_sq, 0.0, None))
+        tau = self._rate_gain * (w_sp - q.w) + _cross(q.w, q.J @ q.w)
+        omega_sq = q.mix_inv @ np.array([thrust, tau[0], tau[1], tau[2]])
+        return np.sqrt(np.maximum(omega_sq, 0.0))
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -229,10 +244,6 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 
-def _vee(S: np.ndarray) -> np.ndarray:
-    return np.array([S[2, 1], S[0, 2], S[1, 0]])
-
-
 def _limit_norm(v: np.ndarray, limit: float) -> np.ndarray:
-    n = np.linalg.norm(v)
+    n = math.sqrt(float(v @ v))
     return v if n <= limit else v * (limit / n)
