@@ -14,7 +14,8 @@ true state > 0), median flown and planned ρ, controller fallback share (all per
 the largest tube excess (max over runs and drones of |true − planned|∞ − tube at the 20 Hz
 samples: ≤ 0 is inside) and the share of runs with none, the median number of settings
 flown per drone, the median estimator energy per drone (its CPU time × 2 W), control-period
-jitter p99, deadline-miss rate (periods that started more than one period late), CPU load
+jitter p99, deadline-miss rate (periods a late loop skipped or that started more than one
+period late, ``sitl.harness.missed_periods``, over all periods of the flights), CPU load
 (the machine's busy share while the drones fly, from /proc/stat, median over runs), wall
 time per flight; then RAMPC's energy over the fixed setting's.
 ``--autopilot px4`` flies the real PX4 (SITL with SIH, motion capture; :mod:`sitl.vehicle.px4_sitl`);
@@ -94,7 +95,7 @@ def main() -> None:
     base = Path(tempfile.mkdtemp(prefix="lf-sitl-bench-"))
     for M in (int(x) for x in args.drones.split(",")):
         acc = {c: {"flown": [], "planned": [], "late": [], "fallbacks": [], "walls": [], "loads": [], "excess": [],
-                   "settings": [], "energy": []} for c in controllers}
+                   "settings": [], "energy": [], "missed": [], "periods": []} for c in controllers}
         for seed in range(args.runs):
             mission = base / f"m{M}-s{seed}.yaml"
             mission.write_text(yaml.safe_dump(reach_avoid_mission(M, seed=seed)))
@@ -113,6 +114,8 @@ def main() -> None:
                 a["flown"].append(r.rho_flown)
                 a["planned"].append(r.rho_planned)
                 a["walls"].append(r.wall_s)
+                a["missed"].append(sum(r.deadline_misses.values()))
+                a["periods"].append(sum(r.periods.values()))
                 a["excess"].append(max(r.tube_excess_m.values()))
                 ticks = []
                 for d in r.drones:
@@ -142,7 +145,7 @@ def main() -> None:
                 "settings_used_median": float(np.median(a["settings"])) if a["settings"] else float("nan"),
                 "estimator_energy_j_median": float(np.nanmedian(a["energy"])) if a["energy"] else float("nan"),
                 "jitter_ms_p99": float(np.percentile(late_ms, 99)) if len(late_ms) else float("nan"),
-                "deadline_miss_rate": float(np.mean(late_ms > 50.0)) if len(late_ms) else float("nan"),
+                "deadline_miss_rate": sum(a["missed"]) / sum(a["periods"]) if sum(a["periods"]) else float("nan"),
                 "cpu_load_median": float(np.nanmedian(a["loads"])) if a["loads"] else float("nan"),
                 "wall_s_median": float(np.median(a["walls"])) if a["walls"] else float("nan")})
     print(f"\n{'drones':>6s} {'controller':>10s} {'runs':>4s} {'satisfied':>9s} {'ρ flown':>8s} {'ρ planned':>9s} "

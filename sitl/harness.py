@@ -271,8 +271,8 @@ class FlightReport:
     estimator_cpu_s: dict[str, float | None]
     tube_excess_m: dict[str, float]  # max over the 20 Hz samples of |true − planned|∞ − tube (≤ 0: inside)
     fallback_share: dict[str, float]  # share of control periods on the soft fallback or braking
-    periods: dict[str, int]  # control periods flown
-    deadline_misses: dict[str, int]  # control periods that started more than one period late
+    periods: dict[str, int]  # control periods of the flight: decided (a jsonl row each) or skipped by a late loop
+    deadline_misses: dict[str, int]  # of those, skipped or started more than one period late (missed_periods)
     decided_by: str  # the atom that decides the flown robustness, at its time (stl.exact.explain)
 
     @property
@@ -588,6 +588,15 @@ def _write_flight_mission(mission_path: str | Path, out: Path, ids: list[str], r
     return path
 
 
+def missed_periods(rows: list[dict], period_s: float) -> tuple[int, int]:
+    """(missed, skipped) control periods of an onboard jsonl log: a loop more than a period
+    late skips to the present period (no row for the skipped ones: gaps in ``t_plan``), and a
+    row whose period started more than a period late (``late_s``) is missed too."""
+    t = [r["t_plan"] for r in rows]
+    skipped = sum(max(0, round((b - a) / period_s) - 1) for a, b in zip(t, t[1:]))
+    return skipped + sum(1 for r in rows if r.get("late_s", 0.0) > period_s), skipped
+
+
 def _score(mission, rho_planned: float, out: Path, ids: list[str], codes: dict, wall_s: float,
            period_s: float) -> FlightReport:
     t0 = None
@@ -612,9 +621,11 @@ def _score(mission, rho_planned: float, out: Path, ids: list[str], codes: dict, 
     write_csv(out / "flight.csv", t, signals, components)
     rho = float(mission.spec.robustness(signals))
     errors, fallbacks, shares, excess, periods = {}, {}, {}, {}, {}
+    misses = {}
     for vid in ids:
         rows = per_drone_logs[vid]
-        periods[vid] = len(rows)
+        misses[vid], skipped = missed_periods(rows, period_s)
+        periods[vid] = len(rows) + skipped
         fallbacks[vid] = sum(1 for r in rows if r["fallback"])
         counts: dict[str, int] = {}
         for r in rows:
@@ -631,7 +642,6 @@ def _score(mission, rho_planned: float, out: Path, ids: list[str], codes: dict, 
         excess[d["id"]] = float((error - tube).max())
     cpu = {vid: next((r["est_cpu_s"] for r in reversed(per_drone_logs[vid]) if r.get("est_cpu_s") is not None),
                      None) for vid in ids}
-    misses = {vid: sum(1 for r in per_drone_logs[vid] if r.get("late_s", 0.0) > period_s) for vid in ids}
     chain = explain(mission.spec, signals)
     atom = chain[-2] if len(chain) > 1 and isinstance(chain[-2].formula, Not) else chain[-1]  # "!(d1 in unsafe)"
     report = FlightReport(out, rho_planned, rho, ids, errors, fallbacks, shares, codes, wall_s, cpu, excess,
