@@ -533,7 +533,7 @@ def groundstation(
     if all(_is_loopback(e) for e in listen):
         typer.echo("note: listening on loopback only, so only drones on this machine can connect; for drones "
                    "on other hosts, --listen tls/0.0.0.0:7447 with --zenoh-security (mutual TLS and the "
-                   "per-drone ACL; README, Wire messages and signing: transport security)", err=True)
+                   "per-drone ACL; docs/wire.md, transport security)", err=True)
     lines: queue.Queue = queue.Queue()
 
     def read_stdin() -> None:
@@ -1054,6 +1054,69 @@ def _mission_and_plan(target: Path, plan: Optional[Path],
         except ValueError as e:
             _fail(str(e))
     return target, plan, drones
+
+
+def _numbers(text: str, option: str, count: tuple[int, ...]) -> list[float]:
+    """Comma-separated finite numbers, as many as one of ``count`` (ValueError naming the option)."""
+    try:
+        values = [float(x) for x in text.split(",")]
+    except ValueError:
+        values = []
+    if len(values) not in count or not all(np.isfinite(values)):
+        raise ValueError(f"{option} takes {' or '.join(map(str, count))} comma-separated numbers, got {text!r}")
+    return values
+
+
+@app.command()
+def camera(
+    source: str = typer.Argument(..., help="A device index (0), a device path (/dev/video0), a GStreamer "
+                                 "pipeline (text with '!') or a video file."),
+    vehicle: str = typer.Option(..., "--vehicle", help="The drone's id: frames go to <fleet>/v/<id>/camera."),
+    intrinsics: str = typer.Option(..., "--intrinsics", help="FX,FY,CX,CY of the published images, pixels."),
+    size: str = typer.Option(..., "--size", help="W,H of the published images (the calibration's), pixels; "
+                             "frames of another size are resized to it."),
+    distortion: str = typer.Option("", "--distortion", help="K1,K2,P1,P2[,K3] (OpenCV radial-tangential)."),
+    fleet: str = typer.Option("fleet", "--fleet", help="Fleet id."),
+    listen: list[str] = typer.Option(["tcp/127.0.0.1:7448"], "--listen", help="The local bus's endpoint, "
+                                     "where the onboard service's sensor_connect points."),
+    encoding: Literal["mono8", "jpeg", "png"] = typer.Option("mono8", "--encoding", help="mono8 raw (the local "
+                                                             "bus has the bandwidth), or jpeg / png."),
+    fast: bool = typer.Option(False, "--fast", help="A video file as fast as it decodes (not at its frame rate)."),
+    duration: Optional[float] = typer.Option(None, "--duration", help="Stop after this many seconds."),
+) -> None:
+    """Publish a real camera's frames for the onboard estimator, as the SITL camera does."""
+    import time
+
+    from onboard.camera import CameraSourceError, VideoCaptureSource
+    from onboard.estimation.base import Camera
+    from sitl.sensors.stream import CameraPublisher
+    from wire.keys import vehicle_key
+    from wire.session import open_session
+
+    try:
+        fx, fy, cx, cy = _numbers(intrinsics, "--intrinsics", (4,))
+        width, height = (int(v) for v in _numbers(size, "--size", (2,)))
+        dist = tuple(_numbers(distortion, "--distortion", (4, 5))) if distortion else ()
+        cam = Camera(fx=fx, fy=fy, cx=cx, cy=cy, width=width, height=height, distortion=dist)
+        vehicle_key(fleet, vehicle, "camera")  # the names, checked before anything opens
+        frames = VideoCaptureSource(source, cam, realtime=not fast)
+        session = open_session(_session_config("peer", listen, []))
+    except (ValueError, CameraSourceError) as e:
+        _fail(str(e))
+    publisher = CameraPublisher(session, fleet, vehicle, frames, encoding=encoding).start()
+    typer.echo(f"publishing {source} on {fleet}/v/{vehicle}/camera at {width}×{height} ({encoding}), "
+               f"listening on {', '.join(listen)}")
+    end = None if duration is None else time.monotonic() + duration
+    try:
+        while not frames.done and (end is None or time.monotonic() < end):
+            time.sleep(0.1)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        publisher.stop()
+        session.close()
+        frames.close()
+    typer.echo(f"{publisher.sent} frames published" + (" (the video ended)" if frames.done else ""))
 
 
 @app.command()

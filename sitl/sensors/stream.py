@@ -4,7 +4,8 @@
 *source*: :class:`RenderedSource` renders the downward camera at the vehicle's true pose
 (taken from the emulator at the frame's time) at a fixed rate, :class:`ReplaySource` plays a
 logged dataset (EuRoC / TUM / KITTI via the profiling readers) at its own timestamps, shifted
-by an offset (a recorded flight replayed into a new one). Congestion control DROP: a late
+by an offset (a recorded flight replayed into a new one); a real camera's source is
+:class:`onboard.camera.VideoCaptureSource`. Congestion control DROP: a late
 frame is worth less than the next one. Camera faults (blackout, garbage) act on both.
 ``LidarPublisher`` publishes ``wire.LidarScan`` sweeps of :class:`sitl.sensors.lidar.SimulatedLidar`
 on ``<fleet>/v/<id>/lidar`` the same way.
@@ -185,8 +186,9 @@ class CameraPublisher(SensorPublisher):
             self._publish(time.time(), *out)
 
     def _run(self) -> None:
-        if not isinstance(self.source, ReplaySource):
+        if not hasattr(self.source, "due"):  # rendered: time-triggered at rate_hz
             return super()._run()
+        # self-timed (a replay, a real camera: onboard.camera.VideoCaptureSource): its frames when due
         self.source.begin(time.time())
         while not self._stop.is_set() and not self.source.done:
             for frame in self.source.due(time.time()):
