@@ -221,7 +221,7 @@ def _check_resume(cfg: CampaignConfig, out: Path) -> None:
 def default_workers(drones: int, cores: int | None = None) -> int:
     """How many flights of ``drones`` drones this machine flies at a time in real time: a core
     per two drones (measured: two 2-drone flights at a time on 2 cores miss no control period,
-    ``benchmarks/campaign.py``; one 4-drone flight alone overloads them, README)."""
+    ``benchmarks/campaign.py``; one 4-drone flight alone overloads them, docs/benchmarks.md)."""
     return max(1, (cores or os.cpu_count() or 1) // math.ceil(drones / 2))
 
 

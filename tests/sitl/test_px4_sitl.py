@@ -180,7 +180,7 @@ def test_motion_capture_is_what_px4_flies_on():
 def test_px4_flies_the_builtin_mission_securely_through_a_ground_link_cut(tmp_path):
     """As deployed: the real autopilot, the fleet's Zenoh over mutual TLS with the per-drone
     ACL, the drones on PX4's position. What this does not assert is the tube: on PX4 it is not
-    kept yet (the robust MPC is admissible only where the tube is wide; README, SITL vehicle),
+    kept yet (the robust MPC is admissible only where the tube is wide; docs/sitl.md, the real PX4),
     so the test checks the spec, the chain, the failsafe path and that the controller chose
     among admissible settings wherever it was not on its fallback."""
     import json
