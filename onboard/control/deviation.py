@@ -82,7 +82,8 @@ class DeviationBound:
     def support(self, rows: np.ndarray) -> np.ndarray:
         """Bound of |rows · d| per axis: rows (3, r, m) → (3, r) (support or chance quantile)."""
         if self.chance_z is None:
-            return np.abs(np.einsum("arj,ajg->arg", rows, self.generators())).sum(axis=2)
+            images = np.einsum("arj,ajg->arg", rows, self.generators())
+            return np.abs(images, out=images).sum(axis=2)  # in place: the (3, r, g) array is the cost
         return self.chance_z * np.sqrt(np.maximum(np.einsum("arj,ajk,ark->ar", rows, self.cov, rows), 0.0))
 
     def half_widths(self) -> np.ndarray:
