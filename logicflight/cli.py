@@ -903,17 +903,24 @@ def sitl(
     typer.echo("all vehicles stopped")
 
 
+def _numbers(text: str, option: str, count: tuple[int, ...]) -> list[float]:
+    """Comma-separated finite numbers, as many as one of ``count`` (ValueError naming the option)."""
+    try:
+        values = [float(x) for x in text.split(",")]
+    except ValueError:
+        values = []
+    if len(values) not in count or not all(np.isfinite(values)):
+        raise ValueError(f"{option} takes {' or '.join(map(str, count))} comma-separated numbers, got {text!r}")
+    return values
+
+
 def _wind_vector(text: str) -> tuple[float, float, float]:
     """``--wind``: SPEED (m/s, from the west: blowing east) or E,N,U (m/s)."""
     try:
-        parts = [float(x) for x in text.split(",")]
+        parts = _numbers(text, "--wind", (1, 3))
     except ValueError:
-        parts = []
-    if len(parts) == 1:
-        parts += [0.0, 0.0]
-    if len(parts) != 3 or not all(math.isfinite(x) for x in parts):
         _fail(f"--wind {text!r}: expected SPEED or E,N,U in m/s, e.g. 0.5 or 0.3,-0.2,0")
-    return tuple(parts)
+    return tuple(parts + [0.0, 0.0]) if len(parts) == 1 else tuple(parts)
 
 
 def _fly(mission: Path, out: Path, controller: str, estimator: str, contracts: Optional[str], start_in: float,
@@ -1054,17 +1061,6 @@ def _mission_and_plan(target: Path, plan: Optional[Path],
         except ValueError as e:
             _fail(str(e))
     return target, plan, drones
-
-
-def _numbers(text: str, option: str, count: tuple[int, ...]) -> list[float]:
-    """Comma-separated finite numbers, as many as one of ``count`` (ValueError naming the option)."""
-    try:
-        values = [float(x) for x in text.split(",")]
-    except ValueError:
-        values = []
-    if len(values) not in count or not all(np.isfinite(values)):
-        raise ValueError(f"{option} takes {' or '.join(map(str, count))} comma-separated numbers, got {text!r}")
-    return values
 
 
 @app.command()

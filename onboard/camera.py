@@ -27,6 +27,14 @@ class CameraSourceError(RuntimeError):
     """The capture could not be opened, or returns frames that cannot be used."""
 
 
+def source_kind(source: str) -> str:
+    """``device`` (an index such as ``0``, or a path under /dev), ``pipeline`` (GStreamer: any
+    text with ``!``) or ``file``."""
+    if source.isdigit() or source.startswith("/dev/"):
+        return "device"
+    return "pipeline" if "!" in source else "file"
+
+
 def open_capture(source: str) -> cv2.VideoCapture:
     """A ``VideoCapture`` of a device index (``0``), a device path (``/dev/video0``), a
     GStreamer pipeline (any text with ``!``) or a video file.
@@ -34,12 +42,13 @@ def open_capture(source: str) -> cv2.VideoCapture:
     Raises:
         CameraSourceError: the source does not open (the message says what was tried).
     """
-    if source.isdigit():
-        cap, what = cv2.VideoCapture(int(source)), f"camera device {source}"
-    elif "!" in source:
+    kind = source_kind(source)
+    if kind == "device":
+        cap, what = cv2.VideoCapture(int(source) if source.isdigit() else source), f"camera device {source}"
+    elif kind == "pipeline":
         cap, what = cv2.VideoCapture(source, cv2.CAP_GSTREAMER), f"GStreamer pipeline {source!r}"
     else:
-        if not source.startswith("/dev/") and not Path(source).is_file():
+        if not Path(source).is_file():
             raise CameraSourceError(f"{source}: no such video file or device")
         cap, what = cv2.VideoCapture(source), source
     if not cap.isOpened():
@@ -62,7 +71,7 @@ class VideoCaptureSource:
         if camera.width <= 0 or camera.height <= 0:
             raise ValueError(f"the camera's size must be positive, got {camera.width}×{camera.height}")
         self.source, self.camera, self.realtime = source, camera, realtime
-        self.is_file = not source.isdigit() and "!" not in source and not source.startswith("/dev/")
+        self.is_file = source_kind(source) == "file"
         self.cap = open_capture(source)
         self.done = False
         self.read = 0
