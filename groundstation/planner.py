@@ -877,9 +877,11 @@ def plan_with_fallback(mission: Mission, *, solver: str = "slp", fallback: bool 
                        progress: Callable[[str, int, float, float], None] | None = None,
                        say: Callable[[str], None] | None = None,
                        **options) -> tuple[FleetPlanner, FleetPlan]:
-    """Plan with ``solver``; when its plan does not satisfy, plan again with the other one
+    """Plan with ``solver``; when its plan does not satisfy, or leaves a drone less tube than
+    its floor (``FleetPlan.score`` ≤ 0), plan again with the other one
     (:data:`FALLBACK_SOLVER`: the other sequential LP, or the SLP after IPOPT) and keep the
-    plan with the better exact robustness. Returns (the planner of that plan, the plan).
+    plan with the better score (the exact robustness, floored if a floor was asked). Returns
+    (the planner of that plan, the plan).
 
     ``time_budget_s`` covers both solves (the second gets what is left); ``progress(solver,
     iteration, objective, best)`` as FleetPlanner's with the solver's name in front; ``say``
@@ -895,15 +897,17 @@ def plan_with_fallback(mission: Mission, *, solver: str = "slp", fallback: bool 
     first = planner_for(name, time_budget_s)
     plan = first.plan()
     left = None if time_budget_s is None else time_budget_s - (time.perf_counter() - started)
-    if plan.satisfied or not fallback or (left is not None and left <= 0):
+    if plan.score > 0 or not fallback or (left is not None and left <= 0):
         return first, plan
     other = FALLBACK_SOLVER[name]
     if say is not None:
-        say(f"{name} did not satisfy the spec (robustness {plan.rho:+.4f}): trying {other}")
+        say(f"{name} did not satisfy the spec (robustness {plan.rho:+.4f}): trying {other}" if not plan.satisfied
+            else f"{name} did not meet the tube floor (floored robustness {plan.rho_floor:+.4f}): trying {other}")
     second = planner_for(resolved_solver(other, len(mission.drones)), left)
     plan2 = second.plan()
     keep = plan2.score > plan.score
     if say is not None:
-        say(f"{other}: robustness {plan2.rho:+.4f} ({'satisfied' if plan2.satisfied else 'NOT satisfied'}); "
-            f"keeping the plan of {other if keep else name}")
+        floor = "" if plan2.rho_floor is None else f", floored {plan2.rho_floor:+.4f}"
+        say(f"{other}: robustness {plan2.rho:+.4f}{floor} ({'satisfied' if plan2.satisfied else 'NOT satisfied'}"
+            f"{'' if plan2.floor_met else ', floor not met'}); keeping the plan of {other if keep else name}")
     return (second, plan2) if keep else (first, plan)

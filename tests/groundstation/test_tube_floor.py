@@ -8,7 +8,7 @@ import pytest
 
 from groundstation.examples import builtin_mission
 from groundstation.mission import MissionError, mission_from_dict
-from groundstation.planner import DENSE_FACTOR, FleetPlanner
+from groundstation.planner import DENSE_FACTOR, FleetPlanner, plan_with_fallback
 from groundstation.stl import Spec
 from groundstation.stl.sets import Ball, Box, Polytope
 from groundstation.tube_floor import TubeFloorError, floored_mission, offset_set
@@ -75,6 +75,20 @@ def test_a_floor_that_cannot_be_met_names_the_drone_the_time_and_the_atom():
     assert any(f"{d} in {s}" in message or "dist(d1, d2)" in message for d in ("d1", "d2") for s in ("unsafe", "goal"))
     assert "@" not in message  # the sets by their own names
 
+
+
+def test_a_plan_short_of_its_floor_is_tried_with_the_other_solver():
+    # satisfied but short of the floor: the fallback goes by the floored score, not by ρ alone
+    heard = []
+    planner, plan = plan_with_fallback(mission_from_dict(GOOD), tube_floor_m={"d1": 0.2, "d2": 0.2},
+                                       say=heard.append)
+    assert heard[0].startswith("slp-joint did not meet the tube floor (floored robustness ")
+    assert heard[0].endswith("trying slp-blocks")
+    assert heard[1].startswith("slp-blocks: robustness +") and ", floored " in heard[1]
+    kept = heard[1].rsplit(" ", 1)[1]
+    other = FleetPlanner(mission_from_dict(GOOD), tube_floor_m={"d1": 0.2, "d2": 0.2},
+                         solver="slp-joint" if kept == "slp-blocks" else "slp-blocks").plan()
+    assert planner.solver == kept and plan.score >= other.score
 
 def test_floors_in_the_mission_file_and_their_errors():
     doc = copy.deepcopy(GOOD)
