@@ -28,36 +28,14 @@ import pymap3d
 
 from groundstation.mission import Mission
 from groundstation.planner import DronePlan, FleetPlan
+from groundstation.set_roles import no_fly_sets
 from groundstation.stl.sets import Ball, Box, Complement
-from groundstation.stl.syntax import Formula, Implies, InSet, Not
 
 MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LAND, MAV_CMD_NAV_TAKEOFF, MAV_CMD_DO_CHANGE_SPEED = 16, 21, 22, 178
 MAV_FRAME_MISSION, MAV_FRAME_GLOBAL_RELATIVE_ALT = 2, 3
 SPEED_TYPE_GROUND = 1
 STAY_M = 0.01  # a waypoint this close to the next is a hold, not a leg
 MAV_AUTOPILOT_PX4, MAV_TYPE_QUADROTOR = 12, 2
-
-
-def set_polarities(f: Formula, negated: bool = False, out: dict | None = None) -> dict[str, set[bool]]:
-    """Set name -> the polarities (True = under an odd number of negations) it appears with."""
-    out = {} if out is None else out
-    if isinstance(f, InSet):
-        out.setdefault(f.set_name, set()).add(negated)
-    elif isinstance(f, Not):
-        set_polarities(f.arg, not negated, out)
-    elif isinstance(f, Implies):
-        set_polarities(f.left, not negated, out)
-        set_polarities(f.right, negated, out)
-    else:
-        for c in f.children():
-            set_polarities(c, negated, out)
-    return out
-
-
-def no_fly_sets(mission: Mission) -> dict:
-    """Sets that the spec only ever asks drones to stay out of."""
-    pol = set_polarities(mission.spec.formula)
-    return {name: mission.sets[name] for name, p in pol.items() if p == {True}}
 
 
 def _latlon(mission: Mission, xy: np.ndarray) -> list[list[float]]:

@@ -92,6 +92,25 @@ def default_state_dir() -> Path:
     return Path(os.environ.get("XDG_STATE_HOME") or Path.home() / ".local" / "state") / "logicflight"
 
 
+def outside_its_contract(apart_m: float, contract_error_m: float | None,
+                         autopilot_error_m: float | None) -> bool:
+    """An estimate ``apart_m`` (∞-norm, m) from the autopilot's position breaks its setting's
+    contract (error ≤ ``contract_error_m``) when the autopilot's own position is within
+    ``autopilot_error_m`` of the truth: apart > contract + autopilot. Never when either is
+    unknown (None)."""
+    if contract_error_m is None or autopilot_error_m is None:
+        return False
+    return apart_m > contract_error_m + autopilot_error_m
+
+
+def autopilot_position_at(tel, tick_unix_s: float, now_unix_s: float) -> np.ndarray:
+    """The autopilot's last position (ENU m) carried at its velocity from when it arrived
+    (``tel.stamp``, monotonic) to the period's time ``tick_unix_s`` (UNIX s; ``now_unix_s``
+    is this moment in UNIX s)."""
+    arrived_unix_s = now_unix_s - (time.monotonic() - tel.stamp)
+    return tel.position_m + tel.velocity_mps * (tick_unix_s - arrived_unix_s)
+
+
 class ServiceError(RuntimeError):
     """The service cannot start or fly; the message says why."""
 
@@ -103,6 +122,13 @@ class FailsafePolicy(BaseModel):
     estimator_loss: Literal["hold", "land"] = "hold"
     estimator_timeout_s: float = Field(0.5, gt=0)
     estimator_gate_m: float = Field(0.5, gt=0, description="reject an estimate this far from the autopilot's")
+    # m: how far the autopilot's own position may be from the truth at a tick (noise and
+    # latency; motion capture: millimetres, GPS: metres). Set, an estimate further from the
+    # autopilot's position (∞-norm) than its setting's contract error (the table's error_m)
+    # plus this is outside its contract — the controller's tube does not cover it — and is
+    # rejected as a gated one is (the VO restarts from the autopilot's pose). None: only
+    # estimator_gate_m applies
+    autopilot_position_error_m: float | None = Field(None, gt=0)
     # s: an estimate whose frame is this old at the tick is stale (not used); None: three
     # control periods. A 10 Hz LiDAR's sweeps are up to 0.1 s old when they arrive and the
     # next comes 0.1 s later: its flights need more (the SITL harness sets 0.25 s)
@@ -521,9 +547,10 @@ class OnboardService:
         falls more than a period behind skips to the present period, never catches up in a
         burst. Commands and new plan versions are taken at the start of the next period."""
         sigma = {s.setting: np.array(s.sigma_m) for s in ctl.table.settings}  # for ODOMETRY
+        contract_error = {s.setting: s.error_m for s in ctl.table.settings}
         odometry_lost = 0  # ODOMETRY is best effort: a refused one never stops the flight
         cfg, h = self.cfg, self.cfg.control.period_s
-        k, misses, skipped, last_valid, rejected = 0, 0, 0, time.monotonic(), 0
+        k, misses, skipped, last_valid, rejected, outside_contract = 0, 0, 0, time.monotonic(), 0, 0
         reanchors, last_reanchor = 0, -math.inf  # VO restarts from the autopilot's pose (monotonic s)
         restarted_after = ""  # why the VO was last restarted, until its next estimate
         fallback_count = 0
@@ -612,9 +639,15 @@ class OnboardService:
                     missing = f"stale: frame {1e3 * (now - est.t_s):.0f} ms old" + _error_note(worker)
                 else:
                     p_est = est.position_m + tel.velocity_mps * (tick - est.t_s)  # carried to the tick
-                    if np.abs(p_est - tel.position_m).max() > cfg.failsafe.estimator_gate_m:
+                    apart = float(np.abs(p_est - tel.position_m).max())
+                    if apart > cfg.failsafe.estimator_gate_m:
                         rejected += 1  # garbage: far from what the autopilot believes
                         p_est, missing, lost_track = None, "rejected by the gate", True
+                    elif outside_its_contract(
+                            float(np.abs(p_est - autopilot_position_at(tel, tick, now)).max()),
+                            contract_error.get(est.setting), cfg.failsafe.autopilot_position_error_m):
+                        outside_contract += 1
+                        p_est, missing, lost_track = None, "outside its contract", True
                     else:
                         last_valid = time.monotonic()
                         if cfg.forward_odometry:
@@ -658,6 +691,7 @@ class OnboardService:
             k += 1
         self._event(f"plan flown: {k} periods, {misses} late ({skipped} skipped), {fallback_count} fallback "
                     f"decisions, {ctl.misses} estimates missed, {rejected} rejected by the gate, "
+                    f"{outside_contract} outside their contract, "
                     f"{reanchors} estimator restarts, "
                     f"{odometry_lost} ODOMETRY not forwarded")
         return EXIT_FLOWN

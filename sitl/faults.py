@@ -35,7 +35,8 @@ ACTIONS = {
     "link": _FLOWN, "mavlink-loss": _FLOWN, "gust": _FLOWN,
     "camera-blackout": r"estimator lost for [0-9.]+ s \(stale: frame \d+ ms old\): (hold|land)",
     "garbage-frames":  # the VO restarts from the autopilot's pose, and loses track again
-        r"estimator lost for [0-9.]+ s \(((restarting after )?(invalid: .+|rejected by the gate))\): (hold|land)",
+        r"estimator lost for [0-9.]+ s \(((restarting after )?(invalid: .+|rejected by the gate|outside its contract))\): "
+        r"(hold|land)",
     "stall": r"watchdog: deadline missed by \d+ ms: braking(.|\n)*the autopilot link's watchdog commanded",
     "stall-blocking":  # the event loop itself is held: the watchdog's thread acts during it
         r"blocking the event loop\)(.|\n)*watchdog: deadline missed by \d+ ms: braking(.|\n)*watchdog: \d+ periods "

@@ -13,9 +13,10 @@ Zenoh and real MAVLink/UDP:
 It waits for the onboard services to land (or a timeout), stops everything — also on
 Ctrl-C or an error: no process is left behind — and writes into ``out_dir``: ``plan.json``,
 ``flight.csv`` (column ``t`` in s since the plan's t0, ``<id>.x,<id>.y,<id>.z`` from the
-vehicles' true state, ENU; readable by ``logicflight check``), ``flight.mcap`` (plans, true
-and estimated states, contracts, events: :mod:`sitl.flight_log`), the processes' logs, the
-onboard services' per-period logs (JSON lines) and ``report.md`` with ``flight.png``.
+vehicles' true state, ENU; readable by ``logicflight check``), ``flight.mcap`` (Foxglove's
+schemas and logicflight's: :mod:`sitl.flight_log`), ``tum/`` (trajectories for evo:
+:mod:`sitl.tum_export`), the processes' logs, the onboard services' per-period logs (JSON
+lines) and ``report.md`` with ``flight.png`` (:mod:`sitl.flight_figure`).
 """
 
 from __future__ import annotations
@@ -49,12 +50,14 @@ from onboard.estimation.base import Camera
 from onboard.reference import Reference
 from onboard.service import controller_kind
 from sitl.faults import EMULATOR_FAULTS, LOOP_FAULTS, parse_faults
+from sitl.flight_figure import CORE_WATTS, plot_flight
 from sitl.flight_log import write_flight_mcap
 from sitl.link_proxy import LinkProxy
 from sitl.operator import OperatorScript, parse_commands
 from sitl.ports import claim_udp_block, free_port, free_tcp_endpoint
 from sitl.recordings import parse_camera, replay_sources, write_recording_index
 from sitl.sensors.lidar import arena_boxes
+from sitl.tum_export import write_tum_files
 from sitl.vehicle.dynamics import AIRFRAMES
 from sitl.vehicle.fleet import AUTOPILOTS, Fleet
 from sitl.vehicle.px4 import VehicleConfig
@@ -63,10 +66,6 @@ from wire.signing import generate_keys
 from wire.validation import load_yaml_file
 from wire.vehicle_model import read_vehicle_model
 
-
-CORE_WATTS = ControllerConfig().core_power_w
-"""Power of one busy companion-computer core, W: the report's estimator energy is its CPU
-time times this (an assumption about the hardware, not a measurement)."""
 
 SITL_MODEL = Path(__file__).resolve().parent / "models" / "emulator.json"
 """The emulated vehicle's identified model (dead time, lag, drag and W per axis), which every
@@ -116,6 +115,14 @@ SITL_DISTURBANCES = {"wind_mps": (0.2, 0.0, 0.0), "gust_sigma_mps": 0.1, "positi
 """What every SITL flight's vehicles feel unless ``calm``: a light breeze of 0.2 m/s from the
 west with gusts of σ 0.1 m/s (2 s correlation; through the 0.25 /s drag about 0.05 m/s² steady
 and 0.025 m/s² σ), telemetry noise of 3 mm and 0.01 m/s, and 5 ms telemetry latency."""
+
+SITL_AUTOPILOT_POSITION_ERROR_M = 0.02
+"""How far an emulated vehicle's reported position may be from its true one at a control
+period, m (``FailsafePolicy.autopilot_position_error_m`` of emulator flights): 4 σ of the 3 mm
+telemetry noise plus the 5 ms latency at 1 m/s, rounded up. An estimate further from it than
+its setting's contract error plus this is outside its contract, and the VO restarts from the
+autopilot's pose. Flights on PX4 leave it unset (EKF2's own error is not bounded here): only
+the 0.5 m gate applies."""
 
 SITL_CAMERA = Camera(fx=190.0, fy=190.0, cx=159.5, cy=119.5, width=320, height=240)
 """The downward camera a SITL flight renders: 320×240 with the field of view (80° × 65°) of
@@ -499,7 +506,8 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
                 "vo_tuning": SITL_VO_TUNING,
                 "control": flight_control(autopilot, airframe),
                 "model": None if calibration or not model.exists() else str(model),
-                "failsafe": {"estimate_max_age_s": LIDAR_MAX_AGE_S} if estimator == "lidar" else {},
+                "failsafe": ({"estimate_max_age_s": LIDAR_MAX_AGE_S} if estimator == "lidar" else {})
+                | ({"autopilot_position_error_m": SITL_AUTOPILOT_POSITION_ERROR_M} if autopilot == "emulator" else {}),
                 "log_path": str(out / f"onboard_{vid}.jsonl"), "state_dir": str(out / "state")}))
             log = open(out / f"onboard_{vid}.log", "w")
             logs.append(log)
@@ -613,7 +621,8 @@ def _score(mission, rho_planned: float, out: Path, ids: list[str], codes: dict, 
     t = np.arange(0, int(round(mission.horizon * rate)) + 1) / rate
     signals, components, true_states = {}, {}, {}
     for i, vid in enumerate(ids):
-        data = np.loadtxt(out / "vehicles" / f"vehicle{i + 1}.csv", delimiter=",", skiprows=1, usecols=range(0, 4))
+        data = np.loadtxt(out / "vehicles" / f"vehicle{i + 1}.csv", delimiter=",", skiprows=1, usecols=range(0, 11),
+                          ndmin=2)
         true_states[vid] = data
         unix = data[:, 0]
         signals[vid] = np.column_stack([np.interp(t0 + t, unix, data[:, k]) for k in (1, 2, 3)])
@@ -632,7 +641,9 @@ def _score(mission, rho_planned: float, out: Path, ids: list[str], codes: dict, 
             counts[r["setting"]] = counts.get(r["setting"], 0) + 1
         shares[vid] = {k: v / max(len(rows), 1) for k, v in counts.items()}
     doc = json.loads((out / "plan.json").read_text())
-    write_flight_mcap(out / "flight.mcap", doc, t0, true_states, per_drone_logs)
+    write_flight_mcap(out / "flight.mcap", doc, t0, true_states, per_drone_logs, mission, signals, t,
+                      camera_dir=out / "camera" if (out / "camera").is_dir() else None)
+    write_tum_files(out / "tum", true_states, per_drone_logs)
     for d in doc["drones"]:
         ref = Reference(*(np.array(d["reference"][k]) for k in ("t_s", "p_m", "v_mps", "a_mps2")),
                         np.array(d["tube_m"]))
@@ -647,55 +658,14 @@ def _score(mission, rho_planned: float, out: Path, ids: list[str], codes: dict, 
     report = FlightReport(out, rho_planned, rho, ids, errors, fallbacks, shares, codes, wall_s, cpu, excess,
                           {vid: fallbacks[vid] / max(periods[vid], 1) for vid in ids}, periods, misses,
                           f"{atom.formula} at t = {atom.time_s:.2f} s (ρ {atom.value:+.4f})")
-    _write_report(report, doc, signals, t, per_drone_logs)
+    _write_report(report, mission, doc, signals, t, true_states, per_drone_logs, period_s)
     (out / "report.json").write_text(json.dumps(report.to_json(), indent=1))
     return report
 
 
-def _write_report(r: FlightReport, doc: dict, signals: dict, t: np.ndarray, logs: dict[str, list[dict]]) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ((ax, er), (co, en)) = plt.subplots(2, 2, figsize=(12, 9))
-    settings = sorted({row["setting"] for rows in logs.values() for row in rows},
-                      key=lambda k: (len(k), k))  # "50" < "100" < "200" < "400"
-    t0 = min((rows[0]["t"] for rows in logs.values() if rows), default=0.0)
-    for d in doc["drones"]:
-        p = np.array(d["reference"]["p_m"])
-        line, = ax.plot(p[:, 0], p[:, 1], "--", lw=1, label=f"{d['id']} planned")
-        f = signals[d["id"]]
-        ax.plot(f[:, 0], f[:, 1], color=line.get_color(), lw=2, label=f"{d['id']} flown")
-        t_ref = np.array(d["reference"]["t_s"])
-        planned = np.column_stack([np.interp(t, t_ref, p[:, k]) for k in range(3)])
-        er.plot(t, np.abs(f - planned).max(axis=1), color=line.get_color(), label=f"{d['id']} |flown − planned|∞")
-        er.plot(t_ref, d["tube_m"], color=line.get_color(), ls=":", lw=1)
-        rows = logs.get(d["id"], [])
-        if rows:
-            tt = np.array([row["t"] for row in rows]) - t0
-            co.step(tt, [settings.index(row["setting"]) for row in rows], where="post",
-                    color=line.get_color(), label=d["id"])
-            cpu = [row.get("est_cpu_s") for row in rows]
-            if any(c is not None for c in cpu):
-                en.plot(tt, [CORE_WATTS * (c or 0.0) for c in cpu], color=line.get_color(), label=d["id"])
-    ax.set_aspect("equal")
-    ax.set_xlabel("east (m)")
-    ax.set_ylabel("north (m)")
-    er.set_xlabel("t since t0 (s)")
-    er.set_ylabel("tracking error (m); dotted: tube")
-    co.set_yticks(range(len(settings)), settings)
-    co.set_xlabel("t since t0 (s)")
-    co.set_ylabel("estimator setting chosen (contract)")
-    en.set_xlabel("t since t0 (s)")
-    en.set_ylabel(f"estimator energy (J, CPU time × {CORE_WATTS:g} W)")
-    for panel in (ax, er, co, en):
-        if panel.get_legend_handles_labels()[0]:  # the energy panel is empty on the autopilot's position
-            panel.legend(fontsize=8)
-        panel.grid(True, alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(r.out_dir / "flight.png", dpi=100)
-    plt.close(fig)
+def _write_report(r: FlightReport, mission: Mission, doc: dict, signals: dict, t: np.ndarray,
+                  true_states: dict[str, np.ndarray], logs: dict[str, list[dict]], period_s: float) -> None:
+    plot_flight(r.out_dir / "flight.png", mission, doc, signals, t, true_states, logs, period_s)
     lines = [f"# SITL flight: {doc['mission']}", "",
              f"- planned robustness (continuous-time bound): {r.rho_planned:+.4f}",
              f"- **flown robustness** (exact, true state at {1 / doc['sample_period_s']:g} Hz): {r.rho_flown:+.4f} "
@@ -716,10 +686,12 @@ def _write_report(r: FlightReport, doc: dict, signals: dict, t: np.ndarray, logs
         log = r.out_dir / f"onboard_{d['id']}.log"
         events = [ln for ln in log.read_text().splitlines() if ln.startswith(f"[{d['id']}]")] if log.exists() else []
         lines += [f"- {e}" for e in events]
-    lines += ["", "Files: plan.json, flight.csv (`logicflight check` reads it), flight.mcap (plans, true and",
-              "estimated states, contracts, events; opens in Foxglove), vehicles/*.csv (true state),",
+    lines += ["", "Files: plan.json, flight.csv (`logicflight check` reads it), flight.mcap (opens in Foxglove:",
+              "poses, frames, the scene with sets, plans and tubes, estimates, contracts, tube margins, robustness,",
+              "events), tum/*.tum (true and estimated trajectories for evo), vehicles/*.csv (true state),",
               "onboard_*.jsonl (every period: reference and tube, estimate, autopilot position, setpoint, "
               "setting, fallback, solve",
-              "time, lateness, the estimator's CPU time so far), *.log. flight.png: planned and flown paths,",
-              "tracking error against the tube, the contract (setting) over time, the estimator's energy."]
+              "time, lateness, the estimator's CPU time so far), *.log. flight.png: sets by role with the planned",
+              "and flown paths and tubes from above, altitude, tracking error against the tube, estimate error,",
+              "the flown robustness over time, the contract (setting), the estimator's energy, lateness."]
     (r.out_dir / "report.md").write_text("\n".join(lines) + "\n")

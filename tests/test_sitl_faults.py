@@ -41,7 +41,7 @@ def test_vo_restarts_from_the_autopilot_after_a_short_loss(tmp_path):
     # 0.15 s of noise frames: the VO loses track, the service restarts it from the autopilot's
     # pose (not from its own last valid pose, behind the drone) and flies on
     r, logs = _fly(tmp_path, "d1:garbage-frames@2+0.15")
-    assert re.search(r"estimator restarted from the autopilot's pose \((invalid: .+|rejected by the gate)\)",
+    assert re.search(r"estimator restarted from the autopilot's pose \((invalid: .+|rejected by the gate|outside its contract)\)",
                      logs["d1"]), logs["d1"][-2000:]
     assert "plan flown" in logs["d1"] and "landed" in logs["d1"], logs["d1"][-2000:]
     assert re.search(r"[1-9]\d* estimator restarts", logs["d1"])

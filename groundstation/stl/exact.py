@@ -32,6 +32,7 @@ from groundstation.stl.syntax import (
     Not,
     Or,
     Until,
+    top_conjuncts,
 )
 
 
@@ -71,6 +72,19 @@ def robustness_signal(spec: Spec, trace: Mapping[str, np.ndarray]) -> np.ndarray
     batch = next(iter(arrays.values())).shape[:-2] if arrays else ()
     return _Evaluator(spec, arrays, T, batch).signal(spec.formula)
 
+
+
+def conjunct_robustness_over_time(spec: Spec, trace: Mapping[str, np.ndarray]) -> list[tuple[Formula, np.ndarray]]:
+    """Each top-level conjunct of the (grounded) spec with the exact robustness of its argument
+    at every sample: φ of ``G[a,b] φ`` or ``F[a,b] φ`` (what the conjunct takes the min or max
+    of over its window), other conjuncts as they are. Shape of each signal: (T − horizon of
+    the argument,), metres; sample k is t = k · spec.period."""
+    out = []
+    for c in top_conjuncts(spec.formula):
+        inner = c.arg if isinstance(c, (Always, Eventually)) else c
+        part = Spec.build(inner, signals=spec.signals, sets=spec.sets, period=spec.period)
+        out.append((c, robustness_signal(part, trace)))
+    return out
 
 def robustness_at_start(spec: Spec, trace: Mapping[str, np.ndarray]) -> np.ndarray:
     """Exact robustness at t = 0, shape (...) (batched like the signals): the same as

@@ -1,9 +1,14 @@
 """The onboard service's configuration and its --check / --dump paths (no flight)."""
 
+import time
+
+import numpy as np
 import pytest
 import yaml
+from pydantic import ValidationError
 
-from onboard.service import OnboardConfig
+from onboard.service import FailsafePolicy, OnboardConfig, autopilot_position_at, outside_its_contract
+from onboard.vehicle.link import Telemetry
 from tests.test_cli import ROOT_EXAMPLE, run
 
 
@@ -145,3 +150,19 @@ def test_a_plan_whose_t0_has_passed_is_refused(tmp_path):
     assert "its t0 passed 3.0 s ago" in svc.events[-1]
     svc.plan = _plan(2, t0=time.time() + 10.0)
     assert asyncio.run(svc._wait_for_plan()).version == 2
+
+
+def test_an_estimate_outside_its_contract_is_told_from_the_autopilots_noise():
+    # setting's contract 16 mm, the autopilot within 20 mm: 36 mm apart is the most it may be
+    assert not outside_its_contract(0.035, 0.016, 0.02)
+    assert outside_its_contract(0.037, 0.016, 0.02)
+    assert not outside_its_contract(0.4, 0.016, None)  # not configured: only the gate applies
+    assert not outside_its_contract(0.4, None, 0.02)  # a setting the table does not know
+    assert FailsafePolicy().autopilot_position_error_m is None
+    with pytest.raises(ValidationError):
+        FailsafePolicy(autopilot_position_error_m=0.0)
+    # the autopilot's position, 0.1 s old, carried at 1 m/s east to the period's time
+    tel = Telemetry(position_m=np.array([1.0, 2.0, 3.0]), velocity_mps=np.array([1.0, 0.0, 0.0]),
+                    stamp=time.monotonic() - 0.1)
+    now = time.time()
+    np.testing.assert_allclose(autopilot_position_at(tel, now, now), [1.1, 2.0, 3.0], atol=2e-3)
