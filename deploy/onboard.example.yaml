@@ -35,6 +35,7 @@ failsafe:
   estimator_loss: hold
   estimator_timeout_s: 0.5
   estimator_gate_m: 0.5        # an estimate this far from the autopilot's is rejected
+  autopilot_position_error_m: null  # m the autopilot's position may be off (mocap: 0.02); set, an estimate beyond its contract's error plus this is rejected
   estimator_reanchor_s: 0.2    # after a lost track or a gated estimate, restart the VO from the autopilot's pose (null: never)
   plan_wait_s: 30
   telemetry_max_age_s: 0.5     # autopilot telemetry older than this: hold, then land

@@ -103,11 +103,26 @@ def outside_its_contract(apart_m: float, contract_error_m: float | None,
     return apart_m > contract_error_m + autopilot_error_m
 
 
-def autopilot_position_at(tel, tick_unix_s: float, now_unix_s: float) -> np.ndarray:
+def keep_previous_log(path: Path) -> Path:
+    """``path``, after moving a non-empty log already there aside to ``<stem>.<its time>
+    <suffix>`` (its modification time, UTC, to the second): a restarted service keeps the log of
+    the run before it."""
+    path = Path(path)
+    if path.is_file() and path.stat().st_size > 0:
+        stamp = time.strftime("%Y%m%dT%H%M%S", time.gmtime(path.stat().st_mtime))
+        aside = path.with_name(f"{path.stem}.{stamp}{path.suffix}")
+        k = 1
+        while aside.exists():
+            aside, k = path.with_name(f"{path.stem}.{stamp}-{k}{path.suffix}"), k + 1
+        path.rename(aside)
+    return path
+
+
+def autopilot_position_at(tel, tick_unix_s: float, now_unix_s: float, now_monotonic_s: float) -> np.ndarray:
     """The autopilot's last position (ENU m) carried at its velocity from when it arrived
-    (``tel.stamp``, monotonic) to the period's time ``tick_unix_s`` (UNIX s; ``now_unix_s``
-    is this moment in UNIX s)."""
-    arrived_unix_s = now_unix_s - (time.monotonic() - tel.stamp)
+    (``tel.stamp``, monotonic s) to the period's time ``tick_unix_s`` (UNIX s); this moment
+    is ``now_unix_s`` (UNIX) and ``now_monotonic_s`` (monotonic)."""
+    arrived_unix_s = now_unix_s - (now_monotonic_s - tel.stamp)
     return tel.position_m + tel.velocity_mps * (tick_unix_s - arrived_unix_s)
 
 
@@ -327,7 +342,7 @@ class OnboardService:
         self.plan: Plan | None = None  # the newest accepted plan (from the link's thread)
         self._commands: queue.SimpleQueue = queue.SimpleQueue()  # accepted Commands (from the link's thread)
         self.events: list[str] = []
-        self._log = open(cfg.log_path, "w") if cfg.log_path else None
+        self._log = open(keep_previous_log(cfg.log_path), "w") if cfg.log_path else None
         self._worker: EstimatorProcess | None = None
         self.clock_offset_s = 0.0  # s: the ground station's clock minus this one's (Health)
 
@@ -644,7 +659,7 @@ class OnboardService:
                         rejected += 1  # garbage: far from what the autopilot believes
                         p_est, missing, lost_track = None, "rejected by the gate", True
                     elif outside_its_contract(
-                            float(np.abs(p_est - autopilot_position_at(tel, tick, now)).max()),
+                            float(np.abs(p_est - autopilot_position_at(tel, tick, now, time.monotonic())).max()),
                             contract_error.get(est.setting), cfg.failsafe.autopilot_position_error_m):
                         outside_contract += 1
                         p_est, missing, lost_track = None, "outside its contract", True

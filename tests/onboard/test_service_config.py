@@ -1,7 +1,5 @@
 """The onboard service's configuration and its --check / --dump paths (no flight)."""
 
-import time
-
 import numpy as np
 import pytest
 import yaml
@@ -162,7 +160,6 @@ def test_an_estimate_outside_its_contract_is_told_from_the_autopilots_noise():
     with pytest.raises(ValidationError):
         FailsafePolicy(autopilot_position_error_m=0.0)
     # the autopilot's position, 0.1 s old, carried at 1 m/s east to the period's time
-    tel = Telemetry(position_m=np.array([1.0, 2.0, 3.0]), velocity_mps=np.array([1.0, 0.0, 0.0]),
-                    stamp=time.monotonic() - 0.1)
-    now = time.time()
-    np.testing.assert_allclose(autopilot_position_at(tel, now, now), [1.1, 2.0, 3.0], atol=2e-3)
+    tel = Telemetry(position_m=np.array([1.0, 2.0, 3.0]), velocity_mps=np.array([1.0, 0.0, 0.0]), stamp=50.0)
+    np.testing.assert_allclose(autopilot_position_at(tel, 1000.0, 1000.0, 50.1), [1.1, 2.0, 3.0])
+    np.testing.assert_allclose(autopilot_position_at(tel, 999.95, 1000.0, 50.1), [1.05, 2.0, 3.0])
