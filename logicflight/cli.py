@@ -933,6 +933,7 @@ def _fly(mission: Path, out: Path, controller: str, estimator: str, contracts: O
          gcs_port: int | None = None, airframe: str = "default") -> None:
     from groundstation.mission import MissionError
     from sitl.harness import PlanNotFlyable, fly_mission
+    from sitl.live_status import status_writer
 
     try:
         r = fly_mission(mission, out, controller=controller, estimator=estimator, contracts=contracts,
@@ -941,7 +942,7 @@ def _fly(mission: Path, out: Path, controller: str, estimator: str, contracts: O
                         calm=calm, calibration=calibration, commands=commands, autopilot=autopilot,
                         position_source=position_source, secure=secure, solver=solver, plan_path=plan_path,
                         seed=seed, wind_mps=wind_mps, start_error_m=start_error_m, gcs_port=gcs_port,
-                        airframe=airframe, progress=typer.echo)
+                        airframe=airframe, progress=typer.echo, status=status_writer())
     except PlanNotFlyable as e:  # the same "no" as plan's
         _fail(str(e), 1)
     except (MissionError, RuntimeError, ValueError) as e:  # PlanFileError too

@@ -53,6 +53,7 @@ from sitl.faults import EMULATOR_FAULTS, LOOP_FAULTS, parse_faults
 from sitl.flight_figure import CORE_WATTS, plot_flight
 from sitl.flight_log import write_flight_mcap
 from sitl.link_proxy import LinkProxy
+from sitl.live_status import fleet_status
 from sitl.operator import OperatorScript, parse_commands
 from sitl.ports import claim_udp_block, free_port, free_tcp_endpoint
 from sitl.recordings import parse_camera, replay_sources, write_recording_index
@@ -320,7 +321,8 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
                 position_source: str = "mocap", secure: bool = False, solver: str = "slp",
                 plan_path: str | Path | None = None, seed: int = 0,
                 wind_mps: tuple[float, float, float] | None = None, start_error_m: float = 0.0,
-                gcs_port: int | None = None, airframe: str = "default", progress=print) -> FlightReport:
+                gcs_port: int | None = None, airframe: str = "default", progress=print,
+                status: Callable[[str], None] | None = None) -> FlightReport:
     """Plan and fly a mission (``drones`` = N: only its first N drones; ``min_altitude_m`` and
     the planner's ``mode`` and ``solver``: see :func:`plan_flight`; ``camera`` ``render`` or ``replay:DIR``,
     ``record_camera``: see :mod:`sitl.recordings`); see the module. ``estimator``: ``vo``
@@ -349,6 +351,8 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
     ``gcs_port``: each emulated vehicle's ground-station link sends there (QGroundControl's
     14550: it shows the fleet flying); PX4 SITL keeps its own. ``airframe``: the emulator's
     (:data:`sitl.vehicle.dynamics.AIRFRAMES`; ``sih`` flies :data:`SIH_AIRFRAME_MODEL`).
+    ``status``: called twice a second while the drones fly with the fleet's status line
+    (:func:`sitl.live_status.fleet_status`), and with "" when they are done.
 
     Raises:
         RecordingError: ``camera`` is neither, or DIR is not a recording of these drones.
@@ -516,8 +520,12 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
         progress(f"started the ground station, {len(ids)} vehicles and {len(ids)} onboard services")
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline and any(procs[v].poll() is None for v in ids):
+            if status is not None:
+                status(fleet_status(out, ids, t0, mission.horizon, time.time()))
             time.sleep(0.5)
     finally:
+        if status is not None:
+            status("")
         if script is not None:
             script.stop()
         codes = {name: _kill(p) for name, p in procs.items()}
