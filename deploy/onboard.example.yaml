@@ -16,6 +16,7 @@ expected_params:                  # arming is refused unless PX4 has these (the 
   COM_OBL_RC_ACT: 5               # then: 5 hold (4 land, 3 RTL; 0, PX4's default, is Position mode: a pilot)
 home_enu_m: [-1.5, -1.5, 0.0]     # where this drone stands, in the mission's ENU frame
 estimator: vo                     # vo (downward camera frames on <fleet>/v/<id>/camera), lidar (sweeps on .../lidar) or autopilot
+camera_height: autopilot          # the VO's distance to the ground: PX4's rangefinder, else its altitude (a real camera's frames carry none); frame: the frames' own
 sensor_connect: ["tcp/127.0.0.1:7448"]           # the drone's local bus: logicflight camera /dev/video0 --vehicle d1 --listen tcp/127.0.0.1:7448 ...
 contracts: /etc/logicflight/contracts.json       # from logicflight profile; or "published" (VO only)
 controller: rampc                 # rampc | sampc | fixed:200

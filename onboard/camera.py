@@ -8,8 +8,9 @@ size is resized to it, so the intrinsics always describe the published image. Ti
 (UNIX seconds) are the capture's own: a file's frame position (``CAP_PROP_POS_MSEC``) from
 when playback began, played at that pace unless ``realtime`` is off; a device's buffer time
 where its backend gives one on the monotonic clock (V4L2), mapped to UNIX time, else the time
-the frame was grabbed. A camera gives no range: the VO's ground-plane depth (``depth:
-ground``) needs the rangefinder's, which the frames do not carry yet.
+the frame was grabbed. A camera gives no range: with ``camera_height: autopilot`` the onboard
+service gives the VO's ground-plane depth the autopilot's rangefinder reading or altitude
+instead (:mod:`onboard.estimator_process`, ``with_ground``).
 """
 
 from __future__ import annotations

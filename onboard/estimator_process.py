@@ -30,6 +30,18 @@ from onboard.estimation.base import PoseEstimate
 STARTUP_TIMEOUT_S = 30.0  # s from the process's start to its listening on the bus (imports on a busy computer)
 READY_TIMEOUT_S = 10.0  # s from listening on the bus to the first sensor frame processed
 ANCHOR_CARRY_MAX_S = 0.5  # an anchor is carried to the restart frame's time by at most this
+GROUND_MAX_AGE_S = 0.25  # a height or range from the service serves frames within this of its time
+
+
+def with_ground(frame, ground: tuple[float, float | None, float | None] | None):
+    """The frame with the service's range or height (``ground`` = (UNIX time s, range m along
+    the camera's axis or None, height m above the ground or None)) when the frame has no
+    range of its own and the value is within GROUND_MAX_AGE_S of the frame; else the frame."""
+    if ground is None or frame.range_m is not None or abs(frame.t_s - ground[0]) > GROUND_MAX_AGE_S:
+        return frame
+    from dataclasses import replace
+
+    return replace(frame, range_m=ground[1], height_m=ground[2])
 
 
 def carried_pose(T_world_cam: np.ndarray, t_s: float | None, velocity_mps: np.ndarray | None,
@@ -138,6 +150,12 @@ class EstimatorProcess:
         self.latest = None
         self._anchors_pending += 1
 
+    def ground(self, t_s: float, range_m: float | None = None, height_m: float | None = None) -> None:
+        """The camera's range to the ground along its axis, or its height above the ground
+        (metres), at UNIX time ``t_s``: for the frames that carry no range (a real camera's;
+        :func:`with_ground`)."""
+        self._send(("ground", float(t_s), range_m, height_m))
+
     def poll(self) -> PoseEstimate | None:
         """Take in what the child has sent; returns the newest estimate (``latest``)."""
         try:
@@ -216,23 +234,27 @@ def _child(conn: Connection, connect: list[str], key: str, settings: list[str], 
     conn.send(("listening",))
     estimator, anchors, cpu_s, frames, stop = None, 0, 0.0, 0, False
     anchor = (pose, None, None)  # (T_world_cam, t_s, velocity): the VO restarts there at the next frame
+    ground = None  # (t_s, range_m, height_m) from the service, for frames without a range
     try:
         while not stop and os.getppid() == parent_pid:
             while conn.poll():
-                kind, *arg = conn.recv()
-                if kind == "stop":
+                what, *arg = conn.recv()  # (not ``kind``: that is the estimator's)
+                if what == "stop":
                     stop = True
-                elif kind == "setting":
+                elif what == "setting":
                     setting = arg[0]
-                elif kind == "anchor":
+                elif what == "anchor":
                     anchors += 1
                     anchor = tuple(arg)
+                elif what == "ground":
+                    ground = tuple(arg)
             with arrived:
                 if "frame" not in newest:
                     arrived.wait(0.1)
                 frame = newest.pop("frame", None)
             if frame is None or stop:
                 continue
+            frame = with_ground(frame, ground)
             if estimator is None:
                 estimator = _estimator(kind, frame, settings, vo_tuning, opencv_threads)
             if anchor is not None:

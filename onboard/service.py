@@ -60,7 +60,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from onboard.control.config import ControllerConfig
 from onboard.control.rampc import ContractMPC
 from onboard.estimation.vo import VOConfig
-from onboard.estimator_process import EstimatorError, EstimatorProcess
+from onboard.estimator_process import GROUND_MAX_AGE_S, EstimatorError, EstimatorProcess
 from onboard.reference import Reference
 from onboard.vehicle.frames import body_pose, camera_pose, rotation_from_wxyz, rotation_ned_frd_to_enu_flu
 from onboard.vehicle.link import AutopilotLink, LinkConfig, LinkError, SetpointENU, odometry_quality
@@ -216,6 +216,12 @@ class OnboardConfig(BaseModel):
     # vo: downward camera frames on <fleet>/v/<id>/camera; lidar: LiDAR sweeps on .../lidar
     # (kiss-icp); autopilot: the autopilot's own position (no estimator in the loop)
     estimator: Literal["vo", "lidar", "autopilot"] = "vo"
+    # where the VO's ground-plane depth gets the camera's distance to the ground: "frame", the
+    # camera frames' own range (the SITL camera's rangefinder); "autopilot", for frames without
+    # one (a real camera's), the autopilot's rangefinder (DISTANCE_SENSOR, taken along the
+    # camera's axis) while it reads, else its altitude above the mission's ground plane z = 0
+    # (flat ground)
+    camera_height: Literal["frame", "autopilot"] = "frame"
     vo_settings: list[str] = ["50", "100", "200", "400"]
     # "published" (the SVO paper's VO table) or a contract-table path (logicflight profile)
     contracts: str = "published"
@@ -469,7 +475,6 @@ class OnboardService:
         worker = None
         self._event(f"plan {plan.plan_id} v{plan.version} accepted, t0 in {plan.t0 - time.time():.1f} s")
         ref = Reference.from_plan(plan)
-        start = plan.p_m[0]
         # Everything the loop needs is built before take-off, so the first period is on
         # time: the estimator's process starts now (its imports take seconds on a busy
         # computer) and restarts from the autopilot's pose just before t0.
@@ -478,6 +483,18 @@ class OnboardService:
         ctl = self.ctl = ContractMPC(table, controller_config(cfg), only=only)
         if cfg.estimator != "autopilot":
             worker = self._worker = self._start_estimator(ctl, ap)
+        feeder = asyncio.create_task(self._feed_camera_height(ap)) \
+            if cfg.estimator == "vo" and cfg.camera_height == "autopilot" else None
+        try:
+            return await self._take_off_fly_land(ap, ctl, plan, ref, worker, fleet_link, gate)
+        finally:
+            if feeder is not None:
+                feeder.cancel()
+
+    async def _take_off_fly_land(self, ap: AutopilotLink, ctl: ContractMPC, plan: Plan, ref: Reference,
+                                 worker: EstimatorProcess | None, fleet_link, gate) -> int:
+        """Take off to the plan's start, hover until t0, fly the plan, land; the exit code (``EXIT_*``)."""
+        cfg, start = self.cfg, plan.p_m[0]
         await ap.arm()
         await ap.takeoff(float(start[2] - cfg.home_enu_m[2]))
         await ap.start_offboard(SetpointENU(position_m=start))
@@ -497,6 +514,21 @@ class OnboardService:
             await ap.land()
         await self._wait_landed(ap)
         return code
+
+    async def _feed_camera_height(self, ap: AutopilotLink) -> None:
+        """Every control period, tell the estimator the camera's distance to the ground (for
+        frames without a range, ``camera_height: autopilot``): the autopilot's rangefinder
+        reading if it is fresh, else its altitude above z = 0; each at the UNIX time it was
+        received. Runs until cancelled."""
+        while True:
+            worker, tel = self._worker, ap.latest
+            if worker is not None and tel.stamp > 0:
+                now, now_mono = time.time(), time.monotonic()
+                if now_mono - tel.ground_distance_stamp <= GROUND_MAX_AGE_S:
+                    worker.ground(now - (now_mono - tel.ground_distance_stamp), range_m=tel.ground_distance_m)
+                else:
+                    worker.ground(now - (now_mono - tel.stamp), height_m=float(tel.position_m[2]))
+            await asyncio.sleep(self.cfg.control.period_s)
 
     @property
     def _sensor_key(self) -> str:

@@ -55,6 +55,8 @@ class SensorFrame:
         depth_m: (H, W) float depth registered to ``image``, metres.
         right_image: (H, W) uint8 image of the stereo partner (``right_camera``).
         range_m: rangefinder distance along the camera's optical axis to the ground, m.
+        height_m: the camera's height above the ground plane (z = 0), m, from elsewhere (the
+            autopilot's altitude); the VO's ground-plane depth uses it when there is no range.
         points_m: (N, 3) LiDAR points in the sensor frame, m; ``point_times`` (N,) in [0, 1].
     """
 
@@ -63,6 +65,7 @@ class SensorFrame:
     depth_m: np.ndarray | None = None
     right_image: np.ndarray | None = None
     range_m: float | None = None
+    height_m: float | None = None
     points_m: np.ndarray | None = None
     point_times: np.ndarray | None = None
     camera: Camera | None = None

@@ -4,7 +4,9 @@ The knob is the maximum number of features (SVO's "max corners"); a second knob 
 number of pyramid levels of the tracker. Metric scale comes from a depth source:
 
 * ``"ground"`` — a downward camera over flat ground (the world plane z = 0) with a
-  rangefinder along the optical axis: keyframe features are intersected with the ground;
+  rangefinder along the optical axis (``SensorFrame.range_m``), or else the camera's height
+  above the ground from elsewhere (``height_m``: the autopilot's altitude): keyframe
+  features are intersected with the ground;
 * ``"rgbd"`` — a depth image registered to the camera;
 * ``"stereo"`` — a second camera (``SensorFrame.right_image``): features are tracked
   into it and triangulated;
@@ -191,10 +193,13 @@ class VisualOdometry:
             ok = np.isfinite(z) & (z > cfg.min_depth_m) & (z < cfg.max_depth_m)
             X_c = rays * np.where(ok, z, np.nan)[:, None]
         elif self.depth_source == "ground":
-            if frame.range_m is None or not np.isfinite(frame.range_m) or frame.range_m <= 0:
-                return out, np.zeros(n, bool)
             axis = R[:, 2]  # optical axis in the world
-            height = frame.range_m * max(-axis[2], 1e-6)  # camera height above z = 0
+            if frame.range_m is not None and np.isfinite(frame.range_m) and frame.range_m > 0:
+                height = frame.range_m * max(-axis[2], 1e-6)  # camera height above z = 0
+            elif frame.height_m is not None and np.isfinite(frame.height_m) and frame.height_m > 0:
+                height = float(frame.height_m)
+            else:
+                return out, np.zeros(n, bool)
             c = np.array([c[0], c[1], height])
             self.T_wc[2, 3] = height
             d_w = rays @ R.T

@@ -113,6 +113,10 @@ class Telemetry:
     battery_frac: float = float("nan")
     health_ok: bool = False
     stamp: float = 0.0  # time.monotonic() of the last position
+    # m: the autopilot's rangefinder (DISTANCE_SENSOR, within its own limits; NaN: none), and
+    # time.monotonic() of its last reading
+    ground_distance_m: float = float("nan")
+    ground_distance_stamp: float = 0.0
 
 
 class AutopilotLink:
@@ -192,7 +196,8 @@ class AutopilotLink:
             ("mode", self.telemetry.subscribe_flight_mode),
             ("landed", self.telemetry.subscribe_landed_state),
             ("battery", self.telemetry.subscribe_battery),
-            ("health", self.telemetry.subscribe_health))]
+            ("health", self.telemetry.subscribe_health),
+            ("distance", self.telemetry.subscribe_distance_sensor))]
         await self._gate("healthy (local position, home, armable)", lambda: self.latest.health_ok,
                          self.cfg.health_timeout_s)
         home = await asyncio.wait_for(self.telemetry.home(), self.cfg.command_timeout_s)
@@ -228,6 +233,10 @@ class AutopilotLink:
                     t.battery_frac = float(value.remaining_percent) / (100.0 if value.remaining_percent > 1 else 1.0)
                 elif name == "health":
                     t.health_ok = bool(value.is_local_position_ok and value.is_home_position_ok and value.is_armable)
+                elif name == "distance":
+                    d = float(value.current_distance_m)
+                    if math.isfinite(d) and value.minimum_distance_m <= d <= value.maximum_distance_m:
+                        t.ground_distance_m, t.ground_distance_stamp = d, time.monotonic()
                 for q in self._queues:
                     if q.full():
                         q.get_nowait()

@@ -132,3 +132,49 @@ def test_lidar_odometry_runs_in_the_process_on_published_sweeps():
         router.close()
     with pytest.raises(ValueError, match="estimator must be one of"):
         EstimatorProcess([endpoint], KEY, ["50"], "50", np.eye(4), kind="sonar")
+
+
+class _NoRange(RenderedSource):
+    """A real camera's frames: no rangefinder with them."""
+
+    def frame(self, t):
+        out = super().frame(t)
+        return None if out is None else (out[0], out[1], None)
+
+
+def test_frames_without_a_range_take_the_height_the_service_gives():
+    endpoint = free_tcp_endpoint()
+    router = open_session(SessionConfig(mode="router", listen=[endpoint]))
+    p, R = np.array([0.3, -0.2, 1.5]), np.eye(3)
+    pub = CameraPublisher(router, "f", "d1", _NoRange(lambda: (p.copy(), R.copy()))).start()
+    T = camera_pose(p, R)
+    worker = EstimatorProcess([endpoint], KEY, ["200"], "200", T, opencv_threads=1)
+    try:
+        worker.wait_ready()
+        est = _next_estimate(worker, 0.0)
+        assert not est.valid and "no depth" in est.reason  # a camera alone gives no scale
+        end, seen = time.monotonic() + 5.0, []
+        while time.monotonic() < end and len(seen) < 5:
+            worker.ground(time.time(), height_m=1.5)  # the autopilot's altitude, every period
+            est = worker.poll()
+            if est is not None and est.valid and (not seen or est.t_s > seen[-1].t_s):
+                seen.append(est)
+            time.sleep(0.05)
+        assert len(seen) == 5, "no valid estimate with the height given"
+        assert max(np.abs(e.position_m - p).max() for e in seen) < 0.02
+    finally:
+        worker.stop()
+        pub.stop()
+        router.close()
+
+
+def test_a_height_serves_only_frames_near_its_time_and_never_replaces_a_range():
+    from onboard.estimation.base import SensorFrame
+
+    frame = SensorFrame(t_s=100.0)
+    assert ep.with_ground(frame, None) is frame
+    assert ep.with_ground(frame, (100.2, None, 1.5)).height_m == 1.5
+    assert ep.with_ground(frame, (100.0 - ep.GROUND_MAX_AGE_S - 0.01, None, 1.5)) is frame  # too old
+    ranged = SensorFrame(t_s=100.0, range_m=2.0)
+    assert ep.with_ground(ranged, (100.0, 1.0, None)) is ranged
+    assert ep.with_ground(frame, (100.0, 1.7, None)).range_m == 1.7  # the autopilot's rangefinder
