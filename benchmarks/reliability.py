@@ -69,6 +69,8 @@ sys.path[:] = [p for p in sys.path if os.path.abspath(p or ".") != os.path.dirna
 
 import numpy as np  # noqa: E402
 
+from onboard.log_rows import read_log  # noqa: E402
+
 HANG_S, INTERRUPT_S = 5.0, 10
 PLAN_BUDGET_S = 2.0  # the planner's own time budget in the plan probe (its build and verification come on top)
 ROOT = Path(__file__).resolve().parents[1]
@@ -460,8 +462,7 @@ def fly_fault(fault: str, out: Path, autopilot: str = "emulator") -> dict:
     action = bool(re.search(ACTIONS[f.kind], logs["d1"]))
     other = "plan flown" in logs["d2"] and "landed" in logs["d2"]
     travel = float("nan")
-    rows = [json.loads(line) for line in (out / "onboard_d1.jsonl").read_text().splitlines()] \
-        if (out / "onboard_d1.jsonl").exists() else []
+    rows = read_log(out / "onboard_d1.jsonl") if (out / "onboard_d1.jsonl").exists() else []
     states = out / "vehicles" / "vehicle1.csv"
     if rows and states.exists():
         t0 = rows[0]["t"]  # d1 ticks at offset 0: its first period is at t0

@@ -43,6 +43,7 @@ import numpy as np  # noqa: E402
 import yaml  # noqa: E402
 
 from groundstation.examples import reach_avoid_mission  # noqa: E402
+from onboard.log_rows import read_log  # noqa: E402
 from sitl.harness import CORE_WATTS, fly_mission  # noqa: E402
 
 
@@ -119,7 +120,7 @@ def main() -> None:
                 a["excess"].append(max(r.tube_excess_m.values()))
                 ticks = []
                 for d in r.drones:
-                    log = [json.loads(x) for x in (r.out_dir / f"onboard_{d}.jsonl").read_text().splitlines()]
+                    log = read_log(r.out_dir / f"onboard_{d}.jsonl")
                     a["late"] += [x["late_s"] for x in log]
                     a["fallbacks"] += [bool(x["fallback"]) for x in log]
                     ticks += [x["t"] for x in log]

@@ -61,6 +61,7 @@ from onboard.control.config import ControllerConfig
 from onboard.control.rampc import ContractMPC
 from onboard.estimation.vo import VOConfig
 from onboard.estimator_process import GROUND_MAX_AGE_S, EstimatorError, EstimatorProcess
+from onboard.log_rows import PLAN
 from onboard.reference import Reference
 from onboard.vehicle.frames import body_pose, camera_pose, rotation_from_wxyz, rotation_ned_frd_to_enu_flu
 from onboard.vehicle.link import AutopilotLink, LinkConfig, LinkError, SetpointENU, odometry_quality
@@ -101,6 +102,12 @@ def outside_its_contract(apart_m: float, contract_error_m: float | None,
     if contract_error_m is None or autopilot_error_m is None:
         return False
     return apart_m > contract_error_m + autopilot_error_m
+
+
+def _finite_list(x) -> list[float] | None:
+    """A vector as a JSON list, or None while it is unknown (not finite)."""
+    x = np.asarray(x, float)
+    return x.tolist() if np.all(np.isfinite(x)) else None
 
 
 def keep_previous_log(path: Path) -> Path:
@@ -231,7 +238,7 @@ class OnboardConfig(BaseModel):
     model: Path | None = None
     control: ControllerConfig = Field(default_factory=ControllerConfig)
     failsafe: FailsafePolicy = Field(default_factory=FailsafePolicy)
-    log_path: Path | None = None  # JSON lines: every period's estimate, decision, setpoint
+    log_path: Path | None = None  # JSON lines, a row per control period from takeoff to landing (onboard.log_rows)
     # the gate's memory: the last accepted plan version and command id survive a restart, so
     # that a restarted service flies no plan it accepted before and obeys no captured command
     state_dir: Path = Field(default_factory=default_state_dir)
@@ -350,6 +357,7 @@ class OnboardService:
         self.events: list[str] = []
         self._log = open(keep_previous_log(cfg.log_path), "w") if cfg.log_path else None
         self._worker: EstimatorProcess | None = None
+        self._phase = ""  # takeoff, hover, plan, landing (onboard.log_rows): what the log rows say
         self.clock_offset_s = 0.0  # s: the ground station's clock minus this one's (Health)
 
     def _event(self, text: str) -> None:
@@ -455,12 +463,18 @@ class OnboardService:
                     return EXIT_NO_PLAN
                 if not await self._clock_ok(fleet_link):
                     return EXIT_CLOCK
+                self._phase = "takeoff"
+                phases = asyncio.create_task(self._log_phases(ap, plan)) if self._log else None
                 try:
                     return await self._take_off_and_fly(ap, plan, fleet_link, gate)
                 except Exception as exc:
+                    self._phase = "landing"
                     self._event(f"failure in flight ({type(exc).__name__}: {exc}): hold, then land")
                     await self._hold_then_land(ap)
                     raise
+                finally:
+                    if phases is not None:
+                        phases.cancel()
         finally:
             if self._worker is not None:
                 self._worker.stop()
@@ -498,6 +512,7 @@ class OnboardService:
         await ap.arm()
         await ap.takeoff(float(start[2] - cfg.home_enu_m[2]))
         await ap.start_offboard(SetpointENU(position_m=start))
+        self._phase = "hover"
         worker = await self._hover_until_t0(ap, ctl, plan, worker)
         tel = ap.latest
         notes = ctl.start(ref, tel.position_m, tel.velocity_mps, phase_s=cfg.tick_offset_s)
@@ -505,7 +520,9 @@ class OnboardService:
             self._event(n)
         if worker is not None:
             worker.setting = ctl.ings[ctl.sigma].name
+        self._phase = PLAN
         code = await self._fly(ap, ctl, ref, plan, fleet_link, gate, worker)
+        self._phase = "landing"
         if code != EXIT_LANDED_ON_COMMAND:
             try:
                 await ap.stop_offboard()
@@ -514,6 +531,20 @@ class OnboardService:
             await ap.land()
         await self._wait_landed(ap)
         return code
+
+    async def _log_phases(self, ap: AutopilotLink, plan: Plan) -> None:
+        """A log row every control period outside the plan's (takeoff, hover, landing:
+        :mod:`onboard.log_rows`); the plan's own rows are ``_fly``'s. Runs until cancelled."""
+        while True:
+            if self._phase != PLAN:
+                tel, now = ap.latest, time.time()
+                est = None if self._worker is None else self._worker.poll()
+                self._log.write(json.dumps({
+                    "t": now, "phase": self._phase, "t_plan": now - plan.t0, "p_ap": _finite_list(tel.position_m),
+                    "v_ap": _finite_list(tel.velocity_mps), "mode": tel.flight_mode, "armed": tel.armed,
+                    "landed": tel.landed_state,
+                    "p_est": _finite_list(est.position_m) if est is not None and est.valid else None}) + "\n")
+            await asyncio.sleep(self.cfg.control.period_s)
 
     async def _feed_camera_height(self, ap: AutopilotLink) -> None:
         """Every control period, tell the estimator the camera's distance to the ground (for
@@ -724,7 +755,8 @@ class OnboardService:
             await ap.setpoint(SetpointENU(acceleration_mps2=d.u_mps2))
             if self._log:
                 p_ref, _, _, tube = ref.at(t_s)
-                self._log.write(json.dumps({"t": tick, "late_s": now - tick, "plan_version": plan.version,
+                self._log.write(json.dumps({"t": tick, "phase": PLAN, "late_s": now - tick,
+                                            "plan_version": plan.version,
                                             "t_plan": t_s, "p_ref": p_ref[0].tolist(), "tube_m": float(tube[0]),
                                             "p_est": None if p_est is None else p_est.tolist(), "missing": missing,
                                             "p_ap": tel.position_m.tolist(), "u": d.u_mps2.tolist(),

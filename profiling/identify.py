@@ -40,6 +40,7 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.signal import lfilter
 
+from onboard.log_rows import read_log
 from wire.vehicle_model import AXIS_NAMES, AxisFit, VehicleModel
 
 FINE_DT_S = 0.001
@@ -88,7 +89,7 @@ def read_log_pair(setpoints: str | Path, state: str | Path) -> FlightLog:
     state CSV (``t_unix,x,y,z,vx,vy,vz,...``)."""
     setpoints, state = Path(setpoints), Path(state)
     try:
-        rows = [json.loads(line) for line in setpoints.read_text().splitlines() if line.strip()]
+        rows = read_log(setpoints)  # the plan's periods: the acceleration setpoints
         t_cmd = np.array([r["t"] for r in rows], float)
         u = np.array([r["u"] for r in rows], float)
     except FileNotFoundError:

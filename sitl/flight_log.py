@@ -9,8 +9,8 @@ Foxglove's well-known schemas (protobuf; the 3-D, Image and Plot panels know the
   row of its log, from takeoff to landing;
 * ``/tf`` — ``foxglove.FrameTransform`` ``enu`` → ``<id>``: the same, as frames (the 3-D panel
   can follow a drone);
-* ``/<id>/estimate`` — ``foxglove.Point3InFrame``: the onboard estimate the controller used,
-  every control period that had one;
+* ``/<id>/estimate`` — ``foxglove.Point3InFrame``: the onboard estimate, every control period
+  that had one, from takeoff to landing;
 * ``/scene`` — ``foxglove.SceneUpdate``, once at t0: the workspace, the mission's sets coloured
   by role (:mod:`groundstation.set_roles`; boxes, balls, polytopes), each drone's planned path
   and its tube (the cubes |p − reference|∞ ≤ tube every :data:`TUBE_STEP_S`);
@@ -23,8 +23,9 @@ logicflight's own messages (JSON with JSON schemas; every number plots in the Pl
 
 * ``/<id>/plan`` — once, at t0: reference samples ``t_s``, ``p_m``, ``v_mps``, ``a_mps2`` and
   the tube ``tube_m`` (as in the plan file);
-* ``/<id>/state/estimated`` — every control period: the estimate (``p_m`` null when missing or
-  rejected, ``missing`` says why), the autopilot's own position ``p_autopilot_m``;
+* ``/<id>/state/estimated`` — every control period from takeoff to landing (``phase``:
+  :mod:`onboard.log_rows`): the estimate (``p_m`` null when missing or rejected, ``missing``
+  says why), the autopilot's own position ``p_autopilot_m``;
 * ``/<id>/contract`` — every control period: the estimator setting chosen (and ``setting_index``,
   its rank from the cheapest), the controller's fallback ("" robust MPC, "soft", "brake"), its
   solve time, how late the period was, the acceleration setpoint, the estimator's CPU time;
@@ -54,6 +55,7 @@ from groundstation.set_roles import ROLE_RGB, set_roles
 from groundstation.stl import Spec
 from groundstation.stl.exact import conjunct_robustness_over_time
 from groundstation.stl.sets import Ball, Box, Polytope
+from onboard.log_rows import PLAN
 
 WORLD = "enu"
 TUBE_STEP_S = 0.25  # the planned tube's cubes in /scene, one per this many seconds of plan
@@ -71,7 +73,8 @@ SCHEMAS = {
         "v_mps": {"type": "array", "items": _VEC}, "a_mps2": {"type": "array", "items": _VEC},
         "tube_m": {"type": "array", "items": _NUM}}},
     "logicflight.EstimatedState": {"type": "object", "properties": {
-        "p_m": {"oneOf": [_VEC, {"type": "null"}]}, "p_autopilot_m": _VEC, "missing": {"type": "string"}}},
+        "phase": {"type": "string"}, "p_m": {"oneOf": [_VEC, {"type": "null"}]},
+        "p_autopilot_m": {"oneOf": [_VEC, {"type": "null"}]}, "missing": {"type": "string"}}},
     "logicflight.Contract": {"type": "object", "properties": {
         "setting": {"type": "string"}, "setting_index": {"type": "integer"}, "fallback": {"type": "string"},
         "solve_s": _NUM, "late_s": _NUM, "u_mps2": _VEC, "estimator_cpu_s": {"oneOf": [_NUM, {"type": "null"}]}}},
@@ -172,7 +175,7 @@ def write_flight_mcap(path: str | Path, plan_doc: dict, t0_unix_s: float,
         t0_unix_s: the plan's t0, UNIX seconds.
         true_states: drone id -> the vehicle log's rows (n, 11): UNIX time (s), ENU position
             (m), ENU velocity (m/s), attitude quaternion w, x, y, z (body FLU → ENU).
-        onboard: drone id -> the onboard service's per-period log rows (JSON lines).
+        onboard: drone id -> the onboard service's log rows, every phase (:mod:`onboard.log_rows`).
         mission: the flown mission (its sets and spec for the scene and the robustness).
         signals, t_s: the true positions (len(t_s), 3) per drone at the scoring samples
             ``t_s`` (s since t0): the margin and robustness topics (left out when None).
@@ -199,7 +202,8 @@ def write_flight_mcap(path: str | Path, plan_doc: dict, t0_unix_s: float,
         typed[kind, topic].log(message, log_time=_ns(t))
         count += 1
 
-    settings = sorted({r["setting"] for rows in onboard.values() for r in rows}, key=lambda k: (len(k), k))
+    settings = sorted({r["setting"] for rows in onboard.values() for r in rows if r.get("phase", PLAN) == PLAN},
+                      key=lambda k: (len(k), k))
     with foxglove.open_mcap(path, allow_overwrite=True, context=context):
         log(SceneUpdateChannel, "/scene", t0_unix_s, fm.SceneUpdate(entities=scene_entities(mission, plan_doc,
                                                                                                t0_unix_s)))
@@ -227,12 +231,16 @@ def write_flight_mcap(path: str | Path, plan_doc: dict, t0_unix_s: float,
                     rotation=rotation))
         for vid, rows in onboard.items():
             for r in rows:
+                phase = r.get("phase", PLAN)
                 put(f"/{vid}/state/estimated", "logicflight.EstimatedState", r["t"],
-                    {"p_m": r["p_est"], "p_autopilot_m": r["p_ap"], "missing": r.get("missing", "")})
-                if r["p_est"] is not None:
+                    {"phase": phase, "p_m": r.get("p_est"), "p_autopilot_m": r.get("p_ap"),
+                     "missing": r.get("missing", "")})
+                if r.get("p_est") is not None:
                     x, y, z = r["p_est"]
                     log(Point3InFrameChannel, f"/{vid}/estimate", r["t"], fm.Point3InFrame(
                         timestamp=_stamp(r["t"]), frame_id=WORLD, point=fm.Point3(x=x, y=y, z=z)))
+                if phase != PLAN:
+                    continue
                 put(f"/{vid}/contract", "logicflight.Contract", r["t"],
                     {"setting": r["setting"], "setting_index": settings.index(r["setting"]),
                      "fallback": r["fallback"] or "", "solve_s": r["solve_s"], "late_s": r["late_s"],

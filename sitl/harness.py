@@ -47,6 +47,7 @@ from groundstation.stl.trace import write_csv
 from onboard.control.config import ControllerConfig
 from onboard.control.rampc import ContractMPC
 from onboard.estimation.base import Camera
+from onboard.log_rows import PHASES, PLAN, read_log
 from onboard.reference import Reference
 from onboard.service import controller_kind
 from sitl.faults import EMULATOR_FAULTS, LOOP_FAULTS, parse_faults
@@ -321,8 +322,8 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
                 position_source: str = "mocap", secure: bool = False, solver: str = "slp",
                 plan_path: str | Path | None = None, seed: int = 0,
                 wind_mps: tuple[float, float, float] | None = None, start_error_m: float = 0.0,
-                gcs_port: int | None = None, airframe: str = "default", progress=print,
-                status: Callable[[str], None] | None = None) -> FlightReport:
+                gcs_port: int | None = None, airframe: str = "default", camera_height: str = "frame",
+                progress=print, status: Callable[[str], None] | None = None) -> FlightReport:
     """Plan and fly a mission (``drones`` = N: only its first N drones; ``min_altitude_m`` and
     the planner's ``mode`` and ``solver``: see :func:`plan_flight`; ``camera`` ``render`` or ``replay:DIR``,
     ``record_camera``: see :mod:`sitl.recordings`); see the module. ``estimator``: ``vo``
@@ -351,6 +352,9 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
     ``gcs_port``: each emulated vehicle's ground-station link sends there (QGroundControl's
     14550: it shows the fleet flying); PX4 SITL keeps its own. ``airframe``: the emulator's
     (:data:`sitl.vehicle.dynamics.AIRFRAMES`; ``sih`` flies :data:`SIH_AIRFRAME_MODEL`).
+    ``camera_height``: ``frame`` (the rendered frames carry their rangefinder's range) or
+    ``autopilot`` (they carry none, as a real camera's, and the onboard services give the VO
+    the autopilot's altitude: ``OnboardConfig.camera_height``).
     ``status``: called twice a second while the drones fly with the fleet's status line
     (:func:`sitl.live_status.fleet_status`), and with "" when they are done.
 
@@ -369,6 +373,10 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
     if autopilot not in AUTOPILOTS:
         raise ValueError(f"autopilot must be one of {', '.join(AUTOPILOTS)}, got {autopilot!r}")
     replay_dir = parse_camera(camera)
+    if camera_height not in ("frame", "autopilot"):
+        raise ValueError(f"camera_height must be frame or autopilot, got {camera_height!r}")
+    if camera_height == "autopilot" and (estimator != "vo" or replay_dir is not None):
+        raise ValueError("camera_height autopilot is for the rendered camera's VO (its frames then carry no range)")
     if estimator == "lidar" and (replay_dir is not None or record_camera):
         raise ValueError("--camera replay and --record-camera are for the camera; a LiDAR flight renders its sweeps")
     if contracts is None:
@@ -475,7 +483,7 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
                          camera_record=recording,
                          lidar_scene=arena_boxes(mission.workspace.lo, mission.workspace.hi)
                          if estimator == "lidar" else None, camera_model=SITL_CAMERA, autopilot=autopilot,
-                         position_source=position_source)
+                         position_source=position_source, camera_range=camera_height == "frame")
     try:
         gs_log = open(out / "groundstation.log", "w")
         logs.append(gs_log)
@@ -502,6 +510,7 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
                 "mavlink_url": f"udpin://127.0.0.1:{vehicle.companion_port}", "sysid": vehicle.instance,
                 "expected_params": PX4_PARAMS, "home_enu_m": list(fleet_runner.homes_enu_m[i]),
                 "estimator": estimator, "contracts": contracts, "controller": controller,
+                "camera_height": camera_height,
                 # the VO's ODOMETRY to EKF2 (on PX4 with motion capture, that is its external vision)
                 "forward_odometry": estimator != "autopilot"
                 and not (autopilot == "px4" and position_source == "mocap"),
@@ -616,11 +625,11 @@ def missed_periods(rows: list[dict], period_s: float) -> tuple[int, int]:
 def _score(mission, rho_planned: float, out: Path, ids: list[str], codes: dict, wall_s: float,
            period_s: float) -> FlightReport:
     t0 = None
-    per_drone_logs = {}
+    per_drone_logs, every_row = {}, {}  # the plan's rows; every row from takeoff to landing
     for vid in ids:
-        rows = [json.loads(line) for line in (out / f"onboard_{vid}.jsonl").read_text().splitlines()] \
-            if (out / f"onboard_{vid}.jsonl").exists() else []
-        per_drone_logs[vid] = rows
+        log = out / f"onboard_{vid}.jsonl"
+        every_row[vid] = read_log(log, PHASES) if log.exists() else []
+        rows = per_drone_logs[vid] = [r for r in every_row[vid] if r.get("phase", PLAN) == PLAN]
         if rows and t0 is None:
             t0 = rows[0]["t"]
     if t0 is None:
@@ -649,9 +658,9 @@ def _score(mission, rho_planned: float, out: Path, ids: list[str], codes: dict, 
             counts[r["setting"]] = counts.get(r["setting"], 0) + 1
         shares[vid] = {k: v / max(len(rows), 1) for k, v in counts.items()}
     doc = json.loads((out / "plan.json").read_text())
-    write_flight_mcap(out / "flight.mcap", doc, t0, true_states, per_drone_logs, mission, signals, t,
+    write_flight_mcap(out / "flight.mcap", doc, t0, true_states, every_row, mission, signals, t,
                       camera_dir=out / "camera" if (out / "camera").is_dir() else None)
-    write_tum_files(out / "tum", true_states, per_drone_logs)
+    write_tum_files(out / "tum", true_states, every_row)
     for d in doc["drones"]:
         ref = Reference(*(np.array(d["reference"][k]) for k in ("t_s", "p_m", "v_mps", "a_mps2")),
                         np.array(d["tube_m"]))

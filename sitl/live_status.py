@@ -50,6 +50,9 @@ def fleet_status(out: Path, ids: list[str], t0_unix_s: float, duration_s: float,
         except ValueError:
             parts.append(f"{vid} -")
             continue
+        if row.get("phase", "plan") != "plan":  # takeoff, hover, landing
+            parts.append(f"{vid} {row['phase']}")
+            continue
         error = max(abs(a - r) for a, r in zip(row["p_ap"], row["p_ref"]))
         fallback = f" {row['fallback']}" if row.get("fallback") else ""
         parts.append(f"{vid} {row['setting']}{fallback} {row['tube_m'] - error:+.3f} m")

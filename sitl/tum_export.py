@@ -5,8 +5,8 @@ Per drone ``<id>``, under ``OUT/tum/`` (written by evo's own TUM writer: one lin
 
 * ``<id>.true.tum`` — the vehicle's true position and attitude (body FLU → ENU), every row of
   its log, from takeoff to landing;
-* ``<id>.estimate.tum`` — the onboard estimate the controller used, every control period that
-  had one. The estimators report position only: its orientation is the identity, so compare
+* ``<id>.estimate.tum`` — the onboard estimate, every control period that had one, from
+  takeoff to landing. The estimators report position only: its orientation is the identity, so compare
   translations (evo's default ``--pose_relation trans_part``)::
 
       evo_ape tum OUT/tum/d1.true.tum OUT/tum/d1.estimate.tum --plot
@@ -28,7 +28,7 @@ def write_tum_files(folder: str | Path, true_states: dict[str, np.ndarray],
     Args:
         true_states: drone id -> the vehicle log's rows (n, 11): UNIX time s, ENU position m,
             velocity m/s, attitude quaternion w, x, y, z.
-        onboard: drone id -> the onboard service's per-period rows (``t``, ``p_est``).
+        onboard: drone id -> the onboard service's log rows (``t``, ``p_est``), takeoff to landing.
     """
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)

@@ -1,12 +1,12 @@
 """Operator commands typed on `logicflight groundstation`'s stdin, carried out on board in a
 SITL flight: hold and resume, a replan taken over in flight, land."""
 
-import json
 import re
 
 import numpy as np
 
 from groundstation.examples import MISSIONS_DIR
+from onboard.log_rows import read_log
 from tests.test_cli import run
 
 MISSION = str(MISSIONS_DIR / "reach-avoid-2.yaml")
@@ -28,7 +28,7 @@ def test_hold_resume_replan_and_land_act_on_board(tmp_path):
     assert re.search(r"command hold: holding(.|\n)*command resume: back on the plan at t = ", d1), d1[-3000:]
     assert re.search(r"plan v\d+ taken over at t = \d+\.\d+ s", d1), d1[-3000:]
     assert "plan flown" in d1 and "landed" in d1, d1[-2000:]
-    rows = [json.loads(line) for line in (tmp_path / "onboard_d1.jsonl").read_text().splitlines()]
+    rows = read_log(tmp_path / "onboard_d1.jsonl")
     t = np.array([row["t"] for row in rows])
     t0 = t[0]  # d1 ticks at offset 0: its first period is at t0
     gaps = np.diff(t)

@@ -4,6 +4,9 @@ rendered frames, and the flown trajectory satisfies the mission."""
 import subprocess
 import time
 
+import pytest
+
+from onboard.log_rows import read_log
 from tests.test_cli import run
 
 
@@ -28,20 +31,30 @@ def test_demo_flies_the_mission_end_to_end(tmp_path):
         log = (tmp_path / f"onboard_{d}.log").read_text()
         assert "plan flown" in log and "landed" in log, log[-2000:]
         assert "\x1b" not in log and "MAVSDK version" in log  # plain text: MAVSDK's colours stripped
-        rows = [json.loads(line) for line in (tmp_path / f"onboard_{d}.jsonl").read_text().splitlines()]
+        rows = read_log(tmp_path / f"onboard_{d}.jsonl")
         cpu = [r["est_cpu_s"] for r in rows]
         assert cpu[-1] > 0 and all(b >= a for a, b in zip(cpu, cpu[1:]))  # the estimator's CPU time, growing
+        # the log covers takeoff to landing: every phase in order, the autopilot's position in each
+        every = read_log(tmp_path / f"onboard_{d}.jsonl", ("takeoff", "hover", "plan", "landing"))
+        phases = [r["phase"] for r in every]
+        assert [p for i, p in enumerate(phases) if i == 0 or p != phases[i - 1]] == ["takeoff", "hover", "plan",
+                                                                                   "landing"]
+        assert every[0]["armed"] is not None and not every[-1]["armed"] and every[-1]["p_ap"][2] < 0.2
+        assert min(r["t_plan"] for r in every) < -5 and all(r["p_ap"] is not None for r in every[5:])
     from mcap.reader import make_reader
 
     with open(tmp_path / "flight.mcap", "rb") as f:
         topics = {channel.topic for _, channel, _ in make_reader(f).iter_messages()}
     for d in ("d1", "d2"):
-        assert {f"/{d}/plan", f"/{d}/state/true", f"/{d}/state/estimated", f"/{d}/contract"} <= topics, topics
+        assert {f"/{d}/plan", f"/{d}/pose", f"/{d}/state/estimated", f"/{d}/contract", f"/{d}/margin"} <= topics, topics
+    assert {"/scene", "/tf", "/robustness"} <= topics
+    assert {p.name for p in (tmp_path / "tum").iterdir()} == {f"{d}.{k}.tum" for d in ("d1", "d2")
+                                                              for k in ("true", "estimate")}
     for i in (1, 2):  # the VO estimates also reached the autopilots as ODOMETRY
         received = json.loads((tmp_path / "vehicles" / f"vehicle{i}.messages.json").read_text())
         assert received.get("ODOMETRY", 0) > 50, received
     report = (tmp_path / "report.md").read_text()
-    assert "estimator CPU s (energy J" in report and "contract (setting) over time" in report
+    assert "estimator CPU s (energy J" in report and "the contract (setting)" in report
     _assert_the_promise_was_kept(tmp_path)
     # nothing is left running
     left = subprocess.run(["pgrep", "-f", str(tmp_path)], capture_output=True, text=True).stdout.split()
@@ -70,7 +83,7 @@ def _assert_the_promise_was_kept(out, fallback_share_max=0.05):
         true = np.column_stack([flown[f"{d['id']}{axis}"] for axis in ("x", "y", "z")])
         excess = np.abs(true - p_ref).max(axis=1) - tube
         assert excess.max() <= 0, f"{d['id']} left its tube by {excess.max():.4f} m at t = {flown['t'][excess.argmax()]:.2f} s"
-        rows = [json.loads(line) for line in (out / f"onboard_{d['id']}.jsonl").read_text().splitlines()]
+        rows = read_log(out / f"onboard_{d['id']}.jsonl")
         logged_ref, _, _, logged_tube = ref.at(np.array([r["t_plan"] for r in rows]))  # the log's reference columns
         assert np.allclose([r["p_ref"] for r in rows], logged_ref) and np.allclose([r["tube_m"] for r in rows], logged_tube)
         fallback = np.mean([bool(r["fallback"]) for r in rows])
@@ -118,8 +131,6 @@ def test_a_recorded_flight_replays_into_a_new_one(tmp_path):
 
 
 def test_lidar_flight_flies_on_kiss_icp(tmp_path):
-    import json
-
     import numpy as np
 
     from groundstation.examples import MISSIONS_DIR
@@ -130,7 +141,7 @@ def test_lidar_flight_flies_on_kiss_icp(tmp_path):
     for d in ("d1", "d2"):
         log = (tmp_path / f"onboard_{d}.log").read_text()
         assert "plan flown" in log and "0 rejected by the gate" in log and "landed" in log, log[-2000:]
-        rows = [json.loads(line) for line in (tmp_path / f"onboard_{d}.jsonl").read_text().splitlines()]
+        rows = read_log(tmp_path / f"onboard_{d}.jsonl")
         assert {row["setting"] for row in rows} <= {"v1/r20", "v0.5/r20", "v0.4/r20"}  # the arena's table
         estimated = [row for row in rows if row["p_est"] is not None]
         assert len(estimated) > 0.9 * len(rows)
@@ -156,3 +167,29 @@ def test_vo_flight_on_px4_sihs_airframe_keeps_its_tube(tmp_path):
     assert "the identified vehicle model sitl/models/emulator-sih.json" in r.stdout
     assert "vehicles: emulated (sih airframe), wind, gusts" in r.stdout
     _assert_the_promise_was_kept(tmp_path, fallback_share_max=0.25)
+
+
+@pytest.mark.slow
+def test_vo_on_frames_without_a_range_flies_on_the_autopilots_altitude(tmp_path):
+    # a real camera's frames carry no range: the service gives the VO the autopilot's altitude
+    import json
+
+    import numpy as np
+
+    from groundstation.examples import MISSIONS_DIR
+
+    r = run("sitl", str(MISSIONS_DIR / "reach-avoid-2.yaml"), "--camera-height", "autopilot", "--out",
+            str(tmp_path), timeout=240)
+    assert r.returncode == 0 and "(satisfied)" in r.stdout, r.stdout[-3000:] + r.stderr[-3000:]
+    for d in ("d1", "d2"):
+        log = (tmp_path / f"onboard_{d}.log").read_text()
+        assert "plan flown" in log and "0 rejected by the gate" in log and "landed" in log, log[-2000:]
+        assert json.loads((tmp_path / f"onboard_{d}.yaml").read_text())["camera_height"] == "autopilot"
+        rows = read_log(tmp_path / f"onboard_{d}.jsonl")
+        estimated = [row for row in rows if row["p_est"] is not None]
+        assert len(estimated) > 0.9 * len(rows)
+        truth = np.loadtxt(tmp_path / "vehicles" / f"vehicle{d[1]}.csv", delimiter=",", skiprows=1, usecols=range(4))
+        error = [np.abs(np.array(row["p_est"]) - [np.interp(row["t"], truth[:, 0], truth[:, k]) for k in (1, 2, 3)])
+                 .max() for row in estimated]
+        assert np.percentile(error, 90) < 0.03, np.percentile(error, 90)
+    _assert_the_promise_was_kept(tmp_path)

@@ -53,12 +53,15 @@ def frame_message(fleet: str, vehicle: str, t: float, seq: int, image: np.ndarra
 
 
 class RenderedSource:
-    """The downward camera at a vehicle's true pose; ``pose()`` gives (p ENU, R body→world)."""
+    """The downward camera at a vehicle's true pose; ``pose()`` gives (p ENU, R body→world).
+    ``with_range``: the frames carry the rangefinder's range along the optical axis (False:
+    none, as a real camera's)."""
 
     def __init__(self, pose: Callable[[], tuple[np.ndarray, np.ndarray]], renderer: DownwardCamera | None = None,
-                 seed: int = 0) -> None:
+                 seed: int = 0, with_range: bool = True) -> None:
         self.pose, self.renderer = pose, renderer or DownwardCamera(seed=seed)
         self.rng = np.random.default_rng(seed)
+        self.with_range = with_range
 
     def frame(self, t: float):
         """(image, camera, range m) at the vehicle's pose now, or None (camera not facing down)."""
@@ -68,7 +71,8 @@ class RenderedSource:
         T = camera_pose(p, R)
         if T[2, 2] >= 0:
             return None
-        return self.renderer.render(T, self.rng), self.renderer.camera, self.renderer.range_to_ground(T)
+        return (self.renderer.render(T, self.rng), self.renderer.camera,
+                self.renderer.range_to_ground(T) if self.with_range else None)
 
 
 REPLAY_MAX_LATE_S = 0.25

@@ -18,7 +18,8 @@ EuRoC dataset per vehicle (:class:`sitl.sensors.recorder.FrameRecorder`). With
 ``lidar_scene`` (boxes, :func:`sitl.sensors.lidar.arena_boxes`) each vehicle publishes its
 LiDAR's sweeps at 10 Hz on ``<fleet>/v/<name>/lidar`` instead of camera frames;
 ``camera_model`` (an ``onboard.estimation.base.Camera``) sets the rendered camera's
-intrinsics and size (default: :data:`sitl.sensors.camera.DEFAULT_CAMERA`).
+intrinsics and size (default: :data:`sitl.sensors.camera.DEFAULT_CAMERA`); ``camera_range``
+False renders frames without the rangefinder's range (a real camera's).
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ AUTOPILOTS = ("emulator", "px4")
 
 def _sensor_publisher(session, fleet: str, name: str, vehicle: EmulatedPX4, seed: int,
                       replay: tuple[str, float] | None, record: str | None, lidar_scene: list | None,
-                      camera_model=None):
+                      camera_model=None, camera_range: bool = True):
     """The vehicle's sensor on its bus, started: (publisher, recorder or None)."""
     from sitl.sensors.stream import CameraPublisher, LidarPublisher, RenderedSource, ReplaySource
 
@@ -58,7 +59,7 @@ def _sensor_publisher(session, fleet: str, name: str, vehicle: EmulatedPX4, seed
         from sitl.sensors.camera import DEFAULT_CAMERA, DownwardCamera
 
         renderer = DownwardCamera(camera=camera_model or DEFAULT_CAMERA, seed=seed)
-        source = RenderedSource(pose, renderer)
+        source = RenderedSource(pose, renderer, with_range=camera_range)
         camera = renderer.camera
     recorder = on_published = None
     if record is not None:
@@ -87,7 +88,7 @@ def _start_vehicle(config: VehicleConfig, autopilot: str, px4: dict | None):
 def _child(config: VehicleConfig, stop, parent_pid: int, duration_s: float | None,
            camera: tuple[str, str] | None, name: str, replay: tuple[str, float] | None = None,
            record: str | None = None, lidar_scene: list | None = None, camera_model=None,
-           autopilot: str = "emulator", px4: dict | None = None) -> None:
+           autopilot: str = "emulator", px4: dict | None = None, camera_range: bool = True) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops us
     cv2.setNumThreads(1)  # one vehicle of many on this machine: rendering keeps to its own core
     vehicle = _start_vehicle(config, autopilot, px4)
@@ -98,7 +99,7 @@ def _child(config: VehicleConfig, stop, parent_pid: int, duration_s: float | Non
         fleet, endpoint = camera  # a local bus, as on the drone: the sensor listens, the service connects
         session = open_session(SessionConfig(mode="peer", listen=[endpoint]))
         publisher, recorder = _sensor_publisher(session, fleet, name, vehicle, config.seed, replay, record,
-                                                lidar_scene, camera_model)
+                                                lidar_scene, camera_model, camera_range)
     end = None if duration_s is None else time.monotonic() + duration_s
     try:
         while not stop.is_set() and os.getppid() == parent_pid and (end is None or time.monotonic() < end):
@@ -128,7 +129,8 @@ class Fleet:
                  names: list[str] | None = None, faults: dict[str, tuple] | None = None,
                  camera_replay: list[tuple[str, float]] | None = None,
                  camera_record: list[str] | None = None, lidar_scene: list | None = None,
-                 camera_model=None, autopilot: str = "emulator", position_source: str = "mocap") -> None:
+                 camera_model=None, autopilot: str = "emulator", position_source: str = "mocap",
+                 camera_range: bool = True) -> None:
         if count < 1:
             raise ValueError("count must be at least 1")
         if autopilot not in AUTOPILOTS:
@@ -176,7 +178,8 @@ class Fleet:
                                                            None if camera is None else (camera[0], camera[1][i]), name,
                                                            None if camera_replay is None else camera_replay[i],
                                                            None if camera_record is None else camera_record[i],
-                                                           lidar_scene, camera_model, autopilot, homes[i]),
+                                                           lidar_scene, camera_model, autopilot, homes[i],
+                                                           camera_range),
                                       name=f"px4-sitl-{c.instance}", daemon=True)
                           for i, (c, name) in enumerate(zip(self.configs, self.names))]
 

@@ -10,6 +10,7 @@ import time
 import numpy as np
 import pytest
 
+from onboard.log_rows import read_log
 from onboard.vehicle.frames import geodetic_of
 from onboard.vehicle.link import AutopilotLink, LinkConfig, LinkError, SetpointENU, odometry_quality
 from sitl.vehicle import px4_sitl
@@ -183,8 +184,6 @@ def test_px4_flies_the_builtin_mission_securely_through_a_ground_link_cut(tmp_pa
     kept yet (the robust MPC is admissible only where the tube is wide; docs/sitl.md, the real PX4),
     so the test checks the spec, the chain, the failsafe path and that the controller chose
     among admissible settings wherever it was not on its fallback."""
-    import json
-
     from groundstation.examples import MISSIONS_DIR
     from tests.test_cli import run
 
@@ -197,7 +196,7 @@ def test_px4_flies_the_builtin_mission_securely_through_a_ground_link_cut(tmp_pa
         log = (tmp_path / f"onboard_{d}.log").read_text()
         assert "plan flown" in log and "landed" in log, log[-2000:]
         assert "connected to system" in log and "parameters as expected" in log, log[-2000:]
-        rows = [json.loads(line) for line in (tmp_path / f"onboard_{d}.jsonl").read_text().splitlines()]
+        rows = read_log(tmp_path / f"onboard_{d}.jsonl")
         decided = [r for r in rows if not r["fallback"]]
         assert decided and all(r["setting"] in r["admissible"] for r in decided), d
     truth = np.loadtxt(tmp_path / "vehicles" / "vehicle1.csv", delimiter=",", skiprows=1, usecols=range(4))
