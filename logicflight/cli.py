@@ -854,6 +854,8 @@ def sitl(
     position_source: Literal["mocap", "gps"] = typer.Option("mocap", "--position-source", help=POSITION_SOURCE_HELP),
     secure: bool = typer.Option(False, "--secure", help="Mission: the fleet's Zenoh as deployed, mutual TLS with "
                                 "a PKI generated for the flight and the router's per-drone ACL."),
+    rerun: bool = typer.Option(False, "--rerun", help="Mission: also write flight.rrd, a rerun recording "
+                               "(rerun flight.rrd; needs rerun-sdk)."),
     camera_height: Literal["frame", "autopilot"] = typer.Option(
         "frame", "--camera-height", help="Mission, VO: where the VO's ground depth gets the camera's distance to "
         "the ground: frame (the rendered frames' rangefinder) or autopilot (frames without a range, as a real "
@@ -871,7 +873,7 @@ def sitl(
              mode=mode, solver=solver, camera=camera_source, record_camera=record_camera, calm=calm, calibration=calibration,
              commands=commands, autopilot=autopilot, position_source=position_source, secure=secure,
              plan_path=plan, seed=seed, wind_mps=wind_mps, start_error_m=start_error, gcs_port=gcs_port or None,
-             airframe=airframe, camera_height=camera_height)
+             airframe=airframe, camera_height=camera_height, rerun=rerun)
         return
     import time
 
@@ -934,7 +936,8 @@ def _fly(mission: Path, out: Path, controller: str, estimator: str, contracts: O
          commands: Optional[str] = None, autopilot: str = "emulator", position_source: str = "mocap",
          secure: bool = False, solver: str = "slp", plan_path: Optional[Path] = None, seed: int = 0,
          wind_mps: tuple[float, float, float] | None = None, start_error_m: float = 0.0,
-         gcs_port: int | None = None, airframe: str = "default", camera_height: str = "frame") -> None:
+         gcs_port: int | None = None, airframe: str = "default", camera_height: str = "frame",
+         rerun: bool = False) -> None:
     from groundstation.mission import MissionError
     from sitl.harness import PlanNotFlyable, fly_mission
     from sitl.live_status import status_writer
@@ -946,7 +949,7 @@ def _fly(mission: Path, out: Path, controller: str, estimator: str, contracts: O
                         calm=calm, calibration=calibration, commands=commands, autopilot=autopilot,
                         position_source=position_source, secure=secure, solver=solver, plan_path=plan_path,
                         seed=seed, wind_mps=wind_mps, start_error_m=start_error_m, gcs_port=gcs_port,
-                        airframe=airframe, camera_height=camera_height, progress=typer.echo,
+                        airframe=airframe, camera_height=camera_height, rerun=rerun, progress=typer.echo,
                         status=status_writer())
     except PlanNotFlyable as e:  # the same "no" as plan's
         _fail(str(e), 1)

@@ -33,15 +33,20 @@ ANCHOR_CARRY_MAX_S = 0.5  # an anchor is carried to the restart frame's time by 
 GROUND_MAX_AGE_S = 0.25  # a height or range from the service serves frames within this of its time
 
 
-def with_ground(frame, ground: tuple[float, float | None, float | None] | None):
+def with_ground(frame, ground: tuple[float, float | None, float | None, float] | None):
     """The frame with the service's range or height (``ground`` = (UNIX time s, range m along
-    the camera's axis or None, height m above the ground or None)) when the frame has no
-    range of its own and the value is within GROUND_MAX_AGE_S of the frame; else the frame."""
+    the camera's axis or None, height m above the ground or None, vertical speed m/s up)) when
+    the frame has no range of its own and the value is within GROUND_MAX_AGE_S of the frame;
+    else the frame. A height is carried to the frame's time at the vertical speed (the
+    autopilot's altitude arrives at its own times; 50 ms at 0.6 m/s is 3 cm)."""
     if ground is None or frame.range_m is not None or abs(frame.t_s - ground[0]) > GROUND_MAX_AGE_S:
         return frame
     from dataclasses import replace
 
-    return replace(frame, range_m=ground[1], height_m=ground[2])
+    t, range_m, height_m, climb_mps = ground
+    if height_m is not None:
+        height_m = height_m + climb_mps * (frame.t_s - t)
+    return replace(frame, range_m=range_m, height_m=height_m)
 
 
 def carried_pose(T_world_cam: np.ndarray, t_s: float | None, velocity_mps: np.ndarray | None,
@@ -150,11 +155,12 @@ class EstimatorProcess:
         self.latest = None
         self._anchors_pending += 1
 
-    def ground(self, t_s: float, range_m: float | None = None, height_m: float | None = None) -> None:
+    def ground(self, t_s: float, range_m: float | None = None, height_m: float | None = None,
+               climb_mps: float = 0.0) -> None:
         """The camera's range to the ground along its axis, or its height above the ground
-        (metres), at UNIX time ``t_s``: for the frames that carry no range (a real camera's;
-        :func:`with_ground`)."""
-        self._send(("ground", float(t_s), range_m, height_m))
+        (metres) and its vertical speed (m/s, up), at UNIX time ``t_s``: for the frames that
+        carry no range (a real camera's; :func:`with_ground`)."""
+        self._send(("ground", float(t_s), range_m, height_m, float(climb_mps)))
 
     def poll(self) -> PoseEstimate | None:
         """Take in what the child has sent; returns the newest estimate (``latest``)."""

@@ -558,7 +558,8 @@ class OnboardService:
                 if now_mono - tel.ground_distance_stamp <= GROUND_MAX_AGE_S:
                     worker.ground(now - (now_mono - tel.ground_distance_stamp), range_m=tel.ground_distance_m)
                 else:
-                    worker.ground(now - (now_mono - tel.stamp), height_m=float(tel.position_m[2]))
+                    worker.ground(now - (now_mono - tel.stamp), height_m=float(tel.position_m[2]),
+                                  climb_mps=float(tel.velocity_mps[2]))
             await asyncio.sleep(self.cfg.control.period_s)
 
     @property

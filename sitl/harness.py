@@ -59,6 +59,7 @@ from sitl.operator import OperatorScript, parse_commands
 from sitl.ports import claim_udp_block, free_port, free_tcp_endpoint
 from sitl.recordings import parse_camera, replay_sources, write_recording_index
 from sitl.sensors.lidar import arena_boxes
+from sitl.rerun_export import check_rerun, write_rerun_recording
 from sitl.tum_export import write_tum_files
 from sitl.vehicle.dynamics import AIRFRAMES
 from sitl.vehicle.fleet import AUTOPILOTS, Fleet
@@ -323,7 +324,7 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
                 plan_path: str | Path | None = None, seed: int = 0,
                 wind_mps: tuple[float, float, float] | None = None, start_error_m: float = 0.0,
                 gcs_port: int | None = None, airframe: str = "default", camera_height: str = "frame",
-                progress=print, status: Callable[[str], None] | None = None) -> FlightReport:
+                rerun: bool = False, progress=print, status: Callable[[str], None] | None = None) -> FlightReport:
     """Plan and fly a mission (``drones`` = N: only its first N drones; ``min_altitude_m`` and
     the planner's ``mode`` and ``solver``: see :func:`plan_flight`; ``camera`` ``render`` or ``replay:DIR``,
     ``record_camera``: see :mod:`sitl.recordings`); see the module. ``estimator``: ``vo``
@@ -355,6 +356,7 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
     ``camera_height``: ``frame`` (the rendered frames carry their rangefinder's range) or
     ``autopilot`` (they carry none, as a real camera's, and the onboard services give the VO
     the autopilot's altitude: ``OnboardConfig.camera_height``).
+    ``rerun``: also write ``flight.rrd``, a rerun recording (:mod:`sitl.rerun_export`; needs rerun-sdk).
     ``status``: called twice a second while the drones fly with the fleet's status line
     (:func:`sitl.live_status.fleet_status`), and with "" when they are done.
 
@@ -373,6 +375,8 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
     if autopilot not in AUTOPILOTS:
         raise ValueError(f"autopilot must be one of {', '.join(AUTOPILOTS)}, got {autopilot!r}")
     replay_dir = parse_camera(camera)
+    if rerun:
+        check_rerun()
     if camera_height not in ("frame", "autopilot"):
         raise ValueError(f"camera_height must be frame or autopilot, got {camera_height!r}")
     if camera_height == "autopilot" and (estimator != "vo" or replay_dir is not None):
@@ -547,7 +551,7 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
             f.close()
             _strip_terminal_colours(Path(f.name))
     progress("all processes stopped; scoring the flight")
-    return _score(mission, planned_rho, out, ids, codes, time.monotonic() - started, control.period_s)
+    return _score(mission, planned_rho, out, ids, codes, time.monotonic() - started, control.period_s, rerun)
 
 
 def start_offsets_m(n: int, radius_m: float, seed: int) -> np.ndarray:
@@ -623,7 +627,7 @@ def missed_periods(rows: list[dict], period_s: float) -> tuple[int, int]:
 
 
 def _score(mission, rho_planned: float, out: Path, ids: list[str], codes: dict, wall_s: float,
-           period_s: float) -> FlightReport:
+           period_s: float, rerun: bool = False) -> FlightReport:
     t0 = None
     per_drone_logs, every_row = {}, {}  # the plan's rows; every row from takeoff to landing
     for vid in ids:
@@ -661,6 +665,8 @@ def _score(mission, rho_planned: float, out: Path, ids: list[str], codes: dict, 
     write_flight_mcap(out / "flight.mcap", doc, t0, true_states, every_row, mission, signals, t,
                       camera_dir=out / "camera" if (out / "camera").is_dir() else None)
     write_tum_files(out / "tum", true_states, every_row)
+    if rerun:
+        write_rerun_recording(out / "flight.rrd", mission, doc, t0, true_states, every_row, signals, t)
     for d in doc["drones"]:
         ref = Reference(*(np.array(d["reference"][k]) for k in ("t_s", "p_m", "v_mps", "a_mps2")),
                         np.array(d["tube_m"]))

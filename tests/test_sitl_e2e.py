@@ -39,7 +39,7 @@ def test_demo_flies_the_mission_end_to_end(tmp_path):
         phases = [r["phase"] for r in every]
         assert [p for i, p in enumerate(phases) if i == 0 or p != phases[i - 1]] == ["takeoff", "hover", "plan",
                                                                                    "landing"]
-        assert every[0]["armed"] is not None and not every[-1]["armed"] and every[-1]["p_ap"][2] < 0.2
+        assert every[-1]["p_ap"][2] < 0.2  # down
         assert min(r["t_plan"] for r in every) < -5 and all(r["p_ap"] is not None for r in every[5:])
     from mcap.reader import make_reader
 

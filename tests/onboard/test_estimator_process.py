@@ -173,8 +173,9 @@ def test_a_height_serves_only_frames_near_its_time_and_never_replaces_a_range():
 
     frame = SensorFrame(t_s=100.0)
     assert ep.with_ground(frame, None) is frame
-    assert ep.with_ground(frame, (100.2, None, 1.5)).height_m == 1.5
-    assert ep.with_ground(frame, (100.0 - ep.GROUND_MAX_AGE_S - 0.01, None, 1.5)) is frame  # too old
+    assert ep.with_ground(frame, (100.0, None, 1.5, 0.0)).height_m == 1.5
+    assert ep.with_ground(frame, (100.2, None, 1.5, -0.5)).height_m == pytest.approx(1.6)  # carried to the frame
+    assert ep.with_ground(frame, (100.0 - ep.GROUND_MAX_AGE_S - 0.01, None, 1.5, 0.0)) is frame  # too old
     ranged = SensorFrame(t_s=100.0, range_m=2.0)
-    assert ep.with_ground(ranged, (100.0, 1.0, None)) is ranged
-    assert ep.with_ground(frame, (100.0, 1.7, None)).range_m == 1.7  # the autopilot's rangefinder
+    assert ep.with_ground(ranged, (100.0, 1.0, None, 0.0)) is ranged
+    assert ep.with_ground(frame, (100.0, 1.7, None, 0.3)).range_m == 1.7  # the autopilot's rangefinder

@@ -125,3 +125,22 @@ def test_tum_files_read_back_by_evo(tmp_path):
     estimate = read_tum_trajectory_file(paths[1])
     assert estimate.num_poses == 2  # the period without an estimate is left out
     np.testing.assert_allclose(estimate.timestamps, [T0, T0 + 0.1])
+
+
+def test_rerun_recording_reads_back_with_every_entity(tmp_path):
+    from rerun.chunk import RrdReader
+
+    from sitl.rerun_export import write_rerun_recording
+
+    mission, plan, true, onboard = _flight()
+    t = np.arange(121) * 0.05
+    signals = {"d1": np.column_stack([np.linspace(-1.5, 1.7, t.size), np.linspace(-1.5, 1.7, t.size),
+                                      np.full(t.size, 1.75)])}
+    path = write_rerun_recording(tmp_path / "flight.rrd", mission, plan, T0, true, onboard, signals, t)
+    summary = str(RrdReader(path).store().summary())
+    entities = {line.split()[0] for line in summary.splitlines() if line.startswith("/")}
+    assert {"/world/workspace", "/world/sets/unsafe", "/world/sets/goal", "/world/sets/post", "/world/d1/plan",
+            "/world/d1/body", "/world/d1/estimate", "/world/d1/tube", "/plots/d1/margin_m",
+            "/plots/d1/error_m"} <= entities, entities
+    body = next(line for line in summary.splitlines() if line.startswith("/world/d1/body ") and "static=False" in line)
+    assert "rows=5" in body  # every row of the vehicle's log
