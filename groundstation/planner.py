@@ -233,8 +233,9 @@ class FleetPlanner:
             (``FleetPlan.floor_met``, ``floor_failure()``). Robustness and tubes are
             always those of the mission's own spec; per-drone ``rho_own`` and the own-task
             bounds are of the floored one.
-        progress: optional ``progress(iteration, objective, best exact sampled ρ so far)``
-            called every iteration (the smooth value for ipopt, the exact one for slp).
+        progress: optional ``progress(iteration, objective, best exact sampled ρ so far,
+            start, starts)`` called every iteration (the smooth value for ipopt, the exact one
+            for slp; ``start`` of ``starts`` = max_starts: the initial guess being solved).
     """
 
     def __init__(self, mission: Mission, *, mode: str = "R", solver: str = "slp", k: float = 50.0,
@@ -265,6 +266,7 @@ class FleetPlanner:
         self.mission, self.mode, self.k, self.max_starts = mission, mode, k, max_starts
         self.target_rho = float(target_rho)
         self.solver, self.tol, self.time_limit_s, self.progress = solver, tol, time_limit_s, progress
+        self._start = 1  # the start being solved (progress)
         self.max_iter = max_iter or (400 if solver == "ipopt" else 60)
         m = mission
         self.K, self.n = m.n_waypoints, m.samples_per_segment
@@ -417,7 +419,7 @@ class FleetPlanner:
             if self._feasible(paths):
                 rho = float(robustness_at_start(m.spec, self.sampled_signals(paths)))
                 self._best_seen = max(self._best_seen, rho)
-            progress(it, smooth, self._best_seen)
+            progress(it, smooth, self._best_seen, self._start, self.max_starts)
 
         # The initial guess is already good: a small barrier parameter keeps IPOPT from
         # first pushing s far down towards the analytic centre of the many epigraph rows.
@@ -663,6 +665,7 @@ class FleetPlanner:
             if best is not None and time.perf_counter() >= deadline:
                 n, cut = n - 1, True  # the budget is spent: no further start
                 break
+            self._start = n
             if warm is not None and n == 1:
                 z0 = warm.z
             else:
@@ -694,7 +697,7 @@ class FleetPlanner:
 
         def on_iterate(it: int, z: np.ndarray, rho: float) -> None:
             self._best_seen = max(self._best_seen, rho)
-            self.progress(it, rho, self._best_seen)
+            self.progress(it, rho, self._best_seen, self._start, self.max_starts)
 
         accept = (lambda z: self._stop_check(z, params)) if self.mode == "B" else None
         if self.slp_variant == "blocks":
@@ -884,13 +887,13 @@ def plan_with_fallback(mission: Mission, *, solver: str = "slp", fallback: bool 
     (the planner of that plan, the plan).
 
     ``time_budget_s`` covers both solves (the second gets what is left); ``progress(solver,
-    iteration, objective, best)`` as FleetPlanner's with the solver's name in front; ``say``
+    iteration, objective, best, start, starts)`` as FleetPlanner's with the solver's name in front; ``say``
     hears the switch and its outcome in one line each; ``options`` go to both planners.
     """
     started = time.perf_counter()
 
     def planner_for(name: str, budget: float | None) -> FleetPlanner:
-        shown = None if progress is None else (lambda it, obj, best: progress(name, it, obj, best))
+        shown = None if progress is None else (lambda *args: progress(name, *args))
         return FleetPlanner(mission, solver=name, time_budget_s=budget, progress=shown, **options)
 
     name = resolved_solver(solver, len(mission.drones))

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import sys
+import time
 from pathlib import Path
 from typing import Literal, Optional
 
@@ -164,21 +165,23 @@ def _plan_and_report(mission, *, mode: str, out: Optional[Path], csv: Optional[P
 
     from groundstation.plan_file import write_plan, write_reference_csv
     from groundstation.planner import FleetPlanner, plan_with_fallback
+    from logicflight.status_line import status_writer
 
-    console = Console(stderr=True)
-    status = console.status(f"building the {solver} problem...") if live else None
-    if status is not None:
-        status.start()
+    show = status_writer(sys.stderr) if live else None
+    started = time.perf_counter()
+    if show is not None:
+        show(f"planning {mission.name}: building the {solver} problem")
 
-    def progress(name: str, it: int, objective: float, best: float) -> None:
-        if status is not None:
-            what = "smooth robustness" if name == "ipopt" else "exact robustness (sampled)"
-            step = {"ipopt": "IPOPT iteration", "slp-blocks": "slp-blocks block solve"}.get(name, f"{name} LP")
-            status.update(f"{step} {it}: {what} {objective:+.4f}, "
-                          f"best exact (sampled) {best:+.4f}")
+    def progress(name: str, it: int, objective: float, best: float, start: int, starts: int) -> None:
+        what = "smooth robustness" if name == "ipopt" else "exact robustness (sampled)"
+        step = {"ipopt": "IPOPT iteration", "slp-blocks": "block solve"}.get(name, "LP")
+        show(f"planning: {time.perf_counter() - started:.1f} s, {name} start {start}/{starts}, {step} {it}: "
+             f"{what} {objective:+.4f}, best exact (sampled) {best:+.4f}")
 
     def say(line: str) -> None:
-        (console.print if status is not None else typer.echo)(line)
+        if show is not None:
+            show("")  # end the status line first
+        typer.echo(line)
 
     try:
         floors = {d.id: tube_floor_m for d in mission.drones} if tube_floor_m > 0 else None
@@ -190,12 +193,12 @@ def _plan_and_report(mission, *, mode: str, out: Optional[Path], csv: Optional[P
                                    progress=None if not live else (lambda *a: progress(solver, *a)))
             plan = planner.replan(*replan)
     except ValueError as e:  # replanning inputs that do not fit the mission
-        if status is not None:
-            status.stop()
+        if show is not None:
+            show("")
         _fail(str(e))
     finally:
-        if status is not None:
-            status.stop()
+        if show is not None:
+            show("")
     best_possible = _own_task_bounds(planner) if bounds else {}
     table = Table(title=f"{mission.name}: {len(mission.drones)} drone(s), {mission.trajectory}, mode {mode}")
     for col in ("drone", "sysid", "ρ own") + (("ρ own ≤",) if bounds else ()) + (
@@ -940,7 +943,7 @@ def _fly(mission: Path, out: Path, controller: str, estimator: str, contracts: O
          rerun: bool = False) -> None:
     from groundstation.mission import MissionError
     from sitl.harness import PlanNotFlyable, fly_mission
-    from sitl.live_status import status_writer
+    from logicflight.status_line import status_writer
 
     try:
         r = fly_mission(mission, out, controller=controller, estimator=estimator, contracts=contracts,

@@ -124,8 +124,12 @@ SITL_AUTOPILOT_POSITION_ERROR_M = 0.02
 period, m (``FailsafePolicy.autopilot_position_error_m`` of emulator flights): 4 σ of the 3 mm
 telemetry noise plus the 5 ms latency at 1 m/s, rounded up. An estimate further from it than
 its setting's contract error plus this is outside its contract, and the VO restarts from the
-autopilot's pose. Flights on PX4 leave it unset (EKF2's own error is not bounded here): only
-the 0.5 m gate applies."""
+autopilot's pose. VO flights only: flights on PX4 leave it unset (EKF2's own error is not
+bounded here), and so do LiDAR flights (their 10 Hz sweeps arrive up to 0.25 s old and are
+carried to the period at the telemetry's velocity, an error the check does not bound, and
+kiss-icp takes more than the 0.5 s estimator timeout to settle after a restart: with the check,
+the built-in mission's LiDAR drones were restarted until their estimator-loss failsafe landed
+them); only the 0.5 m gate applies there."""
 
 SITL_CAMERA = Camera(fx=190.0, fy=190.0, cx=159.5, cy=119.5, width=320, height=240)
 """The downward camera a SITL flight renders: 320×240 with the field of view (80° × 65°) of
@@ -524,7 +528,8 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
                 "control": flight_control(autopilot, airframe),
                 "model": None if calibration or not model.exists() else str(model),
                 "failsafe": ({"estimate_max_age_s": LIDAR_MAX_AGE_S} if estimator == "lidar" else {})
-                | ({"autopilot_position_error_m": SITL_AUTOPILOT_POSITION_ERROR_M} if autopilot == "emulator" else {}),
+                | ({"autopilot_position_error_m": SITL_AUTOPILOT_POSITION_ERROR_M}
+                   if autopilot == "emulator" and estimator == "vo" else {}),
                 "log_path": str(out / f"onboard_{vid}.jsonl"), "state_dir": str(out / "state")}))
             log = open(out / f"onboard_{vid}.log", "w")
             logs.append(log)

@@ -5,21 +5,15 @@ the plan's time and, per drone, the estimator setting it flies, its fallback if 
 "brake") and the tube margin at its last control period (tube − |autopilot position −
 reference|∞, metres: the autopilot's position stands in for the true one while flying).
 Read from the files the processes write (the onboard services' logs and per-period jsonl),
-so it costs the flight nothing. On a terminal the line is rewritten in place twice a second;
-elsewhere (a pipe, a file) a plain line is written every :data:`PLAIN_EVERY_S`.
+so it costs the flight nothing. The command line shows it with
+:func:`logicflight.status_line.status_writer` (in place on a terminal, a plain line every 5 s
+elsewhere).
 """
 
 from __future__ import annotations
 
 import json
-import shutil
-import sys
-import time
 from pathlib import Path
-from typing import Callable, TextIO
-
-PLAIN_EVERY_S = 5.0
-TERMINAL_EVERY_S = 0.5
 
 
 def _last_line(path: Path, prefix: str = "") -> str:
@@ -58,32 +52,3 @@ def fleet_status(out: Path, ids: list[str], t0_unix_s: float, duration_s: float,
         parts.append(f"{vid} {row['setting']}{fallback} {row['tube_m'] - error:+.3f} m")
     t = min(now_unix_s - t0_unix_s, duration_s)
     return f"t = {t:4.1f} of {duration_s:.1f} s (setting, tube margin) | " + " | ".join(parts)
-
-
-def status_writer(stream: TextIO | None = None) -> Callable[[str], None]:
-    """A callable that shows status lines on ``stream`` (default stdout): in place on a
-    terminal, at most every :data:`TERMINAL_EVERY_S`; elsewhere one line every
-    :data:`PLAIN_EVERY_S`. Call it with "" to end the line (the flight is over)."""
-    stream = stream or sys.stdout
-    terminal = stream.isatty()
-    every = TERMINAL_EVERY_S if terminal else PLAIN_EVERY_S
-    last = [-float("inf"), False]  # when the last line was shown, whether one is open on the terminal
-
-    def show(line: str) -> None:
-        if not line:
-            if last[1]:
-                stream.write("\n")
-                stream.flush()
-                last[1] = False
-            return
-        if time.monotonic() - last[0] < every:
-            return
-        last[0] = time.monotonic()
-        if terminal:
-            stream.write("\r\x1b[K" + line[:max(20, shutil.get_terminal_size().columns - 1)])
-            last[1] = True
-        else:
-            stream.write(line + "\n")
-        stream.flush()
-
-    return show

@@ -85,6 +85,8 @@ def test_plan_writes_plan_and_csv_that_check_accepts(tmp_path):
     assert r.returncode == 0, r.stdout + r.stderr
     assert "satisfied" in r.stdout and "min separation" in r.stdout
     assert (tmp_path / "p.json").is_file()
+    # off a terminal the planning status is plain lines, no terminal control codes
+    assert r.stderr.startswith("planning ") and "\x1b" not in r.stderr and "\r" not in r.stderr, r.stderr
     r = run("check", str(tmp_path / "m.yaml"), str(tmp_path / "r.csv"))
     assert r.returncode == 0 and "satisfied" in r.stdout
     # checking the reference against the mission (separation included) gives the plan's

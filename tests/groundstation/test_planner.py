@@ -286,3 +286,11 @@ def test_no_trajectory_within_the_planners_constraints_leaves_the_workspace_betw
             assert res.status == 0
             furthest = D_p[i, 0] * p0[axis] + c @ res.x
             assert ws.lo[axis] - 1e-9 <= furthest <= ws.hi[axis] + 1e-9, (axis, i, furthest)
+
+
+def test_progress_tells_the_iteration_the_best_robustness_and_the_start(mission):
+    seen = []
+    plan = FleetPlanner(mission, mode="B", max_starts=3, progress=lambda *a: seen.append(a)).plan()
+    assert plan.satisfied and seen
+    assert all(len(a) == 5 and 1 <= a[3] <= a[4] == 3 for a in seen)
+    assert [a[0] for a in seen if a[3] == 1][0] >= 0 and seen[-1][2] == max(a[2] for a in seen)

@@ -3,8 +3,9 @@
 import io
 import json
 
-from sitl import live_status
-from sitl.live_status import fleet_status, status_writer
+from logicflight import status_line
+from logicflight.status_line import status_writer
+from sitl.live_status import fleet_status
 
 
 def test_status_before_t0_shows_each_drones_last_event_then_the_setting_and_margin(tmp_path):
@@ -27,7 +28,7 @@ class _Terminal(io.StringIO):
 
 def test_status_lines_in_place_on_a_terminal_and_plain_and_sparse_elsewhere(monkeypatch):
     clock = [0.0]
-    monkeypatch.setattr(live_status.time, "monotonic", lambda: clock[0])
+    monkeypatch.setattr(status_line.time, "monotonic", lambda: clock[0])
     plain = io.StringIO()
     show = status_writer(plain)
     for k in range(12):  # 6 s of calls twice a second: a line every 5 s
