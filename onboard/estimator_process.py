@@ -21,6 +21,7 @@ import multiprocessing as mp
 import os
 import threading
 import time
+from dataclasses import replace
 from multiprocessing.connection import Connection
 
 import numpy as np
@@ -41,8 +42,6 @@ def with_ground(frame, ground: tuple[float, float | None, float | None, float] |
     autopilot's altitude arrives at its own times; 50 ms at 0.6 m/s is 3 cm)."""
     if ground is None or frame.range_m is not None or abs(frame.t_s - ground[0]) > GROUND_MAX_AGE_S:
         return frame
-    from dataclasses import replace
-
     t, range_m, height_m, climb_mps = ground
     if height_m is not None:
         height_m = height_m + climb_mps * (frame.t_s - t)

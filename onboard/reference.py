@@ -48,6 +48,13 @@ class Reference:
                    np.asarray(plan.v_mps, float), np.asarray(plan.a_mps2, float),
                    np.asarray(plan.tube_m, float))
 
+    @classmethod
+    def from_plan_entry(cls, drone: dict) -> "Reference":
+        """From one drone's entry of a plan file's document (``"reference"`` and ``"tube_m"``)."""
+        ref = drone["reference"]
+        return cls(*(np.asarray(ref[k], float) for k in ("t_s", "p_m", "v_mps", "a_mps2")),
+                   np.asarray(drone["tube_m"], float))
+
     @property
     def duration_s(self) -> float:
         return float(self.t_s[-1])

@@ -125,11 +125,16 @@ def keep_previous_log(path: Path) -> Path:
     return path
 
 
+def unix_time_of(monotonic_s: float, now_unix_s: float, now_monotonic_s: float) -> float:
+    """A ``time.monotonic()`` stamp as UNIX time (s), given this moment on both clocks."""
+    return now_unix_s - (now_monotonic_s - monotonic_s)
+
+
 def autopilot_position_at(tel, tick_unix_s: float, now_unix_s: float, now_monotonic_s: float) -> np.ndarray:
     """The autopilot's last position (ENU m) carried at its velocity from when it arrived
     (``tel.stamp``, monotonic s) to the period's time ``tick_unix_s`` (UNIX s); this moment
     is ``now_unix_s`` (UNIX) and ``now_monotonic_s`` (monotonic)."""
-    arrived_unix_s = now_unix_s - (now_monotonic_s - tel.stamp)
+    arrived_unix_s = unix_time_of(tel.stamp, now_unix_s, now_monotonic_s)
     return tel.position_m + tel.velocity_mps * (tick_unix_s - arrived_unix_s)
 
 
@@ -556,9 +561,10 @@ class OnboardService:
             if worker is not None and tel.stamp > 0:
                 now, now_mono = time.time(), time.monotonic()
                 if now_mono - tel.ground_distance_stamp <= GROUND_MAX_AGE_S:
-                    worker.ground(now - (now_mono - tel.ground_distance_stamp), range_m=tel.ground_distance_m)
+                    worker.ground(unix_time_of(tel.ground_distance_stamp, now, now_mono),
+                                  range_m=tel.ground_distance_m)
                 else:
-                    worker.ground(now - (now_mono - tel.stamp), height_m=float(tel.position_m[2]),
+                    worker.ground(unix_time_of(tel.stamp, now, now_mono), height_m=float(tel.position_m[2]),
                                   climb_mps=float(tel.velocity_mps[2]))
             await asyncio.sleep(self.cfg.control.period_s)
 

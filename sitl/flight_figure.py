@@ -36,12 +36,14 @@ def _settings_in_order(logs: dict[str, list[dict]]) -> list[str]:
 
 
 def plot_flight(path: str | Path, mission: Mission, doc: dict, signals: dict[str, np.ndarray], t: np.ndarray,
-                true_states: dict[str, np.ndarray], logs: dict[str, list[dict]], period_s: float) -> None:
+                tracking: dict[str, tuple[np.ndarray, np.ndarray]], true_states: dict[str, np.ndarray],
+                logs: dict[str, list[dict]], period_s: float) -> None:
     """Write the figure to ``path``.
 
     Args:
         doc: the plan file's document.
         signals: drone id -> the true position (len(t), 3) at the scoring samples ``t`` (s since t0).
+        tracking: drone id -> (|true − planned|∞, tube) at those samples, m (the scoring's).
         true_states: drone id -> the vehicle log's rows (n, ≥ 4): UNIX time s, ENU position m.
         logs: drone id -> the onboard service's per-period rows (jsonl).
         period_s: the control period (s), drawn on the lateness panel.
@@ -63,9 +65,9 @@ def plot_flight(path: str | Path, mission: Mission, doc: dict, signals: dict[str
         truth = np.asarray(true_states[vid], dtype=float)
         alt.plot(t_ref, p[:, 2], "--", color=colour, lw=1, label=f"{vid} planned")
         alt.plot(truth[:, 0] - t0, truth[:, 3], color=colour, lw=1.5, label=f"{vid} flown")
-        planned = np.column_stack([np.interp(t, t_ref, p[:, k]) for k in range(3)])
-        er.plot(t, np.abs(f - planned).max(axis=1), color=colour, label=f"{vid} |flown − planned|∞")
-        er.plot(t_ref, d["tube_m"], color=colour, ls=":", lw=1)
+        error, tube = tracking[vid]
+        er.plot(t, error, color=colour, label=f"{vid} |flown − planned|∞")
+        er.plot(t, tube, color=colour, ls=":", lw=1)
         rows = logs.get(vid, [])
         if not rows:
             continue

@@ -167,7 +167,9 @@ def scene_entities(mission: Mission, plan_doc: dict, t0_unix_s: float) -> list[f
 def write_flight_mcap(path: str | Path, plan_doc: dict, t0_unix_s: float,
                       true_states: dict[str, np.ndarray], onboard: dict[str, list[dict]],
                       mission: Mission, signals: dict[str, np.ndarray] | None = None,
-                      t_s: np.ndarray | None = None, camera_dir: str | Path | None = None) -> int:
+                      t_s: np.ndarray | None = None,
+                      tracking: dict[str, tuple[np.ndarray, np.ndarray]] | None = None,
+                      camera_dir: str | Path | None = None) -> int:
     """Write the flight to ``path`` (replacing it); returns the number of messages.
 
     Args:
@@ -178,7 +180,9 @@ def write_flight_mcap(path: str | Path, plan_doc: dict, t0_unix_s: float,
         onboard: drone id -> the onboard service's log rows, every phase (:mod:`onboard.log_rows`).
         mission: the flown mission (its sets and spec for the scene and the robustness).
         signals, t_s: the true positions (len(t_s), 3) per drone at the scoring samples
-            ``t_s`` (s since t0): the margin and robustness topics (left out when None).
+            ``t_s`` (s since t0): the robustness topic (left out when None).
+        tracking: drone id -> (|true − planned|∞, tube) at those samples, m (the scoring's):
+            the margin topics (left out when None).
         camera_dir: the flight's ``camera/`` recording (``<id>/mav0/cam0``), if any.
     """
     count = 0
@@ -247,16 +251,11 @@ def write_flight_mcap(path: str | Path, plan_doc: dict, t0_unix_s: float,
                      "u_mps2": r["u"], "estimator_cpu_s": r.get("est_cpu_s")})
                 if r.get("events"):
                     put(f"/{vid}/events", "logicflight.Events", r["t"], {"events": list(r["events"])})
+        for vid, (error, tube) in (tracking or {}).items():
+            for t, e, r in zip(t_s, error, tube):
+                put(f"/{vid}/margin", "logicflight.Margin", t0_unix_s + t,
+                    {"tube_m": float(r), "error_m": float(e), "margin_m": float(r - e)})
         if signals is not None and t_s is not None:
-            for d in plan_doc["drones"]:
-                ref = d["reference"]
-                t_ref, p_ref = np.asarray(ref["t_s"]), np.asarray(ref["p_m"])
-                planned = np.column_stack([np.interp(t_s, t_ref, p_ref[:, i]) for i in range(3)])
-                error = np.abs(signals[d["id"]] - planned).max(axis=1)
-                tube = np.interp(t_s, t_ref, np.asarray(d["tube_m"]))
-                for t, e, r in zip(t_s, error, tube):
-                    put(f"/{d['id']}/margin", "logicflight.Margin", t0_unix_s + t,
-                        {"tube_m": float(r), "error_m": float(e), "margin_m": float(r - e)})
             spec = Spec.build(mission.spec.formula, signals={vid: ("x", "y", "z") for vid in signals},
                               sets=mission.sets, period=float(t_s[1] - t_s[0]))
             parts = [(str(c), rho) for c, rho in conjunct_robustness_over_time(spec, signals)]

@@ -667,18 +667,18 @@ def _score(mission, rho_planned: float, out: Path, ids: list[str], codes: dict, 
             counts[r["setting"]] = counts.get(r["setting"], 0) + 1
         shares[vid] = {k: v / max(len(rows), 1) for k, v in counts.items()}
     doc = json.loads((out / "plan.json").read_text())
-    write_flight_mcap(out / "flight.mcap", doc, t0, true_states, every_row, mission, signals, t,
+    tracking = {}  # drone id -> (|true − planned|∞, tube) at the scoring samples, m
+    for d in doc["drones"]:
+        planned, _, _, tube = Reference.from_plan_entry(d).at(t)
+        error = np.abs(signals[d["id"]] - planned).max(axis=1)
+        tracking[d["id"]] = (error, tube)
+        errors[d["id"]] = float(error.max())
+        excess[d["id"]] = float((error - tube).max())
+    write_flight_mcap(out / "flight.mcap", doc, t0, true_states, every_row, mission, signals, t, tracking,
                       camera_dir=out / "camera" if (out / "camera").is_dir() else None)
     write_tum_files(out / "tum", true_states, every_row)
     if rerun:
-        write_rerun_recording(out / "flight.rrd", mission, doc, t0, true_states, every_row, signals, t)
-    for d in doc["drones"]:
-        ref = Reference(*(np.array(d["reference"][k]) for k in ("t_s", "p_m", "v_mps", "a_mps2")),
-                        np.array(d["tube_m"]))
-        planned, _, _, tube = ref.at(t)
-        error = np.abs(signals[d["id"]] - planned).max(axis=1)
-        errors[d["id"]] = float(error.max())
-        excess[d["id"]] = float((error - tube).max())
+        write_rerun_recording(out / "flight.rrd", mission, doc, t0, true_states, every_row, t, tracking)
     cpu = {vid: next((r["est_cpu_s"] for r in reversed(per_drone_logs[vid]) if r.get("est_cpu_s") is not None),
                      None) for vid in ids}
     chain = explain(mission.spec, signals)
@@ -686,14 +686,14 @@ def _score(mission, rho_planned: float, out: Path, ids: list[str], codes: dict, 
     report = FlightReport(out, rho_planned, rho, ids, errors, fallbacks, shares, codes, wall_s, cpu, excess,
                           {vid: fallbacks[vid] / max(periods[vid], 1) for vid in ids}, periods, misses,
                           f"{atom.formula} at t = {atom.time_s:.2f} s (ρ {atom.value:+.4f})")
-    _write_report(report, mission, doc, signals, t, true_states, per_drone_logs, period_s)
+    _write_report(report, mission, doc, signals, t, tracking, true_states, per_drone_logs, period_s)
     (out / "report.json").write_text(json.dumps(report.to_json(), indent=1))
     return report
 
 
-def _write_report(r: FlightReport, mission: Mission, doc: dict, signals: dict, t: np.ndarray,
+def _write_report(r: FlightReport, mission: Mission, doc: dict, signals: dict, t: np.ndarray, tracking: dict,
                   true_states: dict[str, np.ndarray], logs: dict[str, list[dict]], period_s: float) -> None:
-    plot_flight(r.out_dir / "flight.png", mission, doc, signals, t, true_states, logs, period_s)
+    plot_flight(r.out_dir / "flight.png", mission, doc, signals, t, tracking, true_states, logs, period_s)
     lines = [f"# SITL flight: {doc['mission']}", "",
              f"- planned robustness (continuous-time bound): {r.rho_planned:+.4f}",
              f"- **flown robustness** (exact, true state at {1 / doc['sample_period_s']:g} Hz): {r.rho_flown:+.4f} "

@@ -44,7 +44,7 @@ def _rgb(colour: tuple[float, float, float], alpha: float = 1.0) -> list[int]:
 
 def write_rerun_recording(path: str | Path, mission: Mission, plan_doc: dict, t0_unix_s: float,
                           true_states: dict[str, np.ndarray], onboard: dict[str, list[dict]],
-                          signals: dict[str, np.ndarray], t_s: np.ndarray) -> Path:
+                          t_s: np.ndarray, tracking: dict[str, tuple[np.ndarray, np.ndarray]]) -> Path:
     """Write the recording (see the module) to ``path``; returns it. Arguments as
     :func:`sitl.flight_log.write_flight_mcap`'s. RuntimeError with how to install rerun-sdk
     when it is missing."""
@@ -86,9 +86,8 @@ def write_rerun_recording(path: str | Path, mission: Mission, plan_doc: dict, t0
             if r.get("p_est") is not None:
                 rec.set_time("time", timestamp=float(r["t"]))
                 rec.log(f"world/{vid}/estimate", rr.Points3D([r["p_est"]], colors=[colour[:3] + [160]], radii=[0.02]))
-        planned = np.column_stack([np.interp(t_s, t_ref, p_ref[:, i]) for i in range(3)])
-        error = np.abs(signals[vid] - planned).max(axis=1)
-        for t, e, r in zip(t_s, error, np.interp(t_s, t_ref, tube)):
+        error, tube_t = tracking[vid]
+        for t, e, r in zip(t_s, error, tube_t):
             rec.set_time("time", timestamp=t0_unix_s + float(t))
             rec.log(f"plots/{vid}/error_m", rr.Scalars(float(e)))
             rec.log(f"plots/{vid}/margin_m", rr.Scalars(float(r - e)))

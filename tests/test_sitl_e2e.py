@@ -77,8 +77,7 @@ def _assert_the_promise_was_kept(out, fallback_share_max=0.05):
     flown = np.genfromtxt(out / "flight.csv", delimiter=",", names=True)
     used = set()
     for d in plan["drones"]:
-        ref = Reference(*(np.array(d["reference"][k]) for k in ("t_s", "p_m", "v_mps", "a_mps2")),
-                        np.array(d["tube_m"]))
+        ref = Reference.from_plan_entry(d)
         p_ref, _, _, tube = ref.at(flown["t"])
         true = np.column_stack([flown[f"{d['id']}{axis}"] for axis in ("x", "y", "z")])
         excess = np.abs(true - p_ref).max(axis=1) - tube

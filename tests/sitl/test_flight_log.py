@@ -11,6 +11,7 @@ from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
 from groundstation.mission import mission_from_dict
+from onboard.reference import Reference
 from sitl.flight_log import SCHEMAS, write_flight_mcap
 from sitl.recordings import write_recording_index
 from sitl.tum_export import write_tum_files
@@ -42,6 +43,15 @@ def _flight():
     return mission, plan, true, onboard
 
 
+def _tracking(plan, signals, t):
+    """(|true − planned|∞, tube) per drone at ``t``, as the flight's scoring computes them."""
+    out = {}
+    for d in plan["drones"]:
+        planned, _, _, tube = Reference.from_plan_entry(d).at(t)
+        out[d["id"]] = (np.abs(signals[d["id"]] - planned).max(axis=1), tube)
+    return out
+
+
 def test_flight_mcap_has_foxglove_schemas_and_our_own(tmp_path):
     mission, plan, true, onboard = _flight()
     t = np.arange(121) * 0.05
@@ -58,7 +68,9 @@ def test_flight_mcap_has_foxglove_schemas_and_our_own(tmp_path):
         rows.append(f"{stamp},{stamp}.png")
     (images / "data.csv").write_text("\n".join(rows) + "\n")
 
-    n = write_flight_mcap(tmp_path / "f.mcap", plan, T0, true, onboard, mission, signals, t, camera_dir=camera)
+    tracking = _tracking(plan, signals, t)
+    n = write_flight_mcap(tmp_path / "f.mcap", plan, T0, true, onboard, mission, signals, t, tracking,
+                          camera_dir=camera)
     topics: dict[str, list] = {}
     protobuf_topics = set()
     with open(tmp_path / "f.mcap", "rb") as f:
@@ -106,6 +118,8 @@ def test_flight_mcap_has_foxglove_schemas_and_our_own(tmp_path):
     assert [b["setting_index"] for b in contracts] == [1, 0, 1]  # "200" < "400"
     margins = [b for _, _, b in topics["/d1/margin"]]
     assert len(margins) == t.size and all(abs(b["margin_m"] - (b["tube_m"] - b["error_m"])) < 1e-12 for b in margins)
+    np.testing.assert_allclose([b["error_m"] for b in margins], tracking["d1"][0])  # the scoring's numbers
+    np.testing.assert_allclose([b["tube_m"] for b in margins], tracking["d1"][1])
     robustness = topics["/robustness"][0][2]["conjuncts"]
     assert any("!(d1 in unsafe)" in k for k in robustness) and any("d1 in goal" in k for k in robustness)
     assert [b for _, _, b in topics["/d1/events"]] == [{"events": ["deadline miss"]}]
@@ -136,7 +150,8 @@ def test_rerun_recording_reads_back_with_every_entity(tmp_path):
     t = np.arange(121) * 0.05
     signals = {"d1": np.column_stack([np.linspace(-1.5, 1.7, t.size), np.linspace(-1.5, 1.7, t.size),
                                       np.full(t.size, 1.75)])}
-    path = write_rerun_recording(tmp_path / "flight.rrd", mission, plan, T0, true, onboard, signals, t)
+    path = write_rerun_recording(tmp_path / "flight.rrd", mission, plan, T0, true, onboard, t,
+                                 _tracking(plan, signals, t))
     summary = str(RrdReader(path).store().summary())
     entities = {line.split()[0] for line in summary.splitlines() if line.startswith("/")}
     assert {"/world/workspace", "/world/sets/unsafe", "/world/sets/goal", "/world/sets/post", "/world/d1/plan",
