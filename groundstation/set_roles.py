@@ -19,6 +19,7 @@ from groundstation.mission import Mission
 from groundstation.stl.syntax import Always, Eventually, Formula, Implies, InSet, Not, Until
 
 ROLES = ("no-fly", "goal", "patrol", "keep-in", "other")
+POSITIVE_PRECEDENCE = ("patrol", "goal", "keep-in", "other")  # a set asked for in several ways
 ROLE_RGB = {  # matplotlib's tab:red, tab:green, tab:blue, tab:gray, tab:purple
     "no-fly": (0.839, 0.153, 0.157), "goal": (0.173, 0.627, 0.173), "patrol": (0.122, 0.467, 0.706),
     "keep-in": (0.498, 0.498, 0.498), "other": (0.580, 0.404, 0.741)}
@@ -79,5 +80,5 @@ def set_roles(mission: Mission) -> dict[str, str]:
     roles = {}
     for name in mission.sets:
         found = positive.get(name, set())
-        roles[name] = "no-fly" if name in no_fly else next((r for r in ROLES if r in found), "other")
+        roles[name] = "no-fly" if name in no_fly else next((r for r in POSITIVE_PRECEDENCE if r in found), "other")
     return roles

@@ -34,6 +34,11 @@ def test_until_and_implication_and_a_set_asked_both_ways():
         ("keep-in", "goal", "no-fly", "no-fly", "goal")
 
 
+def test_a_set_patrolled_and_reached_is_a_patrol_post():
+    m = _mission("forall d: F[0,2] (d in post) & G[0,4] F[0,2] (d in post) & G[0,6] (d in post2)", post=1, post2=1)
+    assert set_roles(m)["post"] == "patrol" and set_roles(m)["post2"] == "keep-in"
+
+
 def test_every_builtin_missions_sets_have_a_role():
     m = builtin_mission("reach-avoid-2")
     assert set_roles(m) == {"goal": "goal", "unsafe": "no-fly"}
