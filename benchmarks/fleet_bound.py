@@ -1,78 +1,71 @@
 """How robust could any plan be? Upper bounds for the fleet benchmark's start sets.
 
-    python benchmarks/fleet_bound.py [--drones 16] [--sets 10] [--target 0.1]
-                                     [--time-limit 120] [--all] [--json PATH]
+    python benchmarks/fleet_bound.py [--drones 16] [--sets 10] [--starts free|ring]
+                                     [--trajectory free-velocity|stop-and-go]
+                                     [--target 0.1] [--time-limit 120] [--rel-tol 0.2]
+                                     [--json PATH]
 
 For each seeded start set of the reach-avoid benchmark (benchmarks/fleet.py: map0,
-groundstation.examples.reach_avoid_mission) and each drone, the MILP upper bound on the
-continuous-time robustness of the drone's own task G[0,6] !(d in unsafe) & F[0,6] (d in goal)
-over every trajectory of the planner's class within its limits and the workspace
-(FleetPlanner.own_task_bound, groundstation.robustness_bound). The fleet's robustness is the
-least of its conjuncts', so no plan of a start set can beat its lowest drone bound, whatever
-the solver and whatever the other drones do.
+groundstation.examples.reach_avoid_mission), the least MILP upper bound of any drone's own
+task G[0,6] !(d in unsafe) & F[0,6] (d in goal) over every trajectory of the planner's class
+within its limits and the workspace, in continuous time (groundstation.fleet_bound: the
+drones are first planned alone; MILPs run only for those whose solo plan does not already
+reach 1 - rel_tol of the lowest bound so far, so the set's least own-task bound is at
+least 1 - rel_tol times the one printed). The fleet's robustness is the least of its
+conjuncts', so no plan of a start set can beat it, whatever the solver and whatever the
+other drones do. The bounds are read from and added to benchmarks/fleet_bounds.json (the
+cache the fleet benchmark reads).
 
-The drones are bounded worst first (by their best initial-guess candidate); unless --all, a
-set stops at the first drone whose bound is below --target (the set is then decided: no plan
-reaches the target). Printed: per set, the drones bounded, the lowest bound and its drone,
-and whether the target is within reach; JSON rows: {"bench", "M", "set", "drone", "bound",
-"best", "status", "solve_s", "binaries"}.
+Printed: per set, the bound, its drone, the MILPs run, whether each ended, the seconds, and
+whether ρ >= --target is possible; JSON rows: {"bench", "M", "starts", "trajectory", "set",
+"bound", "drone", "solved", "milps", "seconds", "cached"}.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import sys
 import time
 
-import numpy as np
+# benchmarks/wire.py is named like the package: keep this folder off the path.
+sys.path[:] = [p for p in sys.path if os.path.abspath(p or ".") != os.path.dirname(os.path.abspath(__file__))]
 
-from groundstation.examples import reach_avoid_mission
-from groundstation.mission import mission_from_dict
-from groundstation.planner import FleetPlanner
+from groundstation.examples import reach_avoid_mission  # noqa: E402
+from groundstation.fleet_bound import cached_fleet_bound  # noqa: E402
 
-
-def worst_first(planner: FleetPlanner, seed: int) -> list[str]:
-    """Drone ids ordered by the exact robustness of their best initial-guess candidate on
-    their own task, lowest first (the likely tightest bounds)."""
-    rng = np.random.default_rng(seed)
-    params, scores = planner.params(), {}
-    for j, d in enumerate(planner.mission.drones):
-        P, V = planner.candidates(j, params[6 * j : 6 * j + 3], params[6 * j + 3 : 6 * j + 6], rng)
-        scores[d.id] = float(planner.own_scores(d.id, planner.samples_of(P, V)).max())
-    return sorted(scores, key=scores.get)
+BOUNDS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "fleet_bounds.json")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--drones", type=int, default=16)
     ap.add_argument("--sets", type=int, default=10)
+    ap.add_argument("--starts", choices=("free", "ring"), default="free")
+    ap.add_argument("--trajectory", choices=("free-velocity", "stop-and-go"), default="free-velocity")
     ap.add_argument("--target", type=float, default=0.1, help="robustness asked for, m (default 0.1)")
     ap.add_argument("--time-limit", type=float, default=120.0, help="per MILP, s (default 120)")
-    ap.add_argument("--all", action="store_true", help="bound every drone, not only until one is below target")
+    ap.add_argument("--rel-tol", type=float, default=0.2,
+                    help="skip the MILP of a drone whose solo plan reaches 1 - this of the lowest bound (default 0.2)")
     ap.add_argument("--json", help="write the rows here")
     args = ap.parse_args()
 
     rows, reachable = [], 0
     t_start = time.perf_counter()
-    print(f"Upper bounds on each drone's own-task robustness (MILP), reach-avoid, {args.drones} drones")
-    print(f"{'set':>4} {'bounded':>8} {'lowest':>8} {'drone':>6} {'solved':>7} {'MILP s':>7}  ρ >= {args.target:g} possible")
+    print(f"Least own-task robustness bound (MILP) per start set: reach-avoid, {args.drones} drones, "
+          f"{args.starts} starts, {args.trajectory}")
+    print(f"{'set':>4} {'bound':>8} {'drone':>6} {'MILPs':>6} {'ended':>6} {'s':>7}  ρ >= {args.target:g} possible")
     for seed in range(args.sets):
-        planner = FleetPlanner(mission_from_dict(reach_avoid_mission(args.drones, seed=seed)), mode="R",
-                               solver="slp-blocks")
-        lowest, lowest_id, solved, seconds, n = np.inf, "", True, 0.0, 0
-        for drone in worst_first(planner, seed):
-            b = planner.own_task_bound(drone, time_limit_s=args.time_limit)
-            rows.append({"bench": "reach-avoid", "M": args.drones, "set": seed, "drone": drone, "bound": b.bound,
-                         "best": b.best, "status": b.status, "solve_s": b.solve_s, "binaries": b.binaries})
-            n, seconds, solved = n + 1, seconds + b.solve_s, solved and b.solved
-            if b.bound < lowest:
-                lowest, lowest_id = b.bound, drone
-            if lowest < args.target and not args.all:
-                break
-        possible = lowest >= args.target
+        doc = reach_avoid_mission(args.drones, seed=seed, starts=args.starts, trajectory=args.trajectory)
+        b, cached = cached_fleet_bound(doc, BOUNDS, time_limit_s=args.time_limit, rel_tol=args.rel_tol)
+        rows.append({"bench": "reach-avoid", "M": args.drones, "starts": args.starts, "trajectory": args.trajectory,
+                     "set": seed, "bound": b.bound, "drone": b.drone, "solved": b.solved, "milps": b.milps,
+                     "seconds": b.seconds, "cached": cached})
+        possible = b.bound >= args.target
         reachable += possible
-        print(f"{seed:>4} {n:>8} {lowest:>+8.4f} {lowest_id:>6} {'yes' if solved else 'no':>7} {seconds:>7.1f}  "
-              f"{'not excluded' if possible else 'no'}", flush=True)
+        print(f"{seed:>4} {b.bound:>+8.4f} {b.drone:>6} {b.milps:>6} {'yes' if b.solved else 'no':>6} "
+              f"{b.seconds:>7.1f}  {'not excluded' if possible else 'no'}{' (cached)' if cached else ''}", flush=True)
     print(f"start sets where ρ >= {args.target:g} is not excluded: {reachable} of {args.sets} "
           f"({time.perf_counter() - t_start:.0f} s)")
     if args.json:

@@ -15,6 +15,7 @@ import numpy as np
 
 from groundstation.stl import Box, Spec
 from groundstation.systems import DiscreteSystem, single_integrator, unicycle
+from groundstation.trajectory import limit_constants
 
 REACH_AVOID_SETS = {"Unsafe": Box([-1, -1], [1, 1]), "Goal": Box([2, 2], [2.5, 2.5])}
 REACH_AVOID_OPTIMUM = 0.25
@@ -77,33 +78,77 @@ def free_space_starts(M: int, seed: int, workspace=((-2, -2, 0), (2, 2, 2)),
     raise ValueError(f"could not place {M} starts {spacing} m apart in the free space")
 
 
+MAP0_RING_HALF_WIDTH = 1.35
+"""m: the square ring (around the no-fly box [-1,1]², centred on it) that ring starts beyond
+MAP0_STARTS lie on: 0.35 m outside the box's sides, 0.65 m inside the workspace's walls."""
+
+
+def ring_starts(M: int, seed: int, spacing: float = 0.4, z_range: tuple[float, float] = (0.4, 1.6)) -> np.ndarray:
+    """The map0 preset starts (MAP0_STARTS, in a seeded order) and, beyond 12, seeded starts
+    on the square ring MAP0_RING_HALF_WIDTH around the no-fly box at heights in ``z_range``,
+    outside the goal's keep-out and ≥ ``spacing`` from every other start: each start is 0.35 m
+    from the no-fly box and the goal is within reach of every one, so a robustness of 0.1 m
+    is possible for each drone alone by construction (M, 3), metres, ENU."""
+    rng = np.random.default_rng(seed)
+    starts = list(MAP0_STARTS[rng.permutation(len(MAP0_STARTS))[: min(M, len(MAP0_STARTS))]])
+    w = MAP0_RING_HALF_WIDTH
+    goal_lo, goal_hi = (np.array(c) for c in MAP0_KEEP_OUT[1])
+    for _ in range(100000):
+        if len(starts) == M:
+            return np.array(starts)
+        s = rng.uniform(0.0, 8.0 * w)  # arc length along the ring's four sides
+        side, u = int(s // (2 * w)), s % (2 * w) - w
+        x, y = ((u, -w), (w, u), (-u, w), (-w, -u))[side]
+        p = np.array([x, y, rng.uniform(*z_range)])
+        if np.all(p >= goal_lo) and np.all(p <= goal_hi):
+            continue
+        if all(np.linalg.norm(p - q) >= spacing for q in starts):
+            starts.append(p)
+    raise ValueError(f"could not place {M} starts {spacing} m apart on the map0 ring")
+
+
+STOP_AND_GO_LIMITS = dict(zip(("v_max", "a_max"), limit_constants("stop-and-go")))
+"""The dissertation's motion limit for stop-and-go, |Δp| <= 1 m per axis per 1 s segment, as
+the per-axis v_max (15/8 = 1.875 m/s) and a_max (10/√3 ≈ 5.77 m/s²) at which the stop-and-go
+polynomials reach exactly that (groundstation.trajectory.limit_constants)."""
+
+
 def reach_avoid_mission(M: int, *, seed: int = 0, trajectory: str = "free-velocity",
-                        scale: float = 1.0) -> dict:
+                        scale: float = 1.0, starts: str = "free") -> dict:
     """Fly-by-Logic map0 reach-avoid for M drones, as a mission document.
 
     Workspace [-2,2]²×[0,2], unsafe [-1,1]²×[0,1.5], goal [1.5,2]²×[0.5,1], horizon 6 s
-    (waypoints every 1 s, 20 Hz samples), separation 0.2 m (0.1 m stop-and-go),
-    v_max 0.751 m/s and a_max 1 m/s² per axis. Starts: M of MAP0_STARTS in a seeded order
-    for M <= 12, else seeded random free-space starts. ``scale`` > 1 is the larger map of
-    the scaling benchmark: every length ×scale (so drones per m³ stay the same when
-    M grows with scale³), speeds and accelerations ×scale, same 6 s.
+    (waypoints every 1 s, 20 Hz samples), separation 0.2 m (0.1 m stop-and-go). Limits per
+    axis: free-velocity v_max 0.751 m/s and a_max 1 m/s² (map0's); stop-and-go
+    STOP_AND_GO_LIMITS (1 m per segment: at map0's limits a stop-and-go drone moves 0.17 m
+    per segment and cannot reach the goal). Starts: M of MAP0_STARTS in a seeded order for
+    M <= 12; beyond, ``starts="free"``: seeded random free-space starts
+    (:func:`free_space_starts`, some too close to the no-fly box for a robustness of 0.1),
+    ``"ring"``: the 12 presets and seeded starts on a ring around the no-fly box
+    (:func:`ring_starts`). ``scale`` > 1 is the larger map of the scaling benchmark: every
+    length ×scale (so drones per m³ stay the same when M grows with scale³), speeds and
+    accelerations ×scale, same 6 s.
     """
-    rng = np.random.default_rng(seed)
-    if M <= len(MAP0_STARTS):
-        starts = MAP0_STARTS[rng.permutation(len(MAP0_STARTS))[:M]]
+    if starts not in ("free", "ring"):
+        raise ValueError(f"starts must be 'free' or 'ring', got {starts!r}")
+    if starts == "ring":
+        points = ring_starts(M, seed)
+    elif M <= len(MAP0_STARTS):
+        points = MAP0_STARTS[np.random.default_rng(seed).permutation(len(MAP0_STARTS))[:M]]
     else:
-        starts = free_space_starts(M, seed)
+        points = free_space_starts(M, seed)
     c = float(scale)
-    sep = 0.2 if trajectory == "free-velocity" else 0.1
+    free = trajectory == "free-velocity"
+    limits = {"v_max": 0.751, "a_max": 1.0} if free else STOP_AND_GO_LIMITS
     return {
         "name": f"reach-avoid-{M}", "frame": "enu", "period": 1.0, "sample_rate": 20,
         "horizon": 6.0,
         "workspace": {"min": [-2 * c, -2 * c, 0.0], "max": [2 * c, 2 * c, 2 * c]},
-        "limits": {"v_max": 0.751 * c, "a_max": 1.0 * c},
-        "separation": sep, "trajectory": trajectory,
+        "limits": {k: v * c for k, v in limits.items()},
+        "separation": 0.2 if free else 0.1, "trajectory": trajectory,
         "sets": {"unsafe": {"box": {"min": [-1 * c, -1 * c, 0.0], "max": [1 * c, 1 * c, 1.5 * c]}},
                  "goal": {"box": {"min": [1.5 * c, 1.5 * c, 0.5 * c], "max": [2 * c, 2 * c, 1 * c]}}},
-        "drones": [{"id": f"d{i + 1}", "start": (starts[i] * [c, c, c]).tolist()} for i in range(M)],
+        "drones": [{"id": f"d{i + 1}", "start": (points[i] * [c, c, c]).tolist()} for i in range(M)],
         "spec": "forall d: G[0,6] !(d in unsafe) & F[0,6] (d in goal)",
     }
 
@@ -171,3 +216,124 @@ def builtin_mission(name: str):
         known = ", ".join(sorted(p.stem for p in MISSIONS_DIR.glob("*.yaml")))
         raise ValueError(f"no built-in mission {name!r} (built-in: {known})")
     return load_mission(path)
+
+
+# --- generated missions (the planner's robustness on missions nobody tuned for) ------------
+
+def _box(lo, hi) -> dict:
+    return {"box": {"min": [float(x) for x in lo], "max": [float(x) for x in hi]}}
+
+
+def _overlaps(lo, hi, boxes, gap: float) -> bool:
+    return any(np.all(lo < b_hi + gap) and np.all(hi > b_lo - gap) for b_lo, b_hi in boxes)
+
+
+def varied_mission(seed: int) -> dict:
+    """A seeded mission of the kinds the planner advertises, as a mission document: 2–8
+    drones, a 20–120 s horizon (a multiple of 10 s), a 10–100 m workspace (height at most 30 m) with 0–3
+    buildings (no-fly boxes on the ground) and a base box in a corner where the drones start,
+    ≥ 3 separations apart. Each drone gets one task:
+
+    * delivery: reach a drop box (on a building's roof or in the open) within the first
+      half, holding there 0 or 3 s, and be back at base within the second half;
+    * patrol: visit two boxes, each within every window w (``G[0,H-w] F[0,w]``), w long
+      enough to fly from base to the first and on to the second, and from one to the other
+      and back (at most half the horizon);
+    * deadline: reach a box by a time drawn beyond what the flight there takes.
+
+    Speeds scale with the workspace (v_max = max(1, L/20) m/s, a_max = max(1, v_max/2) m/s²),
+    the separation is 3 % of L, samples at 5 Hz (10 Hz below 30 s). Each task's boxes are
+    placed so that it is within reach at full speed ignoring the buildings and the other
+    drones; the buildings and the separations may still make a mission unsatisfiable
+    (the fleet benchmark checks each drone's own bound).
+    """
+    rng = np.random.default_rng(seed)
+    L = float(rng.choice([10.0, 20.0, 50.0, 100.0]))
+    Z = min(L, 30.0)
+    H = float(10 * rng.integers(2, 13))  # 20-120 s
+    M = int(rng.integers(2, 9))
+    v_max, sep = max(1.0, L / 20), 0.03 * L
+    a_max = max(1.0, v_max / 2)
+    lo_ws, hi_ws = np.zeros(3), np.array([L, L, Z])
+    size = 0.08 * L  # target boxes
+
+    def transit(a, b) -> float:  # s, per axis at full speed from rest to rest
+        return float(np.abs(np.asarray(b) - np.asarray(a)).max()) / v_max + v_max / a_max
+
+    spacing = 3 * sep
+    per_row = int(np.ceil(np.sqrt(M)))
+    base_lo = np.array([0.04 * L, 0.04 * L, 0.0])
+    base_hi = base_lo + [spacing * per_row + 0.04 * L, spacing * per_row + 0.04 * L, max(0.1 * Z, 1.0)]
+    starts = [base_lo + [0.02 * L + spacing * (i % per_row), 0.02 * L + spacing * (i // per_row), 0.5 * base_hi[2]]
+              for i in range(M)]
+    sets: dict[str, dict] = {"base": _box(base_lo, base_hi)}
+    taken = [(base_lo, base_hi)]
+    buildings = []
+    for _ in range(int(rng.integers(0, 4))):
+        for _ in range(100):
+            w = rng.uniform(0.1, 0.2, 2) * L
+            c = rng.uniform(0.3 * L, 0.85 * L, 2)
+            lo, hi = np.r_[c - w / 2, 0.0], np.r_[c + w / 2, rng.uniform(0.3, 0.7) * Z]
+            if not _overlaps(lo, hi, taken, 2 * size):
+                buildings.append((lo, hi))
+                taken.append((lo, hi))
+                sets[f"building_{len(buildings)}"] = _box(lo, hi)
+                break
+
+    def place(name: str, near, reach: float, roof: bool = False) -> np.ndarray:
+        """A target box ``name`` whose centre is within ``reach`` seconds of ``near``: on a
+        roof (just above a building) if asked and one is in reach, else in the free space
+        clear of the buildings and the base (targets may overlap); returns its centre."""
+        for attempt in range(2000):
+            if roof and buildings and attempt < 200:
+                b_lo, b_hi = buildings[rng.integers(len(buildings))]
+                c = np.r_[rng.uniform(b_lo[:2] + size / 2, b_hi[:2] - size / 2), b_hi[2] + 0.6 * size]
+            else:
+                c = rng.uniform(lo_ws + size, hi_ws - size)
+            lo, hi = c - size / 2, c + size / 2
+            if hi[2] > Z or _overlaps(lo, hi, taken, 0.0 if roof and attempt < 200 else size):
+                continue
+            if transit(near, c) > reach:
+                continue
+            sets[name] = _box(lo, hi)
+            return c
+        raise ValueError(f"could not place {name} (seed {seed})")
+
+    base_c = (base_lo + base_hi) / 2
+    def task(kind: str, d: str) -> str:
+        if kind == "delivery":
+            hold = float(rng.choice([0.0, 3.0]))
+            place(f"drop_{d}", base_c, H / 2 - hold - 1, roof=bool(rng.random() < 0.5))
+            inner = f"G[0,{hold:g}] ({d} in drop_{d})" if hold else f"({d} in drop_{d})"
+            return f"F[0,{H / 2 - hold:g}] {inner} & F[{H / 2:g},{H:g}] ({d} in base)"
+        if kind == "patrol":
+            a = place(f"patrol_a_{d}", base_c, H / 8)
+            b = place(f"patrol_b_{d}", a, H / 8)
+            w = float(np.ceil(max(transit(base_c, a) + transit(a, b), 2 * transit(a, b)) + 2))
+            if w > H / 2:
+                raise ValueError(f"a patrol window of {w:g} s is over half the {H:g} s horizon")
+            return (f"G[0,{H - w:g}] F[0,{w:g}] ({d} in patrol_a_{d}) & "
+                    f"G[0,{H - w:g}] F[0,{w:g}] ({d} in patrol_b_{d})")
+        c = place(f"goal_{d}", base_c, H - 2)
+        due = min(H, float(np.ceil(transit(base_c, c) * rng.uniform(1.3, 2.0) + 1)))
+        return f"F[0,{due:g}] ({d} in goal_{d})"
+
+    tasks = []
+    for i in range(M):
+        d, kind = f"d{i + 1}", str(rng.choice(["delivery", "patrol", "deadline"]))
+        before = set(sets)
+        try:
+            tasks.append(task(kind, d))
+        except ValueError:  # no room for its boxes within reach: a deadline instead
+            for name in set(sets) - before:
+                del sets[name]
+            tasks.append(task("deadline", d))
+    avoid = " & ".join(f"G[0,{H:g}] !(d in {name})" for name in sets if name.startswith("building_"))
+    spec = " & ".join(([f"(forall d: {avoid})"] if avoid else []) + [f"({t})" for t in tasks])
+    return {
+        "name": f"varied-{seed}", "frame": "enu", "period": 1.0, "sample_rate": 10 if H < 30 else 5,
+        "horizon": H, "workspace": {"min": lo_ws.tolist(), "max": hi_ws.tolist()},
+        "limits": {"v_max": v_max, "a_max": a_max}, "separation": sep, "trajectory": "free-velocity",
+        "sets": sets, "drones": [{"id": f"d{i + 1}", "start": [float(x) for x in starts[i]]} for i in range(M)],
+        "spec": spec,
+    }

@@ -46,19 +46,20 @@ from scipy import sparse
 
 from groundstation import block_ascent, sequential_lp
 from groundstation.mission import POSITION, Mission
-from groundstation.robust_nlp import RobustnessNLP, RobustnessProblem, SolverStats, bounded_score
+from groundstation.robust_nlp import RobustnessNLP, RobustnessProblem, SolverStats
 from groundstation.robustness_bound import RobustnessBound, robustness_bound
 from groundstation.stl import And, Distance, InSet, Spec
 from groundstation.stl.exact import explain, robustness_at_start
 from groundstation.stl.minorant import minorant
 from groundstation.stl.sets import Ball, Box, Complement, Polytope
-from groundstation.stl.syntax import Formula, signals_of, top_conjuncts
+from groundstation.stl.syntax import Formula, sets_to_avoid, sets_to_visit, signals_of, top_conjuncts
 from groundstation.tube_floor import floored_mission
 from groundstation.trajectory import Trajectory, limit_constants, segment_basis
 
 DENSE_FACTOR = 10  # continuous-time verification samples this many times the sample rate
 TUBE_MAX_M = 1.0  # tube half-width where no atom of the spec constrains a drone
 CANDIDATES = 256  # steered candidate paths per drone for the initial guess
+OUTSIDE_SCORE = -1e9  # the score of a candidate that leaves the workspace, less its violation
 SOLVERS = ("slp", "slp-joint", "slp-blocks", "ipopt")
 JOINT_MAX_DRONES = 4  # solver "slp": one LP over the whole fleet up to this many drones, blocks above
 
@@ -527,25 +528,54 @@ class FleetPlanner:
 
         Each heads for a via point (a set's centre or a random workspace point) and, from a
         random waypoint on, for a set's centre, taking the largest step towards it that the
-        speed and acceleration limits allow. Candidate 0 stays at p0.
+        speed and acceleration limits allow. Where the drone's own task asks it to visit two
+        sets or more, a quarter of them tour instead: to and fro between two of those sets'
+        centres, each leg about as many waypoints as the flight from one to the other takes
+        (what a patrol, G F of each of two sets, needs). Where it must keep out of boxes with
+        room above them, another quarter cruise: climb to the cruise altitude
+        (:meth:`_cruise_altitude`), fly over to a set it must visit, descend into it, stay
+        until a random waypoint, and go on the same way to another. Candidate 0 stays at p0.
         """
         m, K, T = self.mission, self.K, self.T
         d = m.drones[drone_index]
         K_v, K_a = limit_constants(m.trajectory)
         lo, hi = m.workspace.lo + self.margin_sampled, m.workspace.hi - self.margin_sampled
+        own = self.own_specs.get(d.id)
+        wanted = [m.sets[n] for n in (sets_to_visit(own.formula) if own is not None else []) if n in m.sets]
         centres = [np.clip(_centre(s), lo, hi) for s in m.sets.values() if _centre(s) is not None]
         centres = np.array(centres) if centres else rng.uniform(lo, hi, size=(1, 3))
+        goals = [np.clip(_centre(s), lo, hi) for s in wanted if _centre(s) is not None]
+        goals = np.array(goals) if goals else centres
         first = np.where(rng.random((count, 1)) < 0.5, centres[rng.integers(0, len(centres), count)],
                          rng.uniform(lo, hi, size=(count, 3)))
         second = centres[rng.integers(0, len(centres), count)]
         switch = rng.integers(0, K + 1, size=count)
         speed = rng.uniform(0.4, 1.0, size=(count, 1))  # slower candidates arrive later
+        tour = (rng.random(count) < 0.25) & (len(goals) > 1)
+        first[tour] = goals[rng.integers(0, len(goals), int(tour.sum()))]
+        second[tour] = goals[rng.integers(0, len(goals), int(tour.sum()))]
+        leg_s = np.abs(first - second).max(axis=1) / d.v_max + d.v_max / d.a_max  # rest to rest, per axis
+        period = np.maximum(1, np.rint(leg_s / T * rng.uniform(0.7, 1.3, count))).astype(int)
+        cruise_z = self._cruise_altitude(own)
+        cruise = np.zeros(count, dtype=bool)
+        if cruise_z is not None:  # an eighth climb over the no-fly boxes and back down
+            cruise = ~tour & (rng.random(count) < 1 / 8)
+            first[cruise] = goals[rng.integers(0, len(goals), int(cruise.sum()))]
+            second[cruise] = goals[rng.integers(0, len(goals), int(cruise.sum()))]
+            up = np.array([1.0, 1.0, 0.0]), np.array([0.0, 0.0, cruise_z])
+            legs = np.stack([np.broadcast_to(p0 * up[0] + up[1], (count, 3)), first * up[0] + up[1], first,
+                             first * up[0] + up[1], second * up[0] + up[1], second], axis=1)  # (count, 6, 3)
+            leg = np.zeros(count, dtype=int)
+            near = 0.5 * d.v_max * T  # m: a leg's target is reached within this, per axis
         P = np.empty((count, K + 1, 3))
         V = np.zeros((count, K + 1, 3))
         P[:, 0], V[:, 0] = p0, (v0 if self.free else 0.0)
         a_step = d.a_max * T**2 / K_a
         for k in range(1, K + 1):
-            target = np.where((k <= switch)[:, None], first, second)
+            going = np.where(tour, (k // period) % 2 == 0, k <= switch)
+            target = np.where(going[:, None], first, second)
+            if cruise.any():
+                target[cruise] = legs[cruise, leg[cruise]]
             if self.free:
                 drift = P[:, k - 1] + V[:, k - 1] * T
                 v_lim = speed * d.v_max
@@ -557,16 +587,37 @@ class FleetPlanner:
             else:
                 step = speed * min(d.v_max * T / K_v, a_step)
                 P[:, k] = P[:, k - 1] + np.clip(target - P[:, k - 1], -step, step)
+            if cruise.any():  # on to the next leg once there (and at the first goal, from ``switch`` on)
+                there = np.abs(P[:, k] - target).max(axis=1) <= near
+                leg += cruise & there & (leg < 5) & ((leg != 2) | (k > switch))
         P[0], V[0] = p0, 0.0
         return P, V
 
+    def _cruise_altitude(self, own: Spec | None) -> float | None:
+        """Metres: above every no-fly box of the drone's own task by 5 % of the workspace's
+        height (at least twice the sampling margin), where that is below the ceiling; None
+        if there is no such box or no room above them."""
+        if own is None:
+            return None
+        ws = self.mission.workspace
+        boxes = [self.mission.sets[n] for n in sets_to_avoid(own.formula) if n in self.mission.sets]
+        tops = [float(b.hi[2]) for b in boxes if isinstance(b, Box) and b.dim == 3]
+        if not tops:
+            return None
+        z = max(tops) + max(2 * self.margin_sampled, 0.05 * float(ws.hi[2] - ws.lo[2]))
+        return z if z < float(ws.hi[2]) - self.margin_sampled else None
+
     def own_scores(self, drone_id: str, X: np.ndarray) -> np.ndarray:
         """Exact robustness of candidate sample paths X (C, S, 3) on the drone's own
-        conjuncts, capped by their workspace violation (see bounded_score)."""
+        conjuncts; a path that leaves the workspace (less a margin) scores OUTSIDE_SCORE less
+        its violation, below every path inside: an initial guess outside the workspace
+        starts the sequential LP infeasible, and its first LP may find no way back."""
         ws = self.mission.workspace
         spec = self.own_specs[drone_id]
         rho = robustness_at_start(spec, {drone_id: X}) if spec is not None else np.zeros(len(X))
-        return bounded_score(rho, X, ws.lo + self.margin_sampled, ws.hi - self.margin_sampled)
+        lo, hi = ws.lo + self.margin_sampled, ws.hi - self.margin_sampled
+        violation = np.maximum(X - hi, lo - X).max(axis=(1, 2))
+        return np.where(violation > 0, OUTSIDE_SCORE - violation, rho)
 
     def initial_paths(self, params: np.ndarray, rng: np.random.Generator,
                       rank: int = 0) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -720,13 +771,16 @@ class FleetPlanner:
         """"joint" or "blocks": the sequential LP this planner runs (see ``solver``)."""
         return resolved_solver(self.solver, len(self.mission.drones)).removeprefix("slp-")
 
-    def own_task_bound(self, drone_id: str, *, time_limit_s: float | None = None) -> RobustnessBound:
+    def own_task_bound(self, drone_id: str, *, time_limit_s: float | None = None,
+                       stop_at: float | None = None) -> RobustnessBound:
         """An upper bound on the continuous-time robustness of the drone's own task (the
         conjuncts that mention it alone) over *every* plan within its limits and the
         workspace, from its start at rest: no planner can do better, whatever the other drones
         do (the fleet's robustness is at most the least of these). By MILP
         (:mod:`groundstation.robustness_bound`); its samples are bounded by the workspace and
-        by what v_max lets the drone reach from its start, |x(t) - p0| <= v_max t per axis."""
+        by what v_max lets the drone reach from its start, |x(t) - p0| <= v_max t per axis.
+        ``stop_at``: stop once a plan of at least this robustness is found (see
+        :func:`~groundstation.robustness_bound.robustness_bound`)."""
         ids = [d.id for d in self.mission.drones]
         if drone_id not in ids:
             raise ValueError(f"no drone {drone_id!r} in this mission (drones: {', '.join(ids)})")
@@ -740,7 +794,7 @@ class FleetPlanner:
         return robustness_bound(spec, samples, self._linear.J[rows][:, cols], self._g_lb[rows] - g0,
                                 self._g_ub[rows] - g0, *self._reachable(j),
                                 reach_slack=lipschitz(spec) * self.mission.drones[j].v_max * self.h / 2,
-                                time_limit_s=time_limit_s)
+                                time_limit_s=time_limit_s, stop_at=stop_at)
 
     def _reachable(self, j: int) -> tuple[np.ndarray, np.ndarray]:
         """Bounds (lo, hi) on drone j's columns of z that every trajectory within its limits

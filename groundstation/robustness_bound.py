@@ -188,13 +188,16 @@ class _Encoder:
 
 def robustness_bound(spec: Spec, samples: Mapping[str, np.ndarray], A: sparse.spmatrix, row_lo: np.ndarray,
                      row_hi: np.ndarray, col_lo: np.ndarray, col_hi: np.ndarray, *, reach_slack: float = 0.0,
-                     time_limit_s: float | None = None) -> RobustnessBound:
+                     time_limit_s: float | None = None, stop_at: float | None = None) -> RobustnessBound:
     """The largest robustness of ``spec`` at t = 0 over x with row_lo <= A x <= row_hi and
     col_lo <= x <= col_hi, where ``samples[name]`` (T, k) are the columns of x that hold the
     signal's samples (as :class:`~groundstation.sequential_lp.LinearModel` has them).
 
     Every column a sample uses must have finite bounds (they make the big-Ms). See the
-    module docstring for ``reach_slack`` (metres; 0: the sampled robustness).
+    module docstring for ``reach_slack`` (metres; 0: the sampled robustness). ``stop_at``
+    (metres): stop as soon as a point of at least this robustness is found (status
+    "Objective target reached"; ``bound`` is then the dual bound so far, ``best`` >= stop_at):
+    enough to know that the robustness can reach it, far cheaper than proving the optimum.
     """
     col_lo, col_hi = np.asarray(col_lo, dtype=float), np.asarray(col_hi, dtype=float)
     used = np.concatenate([np.asarray(v).ravel() for v in samples.values()])
@@ -220,6 +223,8 @@ def robustness_bound(spec: Spec, samples: Mapping[str, np.ndarray], A: sparse.sp
                    integrality=integrality)
     h.setOptionValue("presolve", "on")
     h.setOptionValue("solver", "choose")
+    if stop_at is not None:
+        h.setOptionValue("objective_target", -float(stop_at))  # HiGHS minimises -ρ
     t0 = time.perf_counter()
     h.run()
     solve_s = time.perf_counter() - t0

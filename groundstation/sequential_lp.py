@@ -390,9 +390,14 @@ def load_model(c, col_lo, col_hi, A: sparse.csr_matrix, row_lo, row_hi, *, time_
                integrality=None) -> highspy.Highs:
     """This thread's quiet HiGHS instance holding min c·x s.t. row_lo <= A x <= row_hi,
     col_lo <= x <= col_hi (±inf for none), a MIP if ``integrality`` (n,) of
-    ``highspy.HighsVarType`` is given; ``time_limit`` seconds from now (None: none)."""
+    ``highspy.HighsVarType`` is given; ``time_limit`` seconds from now (None: none); its
+    options HiGHS's defaults but for these (callers set their own after)."""
     h = quiet_highs()
     h.clearModel()
+    # every model from HiGHS's defaults: a MILP leaves options behind (its objective target,
+    # presolve, and a primal feasibility tolerance of 1e-6 instead of 1e-7) that change later LPs
+    h.resetOptions()
+    h.setOptionValue("output_flag", False)
     # HiGHS checks time_limit against the instance's run time summed over all its runs
     h.setOptionValue("time_limit", h.getRunTime() + time_limit if time_limit else highspy.kHighsInf)
     lp = highspy.HighsLp()

@@ -249,6 +249,40 @@ def signals_of(f: Formula) -> set[str]:
     return out
 
 
+def sets_to_visit(f: Formula) -> list[str]:
+    """Names of the sets that the formula asks its signals to be in (``x in S`` under an even
+    number of negations, an implication's premise counting as one), in order of first mention."""
+    return _sets_by_polarity(f)[0]
+
+
+def sets_to_avoid(f: Formula) -> list[str]:
+    """Names of the sets that the formula asks its signals to keep out of (``x in S`` under
+    an odd number of negations), in order of first mention."""
+    return _sets_by_polarity(f)[1]
+
+
+def _sets_by_polarity(f: Formula) -> tuple[list[str], list[str]]:
+    visit: list[str] = []
+    avoid: list[str] = []
+
+    def walk(node: Formula, positive: bool) -> None:
+        if isinstance(node, InSet):
+            names = visit if positive else avoid
+            if node.set_name not in names:
+                names.append(node.set_name)
+        elif isinstance(node, Not):
+            walk(node.arg, not positive)
+        elif isinstance(node, Implies):
+            walk(node.left, not positive)
+            walk(node.right, positive)
+        else:
+            for child in node.children():
+                walk(child, positive)
+
+    walk(f, True)
+    return visit, avoid
+
+
 def top_conjuncts(f: Formula) -> list[Formula]:
     """The formula as a flat list of top-level conjuncts."""
     if isinstance(f, And):

@@ -51,8 +51,15 @@ def feasible(planner, z, full, tol=1e-6) -> bool:
 
 
 def test_ascent_makes_a_start_feasible(planner):
-    params, z0, full = start(planner)
-    assert not feasible(planner, z0, full)  # this start set's initial guess leaves the workspace
+    params, _, full = start(planner)
+    paths = planner.initial_paths(params, np.random.default_rng(0))
+    P, V = planner.candidates(0, params[:3], params[3:6], np.random.default_rng(0))
+    ws = planner.mission.workspace
+    X = planner.samples_of(P, V)
+    leaving = np.flatnonzero(((X < ws.lo) | (X > ws.hi)).any(axis=(1, 2)))
+    paths[0] = (P[leaving[0]], V[leaving[0]])  # the first drone on a candidate that leaves the workspace
+    z0 = planner.pack(paths)
+    assert not feasible(planner, z0, full)
     result = block_ascent.ascend(planner._blocks, z0, full, feasible0=False,
                                  restarts=planner._drone_restarts(params))
     assert result.feasible and feasible(planner, result.z, full) and result.rho > 0

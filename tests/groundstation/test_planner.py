@@ -2,14 +2,15 @@
 
 import copy
 import json
+from pathlib import Path
 
 import numpy as np
 from scipy import sparse
 import pytest
 import yaml
 
-from groundstation.examples import builtin_mission, reach_avoid_mission
-from groundstation.mission import mission_from_dict
+from groundstation.examples import builtin_mission, reach_avoid_mission, varied_mission
+from groundstation.mission import load_mission, mission_from_dict
 from groundstation.plan_file import PlanFileError, read_plan, trajectories, write_plan, write_reference_csv
 from groundstation.planner import DENSE_FACTOR, FleetPlanner, plan_with_fallback
 from groundstation.stl import Spec
@@ -294,3 +295,30 @@ def test_progress_tells_the_iteration_the_best_robustness_and_the_start(mission)
     assert plan.satisfied and seen
     assert all(len(a) == 5 and 1 <= a[3] <= a[4] == 3 for a in seen)
     assert [a[0] for a in seen if a[3] == 1][0] >= 0 and seen[-1][2] == max(a[2] for a in seen)
+
+
+def test_initial_guesses_stay_inside_the_workspace_and_a_patrol_is_flown():
+    """A candidate that leaves the workspace never wins the initial guess (the first LP from it
+    may be infeasible), and patrols (G[0,90] F[0,20] of two boxes 17 m apart, at 2.5 m/s) get
+    a satisfying plan from the candidates that tour between them."""
+    doc = varied_mission(17)
+    assert doc["spec"].count("G[0,9") == 4 and len(doc["drones"]) == 2  # two drones, two patrols each
+    planner = FleetPlanner(mission_from_dict(doc), mode="B", time_limit_s=60)
+    params = planner.params()
+    z0 = planner.pack(planner.initial_paths(params, np.random.default_rng(0)))
+    assert np.all(z0 >= planner._z_lb - 1e-9) and np.all(z0 <= planner._z_ub + 1e-9)
+    plan = planner.plan()
+    assert plan.satisfied, plan.status
+
+
+def test_a_mission_whose_candidates_overshoot_the_walls_starts_inside_the_workspace():
+    """Four drones, 60 s, 100 m, buildings, rooftop deliveries and patrols (urban-4.yaml):
+    candidates that overshoot the workspace once outscored those inside (whose robustness
+    was lower still), and the joint LP's first step from such a guess was infeasible."""
+    planner = FleetPlanner(load_mission(Path(__file__).with_name("urban-4.yaml")), mode="R",
+                           solver="slp-joint", max_starts=1, max_iter=3)
+    params = planner.params()
+    z0 = planner.pack(planner.initial_paths(params, np.random.default_rng(0)))
+    assert np.all(z0 >= planner._z_lb - 1e-9) and np.all(z0 <= planner._z_ub + 1e-9)
+    plan = planner.plan()
+    assert "LP failed" not in plan.status and "violated" not in plan.status, plan.status

@@ -129,3 +129,12 @@ def test_every_trajectory_within_the_limits_stays_in_the_reachable_bounds(four):
 def test_own_task_bound_refuses_an_unknown_drone(four):
     with pytest.raises(ValueError, match="no drone 'd9'"):
         four.own_task_bound("d9")
+
+
+def test_a_bound_asked_to_stop_at_a_value_stops_at_a_point_that_reaches_it(four):
+    drone = four.mission.drones[0].id
+    full = four.own_task_bound(drone, time_limit_s=60)
+    early = four.own_task_bound(drone, time_limit_s=60, stop_at=full.bound / 4)
+    assert full.solved and early.status in ("Target for objective reached", "Optimal")
+    assert full.bound / 4 <= early.best <= full.bound + 1e-9  # a point that reaches the target
+    assert early.bound >= full.bound - 1e-9  # and a dual bound that is still an upper bound

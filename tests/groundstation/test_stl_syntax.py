@@ -134,3 +134,12 @@ def test_a_huge_formula_is_refused_by_size_and_a_long_one_parses_in_linear_time(
         parse("x.z >= 1 & " * (MAX_TEXT_CHARS // 11 + 1) + "true")
     f = parse(" & ".join(f"x.z >= {i}" for i in range(20000)))  # flat: no recursion per term
     assert len(f.args) == 20000
+
+
+def test_the_sets_to_visit_and_to_avoid_are_told_apart_by_their_negations():
+    f = parse("G[0,9] !(d in wall) & F[0,5] (d in drop) & ((d in gate) -> F[0,2] (d in base)) "
+              "& !(!(d in roof)) & G[0,9] F[0,3] (d in drop)")
+    from groundstation.stl.syntax import sets_to_avoid, sets_to_visit
+
+    assert sets_to_visit(f) == ["drop", "base", "roof"]
+    assert sets_to_avoid(f) == ["wall", "gate"]
