@@ -531,8 +531,8 @@ class FleetPlanner:
         speed and acceleration limits allow. Where the drone's own task asks it to visit two
         sets or more, a quarter of them tour instead: to and fro between two of those sets'
         centres, each leg about as many waypoints as the flight from one to the other takes
-        (what a patrol, G F of each of two sets, needs). Where it must keep out of boxes with
-        room above them, another quarter cruise: climb to the cruise altitude
+        (what a patrol, G F of each of two sets, needs). Where a box it must keep out of walls
+        the workspace off, an eighth cruise instead: climb to the cruise altitude
         (:meth:`_cruise_altitude`), fly over to a set it must visit, descend into it, stay
         until a random waypoint, and go on the same way to another. Candidate 0 stays at p0.
         """
@@ -594,17 +594,21 @@ class FleetPlanner:
         return P, V
 
     def _cruise_altitude(self, own: Spec | None) -> float | None:
-        """Metres: above every no-fly box of the drone's own task by 5 % of the workspace's
-        height (at least twice the sampling margin), where that is below the ceiling; None
-        if there is no such box or no room above them."""
+        """Metres: 5 % of the workspace's height (at least twice the sampling margin) above
+        the no-fly boxes of the drone's own task, if one of them walls the workspace off (spans
+        its whole width in x or y, so no path goes round it) and there is room above them;
+        else None."""
         if own is None:
             return None
         ws = self.mission.workspace
-        boxes = [self.mission.sets[n] for n in sets_to_avoid(own.formula) if n in self.mission.sets]
-        tops = [float(b.hi[2]) for b in boxes if isinstance(b, Box) and b.dim == 3]
-        if not tops:
+        boxes = [b for b in (self.mission.sets[n] for n in sets_to_avoid(own.formula) if n in self.mission.sets)
+                 if isinstance(b, Box) and b.dim == 3]
+        width = ws.hi[:2] - ws.lo[:2]
+        walls = [b for b in boxes if np.any(np.minimum(b.hi[:2], ws.hi[:2]) - np.maximum(b.lo[:2], ws.lo[:2])
+                                            >= width - 2 * self.margin_sampled)]
+        if not walls:
             return None
-        z = max(tops) + max(2 * self.margin_sampled, 0.05 * float(ws.hi[2] - ws.lo[2]))
+        z = max(float(b.hi[2]) for b in boxes) + max(2 * self.margin_sampled, 0.05 * float(ws.hi[2] - ws.lo[2]))
         return z if z < float(ws.hi[2]) - self.margin_sampled else None
 
     def own_scores(self, drone_id: str, X: np.ndarray) -> np.ndarray:

@@ -322,3 +322,28 @@ def test_a_mission_whose_candidates_overshoot_the_walls_starts_inside_the_worksp
     assert np.all(z0 >= planner._z_lb - 1e-9) and np.all(z0 <= planner._z_ub + 1e-9)
     plan = planner.plan()
     assert "LP failed" not in plan.status and "violated" not in plan.status, plan.status
+
+
+def test_a_wall_across_the_workspace_is_flown_over():
+    """A 100 × 10 × 45 m no-fly block across a 100 m workspace (the dissertation's rural case,
+    3 drones, 2 minutes, 2 m apart): candidates through it end in local optima inside it;
+    those that cruise over it give a satisfying plan."""
+    def box(lo, hi):
+        return {"box": {"min": lo, "max": hi}}
+
+    doc = {
+        "name": "rural-3", "frame": "enu", "period": 1.0, "sample_rate": 10, "horizon": 120.0,
+        "workspace": {"min": [0, 0, 0], "max": [100, 100, 100]}, "limits": {"v_max": 5.0, "a_max": 2.0},
+        "separation": 2.0, "trajectory": "free-velocity",
+        "sets": {"block": box([0, 45, 0], [100, 55, 45]), "field_a": box([10, 80, 5], [20, 90, 15]),
+                 "field_b": box([45, 85, 5], [55, 95, 15]), "field_c": box([80, 80, 5], [90, 90, 15]),
+                 "base": box([40, 2, 0], [60, 12, 10])},
+        "drones": [{"id": f"d{i + 1}", "start": [45.0 + 5 * i, 5.0, 2.0]} for i in range(3)],
+        "spec": "(forall d: G[0,120] !(d in block)) & F[0,60] G[0,5] (d1 in field_a) & "
+                "F[0,60] G[0,5] (d2 in field_b) & F[0,60] G[0,5] (d3 in field_c) & (forall d: F[80,120] (d in base))",
+    }
+    planner = FleetPlanner(mission_from_dict(doc), mode="B", time_limit_s=60)
+    assert planner._cruise_altitude(planner.own_specs["d1"]) == pytest.approx(50.0)
+    assert planner.plan().satisfied
+    map0 = FleetPlanner(mission_from_dict(reach_avoid_mission(2, seed=0)))
+    assert map0._cruise_altitude(map0.own_specs["d1"]) is None  # map0's box can be flown round
