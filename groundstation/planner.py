@@ -60,6 +60,7 @@ DENSE_FACTOR = 10  # continuous-time verification samples this many times the sa
 TUBE_MAX_M = 1.0  # tube half-width where no atom of the spec constrains a drone
 CANDIDATES = 256  # steered candidate paths per drone for the initial guess
 OUTSIDE_SCORE = -1e9  # the score of a candidate that leaves the workspace, less its violation
+OUTSIDE_REPAIRABLE_M = 0.5  # m: the sequential LP's first trust radius: a candidate this little outside is ranked as the others
 SOLVERS = ("slp", "slp-joint", "slp-blocks", "ipopt")
 JOINT_MAX_DRONES = 4  # solver "slp": one LP over the whole fleet up to this many drones, blocks above
 
@@ -551,11 +552,13 @@ class FleetPlanner:
         second = centres[rng.integers(0, len(centres), count)]
         switch = rng.integers(0, K + 1, size=count)
         speed = rng.uniform(0.4, 1.0, size=(count, 1))  # slower candidates arrive later
-        tour = (rng.random(count) < 0.25) & (len(goals) > 1)
-        first[tour] = goals[rng.integers(0, len(goals), int(tour.sum()))]
-        second[tour] = goals[rng.integers(0, len(goals), int(tour.sum()))]
-        leg_s = np.abs(first - second).max(axis=1) / d.v_max + d.v_max / d.a_max  # rest to rest, per axis
-        period = np.maximum(1, np.rint(leg_s / T * rng.uniform(0.7, 1.3, count))).astype(int)
+        tour, period = np.zeros(count, dtype=bool), np.ones(count, dtype=int)
+        if len(goals) > 1:  # (random draws only then: other missions keep their candidates)
+            tour = rng.random(count) < 0.25
+            first[tour] = goals[rng.integers(0, len(goals), int(tour.sum()))]
+            second[tour] = goals[rng.integers(0, len(goals), int(tour.sum()))]
+            leg_s = np.abs(first - second).max(axis=1) / d.v_max + d.v_max / d.a_max  # rest to rest, per axis
+            period = np.maximum(1, np.rint(leg_s / T * rng.uniform(0.7, 1.3, count))).astype(int)
         cruise_z = self._cruise_altitude(own)
         cruise = np.zeros(count, dtype=bool)
         if cruise_z is not None:  # an eighth climb over the no-fly boxes and back down
@@ -613,15 +616,18 @@ class FleetPlanner:
 
     def own_scores(self, drone_id: str, X: np.ndarray) -> np.ndarray:
         """Exact robustness of candidate sample paths X (C, S, 3) on the drone's own
-        conjuncts; a path that leaves the workspace (less a margin) scores OUTSIDE_SCORE less
-        its violation, below every path inside: an initial guess outside the workspace
-        starts the sequential LP infeasible, and its first LP may find no way back."""
+        conjuncts, capped at minus its violation of the workspace (less a margin); a path
+        more than OUTSIDE_REPAIRABLE_M outside scores OUTSIDE_SCORE less its violation, below
+        every other: an initial guess far outside the workspace starts the sequential LP
+        infeasible, and its first LP may find no way back (a few centimetres it repairs, and
+        such a guess can be the better start: map0's goal corner)."""
         ws = self.mission.workspace
         spec = self.own_specs[drone_id]
         rho = robustness_at_start(spec, {drone_id: X}) if spec is not None else np.zeros(len(X))
         lo, hi = ws.lo + self.margin_sampled, ws.hi - self.margin_sampled
         violation = np.maximum(X - hi, lo - X).max(axis=(1, 2))
-        return np.where(violation > 0, OUTSIDE_SCORE - violation, rho)
+        capped = np.where(violation > 0, np.minimum(rho, -violation), rho)
+        return np.where(violation > OUTSIDE_REPAIRABLE_M, OUTSIDE_SCORE - violation, capped)
 
     def initial_paths(self, params: np.ndarray, rng: np.random.Generator,
                       rank: int = 0) -> list[tuple[np.ndarray, np.ndarray]]:
