@@ -21,8 +21,8 @@
   2 and 4 drones over 120 s (120 waypoints each), 2 drones over 240 s;
 * varied: --varied N (default 40) generated missions (groundstation.examples.varied_mission:
   deliveries with holds and returns, patrols, deadlines, buildings; 2-8 drones, 20-120 s,
-  10-100 m), each planned as ``logicflight plan`` does (solver "slp" and its fallback,
-  mode R) within --varied-budget seconds (default 30); success = satisfied within it, also
+  10-100 m), each planned as ``logicflight plan`` does (solver "slp" and its fallback),
+  in mode B, within --varied-budget seconds (default 30); success = satisfied within it, also
   reported over the missions whose fleet bound does not rule them out (computed only for
   those it fails).
 
@@ -137,7 +137,7 @@ def cases(quick: bool, max_drones: int, n_sets: int):
 def run_varied(n_missions: int, time_budget: float) -> dict:
     """The generated missions (groundstation.examples.varied_mission, seeds 0..n-1), each
     planned as ``logicflight plan`` does (solver "slp" with the fallback to the other
-    sequential LP, mode R) within ``time_budget`` seconds; a mission it fails counts
+    sequential LP), in mode B (stop at the first verified plan) within ``time_budget`` seconds; a mission it fails counts
     against it unless its fleet bound (the least own-task MILP bound) is <= 0."""
     solve, rho, allowed, fleet = [], [], [], []
     for seed in range(n_missions):
@@ -217,8 +217,10 @@ def main() -> None:
     if "varied" in benches and not args.quick:
         rows.append(run_varied(args.varied, args.varied_budget))
         print_row(rows[-1])
+        allowed_rate = rows[-1]["success_rate_allowed"]
         print(f"varied missions: {rows[-1]['success_rate']:.0%} satisfied within {args.varied_budget:g} s; "
-              f"{rows[-1]['success_rate_allowed']:.0%} of the {rows[-1]['allowed']} whose bounds allow it")
+              f"{'—' if allowed_rate is None else f'{allowed_rate:.0%}'} of the {rows[-1]['allowed']} "
+              "whose bounds allow it")
     print(f"total wall time {time.perf_counter() - t0:.1f} s")
     if args.json:
         with open(args.json, "w") as fh:

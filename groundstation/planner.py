@@ -46,7 +46,7 @@ from scipy import sparse
 
 from groundstation import block_ascent, sequential_lp
 from groundstation.mission import POSITION, Mission
-from groundstation.robust_nlp import RobustnessNLP, RobustnessProblem, SolverStats
+from groundstation.robust_nlp import RobustnessNLP, RobustnessProblem, SolverStats, bounded_score
 from groundstation.robustness_bound import RobustnessBound, robustness_bound
 from groundstation.stl import And, Distance, InSet, Spec
 from groundstation.stl.exact import explain, robustness_at_start
@@ -565,9 +565,13 @@ class FleetPlanner:
             cruise = ~tour & (rng.random(count) < 1 / 8)
             first[cruise] = goals[rng.integers(0, len(goals), int(cruise.sum()))]
             second[cruise] = goals[rng.integers(0, len(goals), int(cruise.sum()))]
-            up = np.array([1.0, 1.0, 0.0]), np.array([0.0, 0.0, cruise_z])
-            legs = np.stack([np.broadcast_to(p0 * up[0] + up[1], (count, 3)), first * up[0] + up[1], first,
-                             first * up[0] + up[1], second * up[0] + up[1], second], axis=1)  # (count, 6, 3)
+            def aloft(p: np.ndarray) -> np.ndarray:  # (count, 3): above p at the cruise altitude
+                above = np.array(np.broadcast_to(p, (count, 3)))
+                above[:, 2] = cruise_z
+                return above
+
+            # up, over, down into the first goal, up, over, down into the second: (count, 6, 3)
+            legs = np.stack([aloft(p0), aloft(first), first, aloft(first), aloft(second), second], axis=1)
             leg = np.zeros(count, dtype=int)
             near = 0.5 * d.v_max * T  # m: a leg's target is reached within this, per axis
         P = np.empty((count, K + 1, 3))
@@ -626,8 +630,7 @@ class FleetPlanner:
         rho = robustness_at_start(spec, {drone_id: X}) if spec is not None else np.zeros(len(X))
         lo, hi = ws.lo + self.margin_sampled, ws.hi - self.margin_sampled
         violation = np.maximum(X - hi, lo - X).max(axis=(1, 2))
-        capped = np.where(violation > 0, np.minimum(rho, -violation), rho)
-        return np.where(violation > OUTSIDE_REPAIRABLE_M, OUTSIDE_SCORE - violation, capped)
+        return np.where(violation > OUTSIDE_REPAIRABLE_M, OUTSIDE_SCORE - violation, bounded_score(rho, X, lo, hi))
 
     def initial_paths(self, params: np.ndarray, rng: np.random.Generator,
                       rank: int = 0) -> list[tuple[np.ndarray, np.ndarray]]:
