@@ -20,13 +20,15 @@ components at the bound itself; the disturbance uniformly within its bound. Colu
 constraint violations (samples with the true z outside Z, plus inner steps with u outside U),
 infeasible steps (periods after the first with no feasible QP), shifted steps (the solver
 found none but the previous plan shifted met the constraints: applied, not infeasible),
-J (mean per run of Σ (‖z‖²_Q + r v²) h), decision time per period (ms, p50 and p99, this
+J (mean per run of Σ (‖z − z*‖²_Q + r v²) h, over the starts every controller flew: the
+first ``--baseline-runs``; ``J_all_runs`` in the JSON over all), energy (mean per run of
+Σ π h of the settings whose estimates were used, J), decision time per period (ms, p50 and p99, this
 process's runs; the first period of each run is a cold start), the share of periods per
 setting, starts redrawn (outside some controller's feasible set), the largest |u|/u_max and
 the largest distance of z from the box's centre over its half-width (1: on the bound).
 
 JSON rows: {"system", "controller", "runs", "constraint_violations", "infeasible_steps",
-"J", "decision_ms_p99"} (+ "decision_ms_p50", "shifted_steps", "state_violations",
+"J", "decision_ms_p99"} (+ "J_all_runs", "energy_j", "decision_ms_p50", "shifted_steps", "state_violations",
 "input_violations", "setting_share", "start_redraws", "max_input_use").
 """
 
@@ -71,10 +73,11 @@ def _chunk(system: str, controller: str, runs: int, duration_s: float, seed: int
     return run_closed_loop(ctl, starts, duration_s, seed, fixed_contract=fixed, truth=truth)
 
 
-def _row(system: str, controller: str, st: FblRunStats, names: list[str]) -> dict:
+def _row(system: str, controller: str, st: FblRunStats, names: list[str], common: int) -> dict:
     return {"system": system, "controller": controller, "runs": st.runs,
             "constraint_violations": st.constraint_violations, "infeasible_steps": st.infeasible_steps,
-            "J": round(st.J, 6), "decision_ms_p99": round(float(np.percentile(st.decision_s, 99)) * 1e3, 3),
+            "J": round(float(st.J_runs[:common].mean()), 6), "J_all_runs": round(st.J, 6),
+            "energy_j": round(float(st.energy_j), 4), "decision_ms_p99": round(float(np.percentile(st.decision_s, 99)) * 1e3, 3),
             "decision_ms_p50": round(float(np.percentile(st.decision_s, 50)) * 1e3, 3),
             "shifted_steps": st.shifted_steps, "state_violations": st.state_violations,
             "input_violations": st.input_violations,
@@ -115,15 +118,16 @@ def main() -> None:
     print(f"FBL-RMPC: {len(jobs)} chunks of ≤ {CHUNK_RUNS} runs, {args.duration:g} s each, "
           f"{args.workers} workers, {wall:.0f} s")
     print(f"{'system':16s} {'controller':30s} {'runs':>5s} {'viol':>5s} {'infeas':>6s} {'shifted':>7s} "
-          f"{'J':>8s} {'p50 ms':>7s} {'p99 ms':>7s} {'redraw':>6s} {'|u|max':>6s} {'|z|max':>6s}  setting share")
+          f"{'J':>8s} {'energy':>6s} {'p50 ms':>7s} {'p99 ms':>7s} {'redraw':>6s} {'|u|max':>6s} {'|z|max':>6s}  setting share")
     for (system, controller), parts in grouped.items():
         st = merge_stats(parts)
         names = [c.name for c in EXAMPLES[system]()[1].contracts]
-        row = _row(system, controller, st, names)
+        row = _row(system, controller, st, names, min(runs, baseline_runs))
         rows.append(row)
         share = " ".join(f"{n} {s:.2f}" for n, s in row["setting_share"].items())
         print(f"{system:16s} {controller:30s} {row['runs']:5d} {row['constraint_violations']:5d} "
-              f"{row['infeasible_steps']:6d} {row['shifted_steps']:7d} {row['J']:8.4f} {row['decision_ms_p50']:7.2f} "
+              f"{row['infeasible_steps']:6d} {row['shifted_steps']:7d} {row['J']:8.4f} {row['energy_j']:6.3f} "
+              f"{row['decision_ms_p50']:7.2f} "
               f"{row['decision_ms_p99']:7.2f} {row['start_redraws']:6d} {row['max_input_use']:6.3f} "
               f"{row['max_state_use']:6.3f}  {share}")
     if args.json:

@@ -135,3 +135,20 @@ def test_bad_configurations_are_refused_with_the_reason():
     with pytest.raises(ValueError, match="linearising transform is valid"):
         design(system, dataclasses.replace(cfg, period_s=0.1))
     assert isinstance(cfg, FblConfig)
+
+
+@pytest.mark.parametrize("name", list(EXAMPLES))
+def test_the_online_reach_sets_contain_the_states_that_followed(name):
+    """Every reach box R_j computed at period k contains the true z at period k + j."""
+    system, cfg = EXAMPLES[name]()
+    ctl = FblRmpc(design(system, cfg))
+    trace: list = []
+    run_closed_loop(ctl, common_starts([(ctl, None)], 8, seed=5), 0.8, seed=5, trace=trace)
+    checked = 0
+    for k, _, reaches in trace:
+        for r, reach in enumerate(reaches):
+            for j in range(min(len(reach), len(trace) - k)):
+                z = trace[k + j][1][:, r]
+                assert np.all(z >= reach[j, 0] - 1e-9) and np.all(z <= reach[j, 1] + 1e-9), (k, r, j)
+                checked += 1
+    assert checked > 1000

@@ -12,7 +12,7 @@ plant ẋ = f(x) + g(x)(u + w) is integrated with RK4 at the inner period, u hel
 Counted: a constraint violation is a sample where the true z = T(x) leaves Z, or an inner
 step whose u leaves U (beyond 1e-6 of the bound: OSQP's tolerance); an infeasible step is a
 period where no contract's QP was feasible (in the first, the start's own test says it was:
-the same decision). J is the mean over runs of
+the same decision). The estimator's energy is Σ π h of the settings whose estimates were used. J is the mean over runs of
 Σ_k (‖z_k − z*‖²_Q + r v_k²) · h over the run (the MPC's stage cost on the true state).
 """
 
@@ -40,6 +40,8 @@ class FblRunStats:
     infeasible_steps: int
     shifted_steps: int  # periods where the solver found nothing and the checked shifted plan was applied
     J: float
+    J_runs: np.ndarray  # (R,) each run's J, in the order of the starts
+    energy_j: float  # mean per run of Σ_k π(setting of the estimate in hand) · h, J
     decision_s: np.ndarray  # every decision's time
     contract_share: np.ndarray  # (S,) share of periods per contract chosen
     start_redraws: int
@@ -111,13 +113,15 @@ def common_starts(controllers: list[tuple[FblRmpc, int | None]], runs: int, seed
 
 def run_closed_loop(ctl: FblRmpc, starts: Starts, duration_s: float, seed: int, *,
                     fixed_contract: int | None = None, vertex_share: float = 0.3,
-                    truth: FblConfig | None = None) -> FblRunStats:
+                    truth: FblConfig | None = None, trace: list | None = None) -> FblRunStats:
     """One seeded closed-loop run per start (all contracts to choose from, or
     ``fixed_contract`` only).
 
     ``truth``: the errors and disturbance the estimator and plant really have (its contracts'
     errors, its ``disturbance_u``), where the controller was designed with others (the
-    certainty-equivalent baseline); default: those the controller knows."""
+    certainty-equivalent baseline); default: those the controller knows. ``trace``: a list
+    that receives, per period, (k, true z (n, R), each run's reach boxes R_0..R_N after its
+    decision) — for checking the reach sets against what happened."""
     d = ctl.d
     sysm, cfg = d.system, d.cfg
     truth = truth or cfg
@@ -148,6 +152,8 @@ def run_closed_loop(ctl: FblRmpc, starts: Starts, duration_s: float, seed: int, 
     contract = np.full(runs, first)
     state_viol = input_viol = infeasible = shifted = 0
     cost = np.zeros(runs)
+    energy = np.zeros(runs)
+    power = np.array([c.cost for c in d.contracts], float)
     times = []
     chosen = np.zeros(S)
     u_use = z_use = 0.0
@@ -156,6 +162,7 @@ def run_closed_loop(ctl: FblRmpc, starts: Starts, duration_s: float, seed: int, 
     u_half = max(abs(sysm.u_lo), abs(sysm.u_hi))
     for k in range(periods):
         e = e_start if k == 0 else draw_error(contract)
+        energy += power[contract] * h
         z_hat = np.array(sysm.T(x + e), float)
         z_true = np.array(sysm.T(x), float)
         state_viol += int(np.sum(~sysm.z_in_box(z_true)))
@@ -172,6 +179,8 @@ def run_closed_loop(ctl: FblRmpc, starts: Starts, duration_s: float, seed: int, 
             shifted += int(dec.shifted)
             contract[r] = dec.contract
             chosen[dec.contract] += 1
+        if trace is not None:
+            trace.append((k, z_true, [m.reach for m in mems]))
         cost += (np.einsum("i,ir->r", q, (z_true - d.setpoint[:, None]) ** 2) + cfg.r * v ** 2) * h
         w = rng.uniform(-truth.disturbance_u, truth.disturbance_u, runs)
         for _ in range(inner):
@@ -184,7 +193,7 @@ def run_closed_loop(ctl: FblRmpc, starts: Starts, duration_s: float, seed: int, 
     state_viol += int(np.sum(~sysm.z_in_box(z_true)))
     return FblRunStats(runs=runs, periods=periods, constraint_violations=state_viol + input_viol,
                        state_violations=state_viol, input_violations=input_viol, infeasible_steps=infeasible, shifted_steps=shifted,
-                       J=float(cost.mean()), decision_s=np.array(times), contract_share=chosen / chosen.sum(),
+                       J=float(cost.mean()), J_runs=cost, energy_j=float(energy.mean()), decision_s=np.array(times), contract_share=chosen / chosen.sum(),
                        start_redraws=redraws, max_input_use=u_use, max_state_use=z_use)
 
 
@@ -206,6 +215,7 @@ def merge_stats(parts: list[FblRunStats]) -> FblRunStats:
         input_violations=sum(p.input_violations for p in parts),
         infeasible_steps=sum(p.infeasible_steps for p in parts),
         shifted_steps=sum(p.shifted_steps for p in parts),
-        J=float(sum(p.J * p.runs for p in parts) / runs), decision_s=decisions, contract_share=share,
+        J=float(sum(p.J * p.runs for p in parts) / runs), J_runs=np.concatenate([p.J_runs for p in parts]),
+        energy_j=float(sum(p.energy_j * p.runs for p in parts) / runs), decision_s=decisions, contract_share=share,
         start_redraws=sum(p.start_redraws for p in parts), max_input_use=max(p.max_input_use for p in parts),
         max_state_use=max(p.max_state_use for p in parts))
