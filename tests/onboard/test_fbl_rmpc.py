@@ -152,3 +152,15 @@ def test_the_online_reach_sets_contain_the_states_that_followed(name):
                 assert np.all(z >= reach[j, 0] - 1e-9) and np.all(z <= reach[j, 1] + 1e-9), (k, r, j)
                 checked += 1
     assert checked > 1000
+
+
+def test_a_garbage_estimate_is_refused_by_name():
+    system, cfg = EXAMPLES["running-example"]()
+    ctl = FblRmpc(design(system, cfg))
+    z = np.array([cfg.setpoint_z1, 0.0])
+    mem = ctl.start(z, 0)
+    for bad in (np.array([np.nan, 0.0]), np.array([0.0, np.inf]), np.zeros(3)):
+        with pytest.raises(ValueError, match="the estimate ẑ must be 2 finite numbers"):
+            ctl.decide(bad, mem)
+    dec, _ = ctl.decide(z, mem)
+    assert dec.feasible and abs(dec.v) < 1e-6  # at the setpoint, nothing to do

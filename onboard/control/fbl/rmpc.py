@@ -262,6 +262,8 @@ class FblRmpc:
         t0 = time.perf_counter()
         d, n = self.d, self._n
         z_hat = np.asarray(z_hat, float)
+        if z_hat.shape != (n,) or not np.all(np.isfinite(z_hat)):
+            raise ValueError(f"FBL-RMPC: the estimate ẑ must be {n} finite numbers, got {z_hat!r}")
         cur = mem.contract
         E_cur = d.error_z[cur]
         R, H = self.reach(z_hat, E_cur, mem.reach)
