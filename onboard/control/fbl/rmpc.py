@@ -35,18 +35,17 @@ is :meth:`FblRmpc.input_for`; the MPC decides v once per period.
 
 from __future__ import annotations
 
-import math
-import os
-import sys
 import time
-from contextlib import contextmanager
 from dataclasses import dataclass
 
+import daqp
 import numpy as np
-import casadi as ca
 
 from onboard.control.fbl.design import FblDesign
 from onboard.control.fbl.interval import Interval, as_interval
+
+DAQP_OPTIMAL = 1  # DAQP's exit flag for an optimal solution
+
 
 @dataclass
 class FblDecision:
@@ -71,32 +70,16 @@ class FblMemory:
     plan_v: np.ndarray | None = None  # previous plan's v̄ (N,)
 
 
-@contextmanager
-def _qpoases_quiet():
-    """qpOASES prints from C, whatever ``printLevel`` says: its licence banner when it is built,
-    and (once a second instance has reset its global message handler) the errors of infeasible
-    problems, which the controller expects and handles. stdout's file descriptor goes to
-    /dev/null meanwhile."""
-    sys.stdout.flush()
-    saved = os.dup(1)
-    try:
-        with open(os.devnull, "w") as null:
-            os.dup2(null.fileno(), 1)
-            yield
-    finally:
-        os.dup2(saved, 1)
-        os.close(saved)
-
-
 class CondensedQP:
-    """The MPC's QP in the inputs alone (z̄ = Λ z̄₀ + Γ v̄), solved by qpOASES (through CasADi).
+    """The MPC's QP in the inputs alone (z̄ = Λ z̄₀ + Γ v̄), solved by DAQP.
 
     Variables: v̄_0..v̄_{N−1}, in units of the global v range. Rows (the same for every
     contract, only their bounds differ): the states z̄_1..z̄_N (per component, in units of
     Z's half-widths), the inputs, the terminal rows V⁻¹ z̄_N; each row scaled to unit
-    ∞-norm. Cost Σ_{j=1..N} ‖z̄_j − z*‖² (Q, the last P) + r ‖v̄‖². A dense active-set
-    solver: the problems are small (N variables) and often have many active rows, where
-    OSQP's ADMM needed thousands of iterations (p99 about 12 000 on the manipulator).
+    ∞-norm. Cost Σ_{j=1..N} ‖z̄_j − z*‖² (Q, the last P) + r ‖v̄‖². A dense dual active-set
+    solver made for embedded MPC: the problems are small (N variables) and often have many
+    active rows, where OSQP's ADMM needed thousands of iterations (p99 about 12 000 on the
+    manipulator).
     """
 
     def __init__(self, d: FblDesign) -> None:
@@ -115,15 +98,10 @@ class CondensedQP:
         self.z_scale = np.tile(0.5 * (d.system.z_hi - d.system.z_lo), N)
         rows = np.vstack([gamma * self.v_scale / self.z_scale[:, None], np.eye(N), d.V_inv @ gamma[-n:] * self.v_scale])
         self.row_scale = 1.0 / np.abs(rows).max(axis=1)
-        self.rows = rows * self.row_scale[:, None]  # (m, N) acting on scaled inputs
+        self.rows = np.ascontiguousarray(rows * self.row_scale[:, None])  # (m, N) acting on scaled inputs
         self.hessian = 2.0 * (gamma.T @ weights @ gamma + d.cfg.r * np.eye(N)) * self.v_scale ** 2
         self.V_inv, self.setpoint = d.V_inv, np.tile(d.setpoint, N)
         self.beta, self.star_modal = d.beta, d.V_inv @ d.setpoint
-        with _qpoases_quiet():
-            self._solver = ca.conic("fbl_qp", "qpoases", {"h": ca.Sparsity.dense(N, N),
-                                                          "a": ca.Sparsity.dense(*self.rows.shape)},
-                                    {"printLevel": "none", "sparse": False, "error_on_fail": False})
-        self._H, self._A = ca.DM(self.hessian), ca.DM(self.rows)
 
     def bounds(self, z0: np.ndarray, state_lo: np.ndarray, state_hi: np.ndarray, v_lo: np.ndarray,
                v_hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -143,12 +121,10 @@ class CondensedQP:
             return False, np.inf, None
         offset = self.free_map @ z0 - self.setpoint
         g = 2.0 * self.gamma.T @ self.weights @ offset * self.v_scale
-        with _qpoases_quiet():
-            out = self._solver(h=self._H, g=ca.DM(g), a=self._A, lba=ca.DM(lo), uba=ca.DM(hi))
-        if not self._solver.stats()["success"]:
+        x, cost, flag, _ = daqp.solve(self.hessian, g, self.rows, hi, lo)
+        if flag != DAQP_OPTIMAL:
             return False, np.inf, None
-        x = np.asarray(out["x"]).ravel()
-        return True, float(out["cost"]) + float(offset @ self.weights @ offset), x * self.v_scale
+        return True, float(cost) + float(offset @ self.weights @ offset), np.asarray(x) * self.v_scale
 
     def violation(self, v: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> float:
         """The largest violation of the rows by the plan v (N,), in scaled row units (0: feasible)."""
@@ -187,14 +163,9 @@ class FblRmpc:
         self._future = np.concatenate([np.zeros((len(d.contracts), n + 1, 1)),
                                        np.cumsum(d.step_support[:, :, :N - 1], axis=2)], axis=2)  # (S, n+1, N)
         self._n = n
-        # Taylor weights of the chain over one period: entry (i, i+l) is h^l/l! for the factor
-        # z_{i+l} (l ≥ 1); the last column (index n) is that of ż_n (l = n − i).
-        h = d.cfg.period_s
-        T = np.zeros((n, n + 1))
-        for i in range(n):
-            for lag in range(1, n - i + 1):
-                T[i, i + lag] = h ** lag / math.factorial(lag)
-        self._taylor = T
+        # The chain over one period: z(h) = z + drift z + hold_gain ν, drift = A − I holding the
+        # Taylor weights h^l/l! of z_{i+l}, hold_gain those of ż_n; all ≥ 0.
+        self._drift = d.A - np.eye(n)
 
     def start(self, z_hat: np.ndarray, contract: int) -> FblMemory:
         """Memory at the first period: the nominal starts at the estimate."""
@@ -213,8 +184,7 @@ class FblRmpc:
         T = h^l/l!; over t ∈ [0, h] over [min(0, a T), max(0, b T)] (t^l ≥ 0). A box that
         does not meet its bound (the state is already outside) is kept as it is."""
         N = self.d.cfg.horizon
-        A, b_v = self.d.A, self._taylor[:, -1]  # the chain's A and ż_n's column, all ≥ 0
-        T = self._taylor[:, :-1]
+        A, T, b_v = self.d.A, self._drift, self.d.hold_gain
         v_lo, v_hi = float(self.d.v_all.lo), float(self.d.v_all.hi)
         R = np.empty((N + 1, 2, self._n))
         H = np.empty((N, 2, self._n))
