@@ -191,7 +191,7 @@ def disturbance_half_widths(n: int, cfg: ControllerConfig) -> np.ndarray:
     return np.array([per_unit * w for w in cfg.disturbance_accel_mps2])
 
 
-def _matrix_powers(Phi: np.ndarray, at_least: int, name: str) -> np.ndarray:
+def matrix_powers(Phi: np.ndarray, at_least: int, name: str) -> np.ndarray:
     """(L, m, m) Φ^0..Φ^{L−1}, until they vanish (< 1e-9) and at least ``at_least`` of them."""
     powers = [np.eye(Phi.shape[0])]
     while len(powers) < at_least or np.abs(powers[-1]).max() > 1e-9:
@@ -221,7 +221,7 @@ def build_ingredients(index: int, contract: SettingContract, cfg: ControllerConf
     W_cov = np.stack([np.diag(w_half[a] ** 2 / 3.0) for a in range(AXES)])  # uniform in the box
     G_cov = np.stack([BK[a] @ np.diag(sig[a] ** 2) @ BK[a].T for a in range(AXES)]) + W_cov
 
-    per_axis = [_matrix_powers(Phi[a], N, contract.setting) for a in range(AXES)]
+    per_axis = [matrix_powers(Phi[a], N, contract.setting) for a in range(AXES)]
     L = max(len(p) for p in per_axis)
     P = np.zeros((AXES, L, m, m))  # powers beyond an axis's own are below 1e-9: zero
     for a, p in enumerate(per_axis):

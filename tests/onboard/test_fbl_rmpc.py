@@ -7,7 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from onboard.control.fbl import FblConfig, FblContract, FblRmpc, design
+from onboard.control.fbl import FblContract, FblRmpc, design
 from onboard.control.fbl.design import certainty_equivalent, error_in_z, linearisation_error
 from onboard.control.fbl.examples import EXAMPLES, FlexibleJointManipulator, RunningExample
 from onboard.control.fbl.interval import Interval, asin, cos, sin, sqrt
@@ -134,7 +134,6 @@ def test_bad_configurations_are_refused_with_the_reason():
         design(system, dataclasses.replace(cfg, setpoint_z1=2.0))
     with pytest.raises(ValueError, match="linearising transform is valid"):
         design(system, dataclasses.replace(cfg, period_s=0.1))
-    assert isinstance(cfg, FblConfig)
 
 
 @pytest.mark.parametrize("name", list(EXAMPLES))

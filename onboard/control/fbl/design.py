@@ -34,14 +34,14 @@ and every approximation stated:
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
-from math import factorial
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.linalg import expm, solve_discrete_lyapunov
 from scipy.signal import place_poles
 
 from onboard.control.fbl.interval import Interval, as_interval
+from onboard.control.ingredients import matrix_powers, modal_coordinates
 from onboard.control.fbl.system import FeedbackLinearizable
 
 
@@ -104,8 +104,7 @@ class FblDesign:
     system: FeedbackLinearizable
     cfg: FblConfig
     A: np.ndarray  # (n, n)
-    B: np.ndarray  # (n,)
-    hold_gain: np.ndarray  # (n,) [h^n/n!, …, h]: z's response to a unit ż_n over one period
+    B: np.ndarray  # (n,) [h^n/n!, …, h]: also z's response to a unit ż_n over one period
     z_wide: list[Interval]
     zdot_max: np.ndarray  # (n,) sup |ż| over z_wide
     v_all: Interval  # range of ż_n over z_wide (for reach sets)
@@ -116,7 +115,6 @@ class FblDesign:
     Phi: np.ndarray  # (n, n)
     V: np.ndarray  # (n, n) eigenvectors of Φ; V_inv = V⁻¹
     V_inv: np.ndarray
-    rows: np.ndarray  # (n+1, n): e_1..e_n, K
     step_support: np.ndarray  # (S, n+1, L): |r Φ^j G_c| · 1
     start_support: np.ndarray  # (S, n+1, L): |r Φ^j| E_c, the deviation at the start (d_0 = −ẽ_0)
     tail: np.ndarray  # (n+1,) bound on every support beyond L
@@ -124,21 +122,24 @@ class FblDesign:
     beta: np.ndarray  # (n,) terminal box in modal coordinates
     P_terminal: np.ndarray  # (n, n)
     setpoint: np.ndarray  # (n,) z*
-    contracts: list[FblContract] = field(default_factory=list)
 
     @property
     def n(self) -> int:
         return self.system.n
 
+    @property
+    def contracts(self) -> list[FblContract]:
+        return self.cfg.contracts
 
-def chain_model(n: int, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(A, B, hold_gain) of the n-chain ż_i = z_{i+1}, ż_n = v, with v held over h."""
+
+def chain_model(n: int, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """(A, B) of the n-chain ż_i = z_{i+1}, ż_n = v, with v held over h (Van Loan); A's entries
+    are the Taylor weights h^l/l!, B = [h^n/n!, …, h²/2, h], all ≥ 0."""
     Ac = np.eye(n, k=1)
     M = np.zeros((n + 1, n + 1))
     M[:n, :n], M[n - 1, n] = Ac, 1.0
     E = expm(M * h)
-    hold_gain = np.array([h ** (n - i) / factorial(n - i) for i in range(n)])
-    return E[:n, :n], E[:n, n], hold_gain
+    return E[:n, :n], E[:n, n]
 
 
 def _mag(value) -> np.ndarray:
@@ -197,7 +198,7 @@ def design(system: FeedbackLinearizable, cfg: FblConfig) -> FblDesign:
         if len(c.error) != n or min(c.error) < 0:
             raise ValueError(f"contract {c.name}: error needs {n} non-negative entries "
                              f"({', '.join(system.state_names)}), got {c.error}")
-    A, B, hold_gain = chain_model(n, h)
+    A, B = chain_model(n, h)
     u_range = Interval(system.u_lo - cfg.disturbance_u, system.u_hi + cfg.disturbance_u)
     z_wide, zdot_max = wide_region(system, h, u_range)
     v_all = as_interval(system.v_range(z_wide, u_range))
@@ -218,16 +219,12 @@ def design(system: FeedbackLinearizable, cfg: FblConfig) -> FblDesign:
     poles = [float(np.exp(-p * h)) for p in cfg.poles_rad_s]
     K = -place_poles(A, B[:, None], poles).gain_matrix[0]
     Phi = A + np.outer(B, K)
-    lam, V = np.linalg.eig(Phi)
-    V = np.real(V)
-    V_inv = np.linalg.inv(V)
+    V_inv, V = modal_coordinates(Phi)  # real distinct poles: Λ = V⁻¹ Φ V diagonal
 
     rows = np.vstack([np.eye(n), K])
-    powers = [np.eye(n)]
-    while np.abs(powers[-1]).max() > 1e-9 or len(powers) < cfg.horizon + 1:
-        powers.append(Phi @ powers[-1])
-    row_powers = np.einsum("ri,lij->rlj", rows, np.stack(powers))  # (n+1, L, n): r Φ^j
-    W = delta_max[:, None] * hold_gain[None, :]  # (S, n) one period's linearisation error in z
+    powers = matrix_powers(Phi, cfg.horizon + 1, "FBL-RMPC")
+    row_powers = np.einsum("ri,lij->rlj", rows, powers)  # (n+1, L, n): r Φ^j
+    W = delta_max[:, None] * B[None, :]  # (S, n) one period's linearisation error in z
     BK = np.outer(B, K)
     step_support = np.einsum("rlk,sk->srl", np.abs(np.einsum("rlj,jk->rlk", row_powers, BK)), error_z) \
         + np.einsum("rlk,sk->srl", np.abs(row_powers), W)  # (S, n+1, L)
@@ -256,8 +253,7 @@ def design(system: FeedbackLinearizable, cfg: FblConfig) -> FblDesign:
 
     Q = np.diag(cfg.q)
     P_terminal = solve_discrete_lyapunov(Phi.T, Q + cfg.r * np.outer(K, K))
-    return FblDesign(system=system, cfg=cfg, A=A, B=B, hold_gain=hold_gain, z_wide=z_wide, zdot_max=zdot_max,
+    return FblDesign(system=system, cfg=cfg, A=A, B=B, z_wide=z_wide, zdot_max=zdot_max,
                      v_all=v_all, v_global=v_global, error_z=error_z, delta_max=delta_max, K=K, Phi=Phi, V=V,
-                     V_inv=V_inv, rows=rows, step_support=step_support, start_support=start_support, tail=tail,
-                     deviation_sup=deviation_sup, beta=beta, P_terminal=P_terminal, setpoint=setpoint,
-                     contracts=list(cfg.contracts))
+                     V_inv=V_inv, step_support=step_support, start_support=start_support, tail=tail,
+                     deviation_sup=deviation_sup, beta=beta, P_terminal=P_terminal, setpoint=setpoint)

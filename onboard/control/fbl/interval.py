@@ -27,35 +27,10 @@ class Interval:
     lo: np.ndarray | float
     hi: np.ndarray | float
 
-    @staticmethod
-    def around(center, half_width) -> "Interval":
-        """[center − half_width, center + half_width]."""
-        c, r = np.asarray(center, float), np.abs(np.asarray(half_width, float))
-        return Interval(c - r, c + r)
-
-    @staticmethod
-    def hull(a: "Interval", b: "Interval") -> "Interval":
-        return Interval(np.minimum(a.lo, b.lo), np.maximum(a.hi, b.hi))
-
-    @property
-    def mid(self):
-        return 0.5 * (np.asarray(self.lo) + np.asarray(self.hi))
-
-    @property
-    def half_width(self):
-        return 0.5 * (np.asarray(self.hi) - np.asarray(self.lo))
-
     @property
     def mag(self):
         """max |x| over the interval."""
         return np.maximum(np.abs(self.lo), np.abs(self.hi))
-
-    def intersect(self, other: "Interval") -> "Interval":
-        """The intersection; where it is empty, lo > hi (check with :meth:`is_empty`)."""
-        return Interval(np.maximum(self.lo, other.lo), np.minimum(self.hi, other.hi))
-
-    def is_empty(self) -> np.ndarray | bool:
-        return np.asarray(self.lo) > np.asarray(self.hi)
 
     def __add__(self, o):
         if isinstance(o, Interval):

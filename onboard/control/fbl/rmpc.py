@@ -163,8 +163,8 @@ class FblRmpc:
         self._future = np.concatenate([np.zeros((len(d.contracts), n + 1, 1)),
                                        np.cumsum(d.step_support[:, :, :N - 1], axis=2)], axis=2)  # (S, n+1, N)
         self._n = n
-        # The chain over one period: z(h) = z + drift z + hold_gain ν, drift = A − I holding the
-        # Taylor weights h^l/l! of z_{i+l}, hold_gain those of ż_n; all ≥ 0.
+        # The chain over one period: z(h) = z + drift z + B ν, drift = A − I holding the Taylor
+        # weights h^l/l! of z_{i+l}, B those of ż_n; all ≥ 0.
         self._drift = d.A - np.eye(n)
 
     def start(self, z_hat: np.ndarray, contract: int) -> FblMemory:
@@ -184,7 +184,7 @@ class FblRmpc:
         T = h^l/l!; over t ∈ [0, h] over [min(0, a T), max(0, b T)] (t^l ≥ 0). A box that
         does not meet its bound (the state is already outside) is kept as it is."""
         N = self.d.cfg.horizon
-        A, T, b_v = self.d.A, self._drift, self.d.hold_gain
+        A, T, b_v = self.d.A, self._drift, self.d.B
         v_lo, v_hi = float(self.d.v_all.lo), float(self.d.v_all.hi)
         R = np.empty((N + 1, 2, self._n))
         H = np.empty((N, 2, self._n))
