@@ -390,7 +390,7 @@ def demo(
     out: Path = typer.Option(Path("out/demo"), "--out", help="Folder for the plan, logs, flight.csv and report."),
     plan_only: bool = typer.Option(False, "--plan-only", help="Only plan the mission (no flight)."),
     mode: Literal["R", "B"] = typer.Option("R", "--mode", help="Planner mode: R maximise robustness; B stop once verified."),
-    controller: str = typer.Option("rampc", "--controller", help="rampc, sampc or fixed:SETTING."),
+    controller: str = typer.Option("rampc", "--controller", help="rampc, sampc, fbl-rmpc (attitude level) or fixed:SETTING."),
     calm: bool = typer.Option(False, "--calm", help="No wind, gusts, telemetry noise or latency."),
     autopilot: Literal["emulator", "px4"] = typer.Option("emulator", "--autopilot", help=AUTOPILOT_HELP),
     position_source: Literal["mocap", "gps"] = typer.Option("mocap", "--position-source", help=POSITION_SOURCE_HELP),
@@ -798,7 +798,7 @@ def sitl(
     target: str = typer.Argument(..., help="'vehicles' (start emulated PX4s), a mission YAML (plan and fly it end "
                                  "to end) or a plan.json (fly it: its mission built in or beside it as mission.yaml)."),
     out: Path = typer.Option(Path("out/sitl"), "--out", help="Mission: where the logs, flight.csv and report go."),
-    controller: str = typer.Option("rampc", "--controller", help="Mission: rampc, sampc or fixed:SETTING."),
+    controller: str = typer.Option("rampc", "--controller", help="Mission: rampc, sampc, fbl-rmpc (attitude level) or fixed:SETTING."),
     estimator: Literal["vo", "lidar", "autopilot"] = typer.Option("vo", "--estimator", help="Mission: vo (downward camera), lidar (kiss-icp on "
                                   "a simulated LiDAR in an arena around the workspace) or autopilot."),
     camera_source: str = typer.Option("render", "--camera", help="Mission: 'render' (the downward camera "
@@ -995,7 +995,7 @@ def campaign(
                                           "(tcp://HOST:PORT); its workers fly the runs."),
     replan_each: bool = typer.Option(False, "--replan-each", help="Every run plans the mission itself."),
     drones: Optional[int] = typer.Option(None, "--drones", min=1, help="Fly only the mission's first N drones."),
-    controller: str = typer.Option("rampc", "--controller", help="rampc, sampc or fixed:SETTING."),
+    controller: str = typer.Option("rampc", "--controller", help="rampc, sampc, fbl-rmpc (attitude level) or fixed:SETTING."),
     airframe: Literal["default", "sih"] = typer.Option("default", "--airframe", help="The emulator's airframe "
                                                        "(as logicflight sitl's)."),
     start_in: float = typer.Option(FLIGHT_START_IN_S, "--start-in", help="Seconds from a run's launch to its t0."),

@@ -58,12 +58,13 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from onboard.control.config import ControllerConfig
+from onboard.control.fbl.quadrotor import AttitudeConfig, AttitudeSetpoint, FblQuadrotorMPC
 from onboard.control.rampc import ContractMPC
 from onboard.estimation.vo import VOConfig
 from onboard.estimator_process import GROUND_MAX_AGE_S, EstimatorError, EstimatorProcess
 from onboard.log_rows import PLAN
 from onboard.reference import Reference
-from onboard.vehicle.frames import body_pose, camera_pose, rotation_from_wxyz, rotation_ned_frd_to_enu_flu
+from onboard.vehicle.frames import body_pose, camera_pose, rotation_from_wxyz, rotation_ned_frd_to_enu_flu, yaw_ned_to_enu
 from onboard.vehicle.link import AutopilotLink, LinkConfig, LinkError, SetpointENU, odometry_quality
 from wire.clock import ClockUnmeasured
 from wire.contracts import published_svo_table, read_contracts
@@ -187,15 +188,25 @@ class LoopFault(BaseModel):
 
 
 
+CONTROLLERS = "rampc, sampc, fbl-rmpc or fixed:SETTING"
+
+
 def controller_kind(name: str) -> tuple[str, str | None]:
     """A controller's name → (policy, the one setting it flies or None): "rampc" the robust
-    contract MPC, "sampc" the chance-constrained one, "fixed:SETTING" the robust MPC held at
-    one setting of the table. ValueError for anything else."""
-    if name in ("rampc", "sampc"):
+    contract MPC, "sampc" the chance-constrained one, "fbl-rmpc" the robust one at attitude
+    level (:func:`attitude_level`), "fixed:SETTING" the robust MPC held at one setting of the
+    table. ValueError for anything else."""
+    if name in ("rampc", "sampc", "fbl-rmpc"):
         return ("chance" if name == "sampc" else "robust"), None
     if name.startswith("fixed:") and name.removeprefix("fixed:"):
         return "robust", name.removeprefix("fixed:")
-    raise ValueError(f"controller must be rampc, sampc or fixed:SETTING, got {name!r}")
+    raise ValueError(f"controller must be {CONTROLLERS}, got {name!r}")
+
+
+def attitude_level(name: str) -> bool:
+    """Whether the controller ``name`` commands attitude and thrust (FBL-RMPC,
+    :mod:`onboard.control.fbl.quadrotor`) rather than accelerations."""
+    return name == "fbl-rmpc"
 
 
 class OnboardConfig(BaseModel):
@@ -237,7 +248,9 @@ class OnboardConfig(BaseModel):
     vo_settings: list[str] = ["50", "100", "200", "400"]
     # "published" (the SVO paper's VO table) or a contract-table path (logicflight profile)
     contracts: str = "published"
-    controller: str = "rampc"  # rampc | sampc | fixed:SETTING (:func:`controller_kind`)
+    controller: str = "rampc"  # rampc | sampc | fbl-rmpc | fixed:SETTING (:func:`controller_kind`)
+    # fbl-rmpc: the thrust-attitude law and its limits (hover thrust: the autopilot's MPC_THR_HOVER)
+    attitude: AttitudeConfig = Field(default_factory=AttitudeConfig)
     # an identified vehicle model (logicflight identify): its axes (dead time, lag, drag) and
     # W replace those of ``control``; None: ``control`` as written
     model: Path | None = None
@@ -330,8 +343,23 @@ def controller_config(cfg: OnboardConfig) -> ControllerConfig:
     ``model`` is set) and the policy of ``controller``; ValueError names a bad model file."""
     control = cfg.control
     if cfg.model is not None:
-        control = control.with_vehicle_model(read_vehicle_model(cfg.model))
+        # fbl-rmpc's law cancels the model's bias (unless the config gives its own)
+        compensated = attitude_level(cfg.controller) and cfg.attitude.bias_mps2 is None
+        control = control.with_vehicle_model(read_vehicle_model(cfg.model), bias_compensated=compensated)
     return control.model_copy(update={"policy": controller_kind(cfg.controller)[0]})
+
+
+def attitude_setpoint(sp: AttitudeSetpoint) -> SetpointENU:
+    """The link's setpoint of the attitude law's output."""
+    return SetpointENU(attitude_enu_flu=sp.R_enu_flu, thrust=sp.thrust)
+
+
+def _yaw_ned(q_wxyz_ned: np.ndarray) -> float:
+    """The heading (rad, from north, clockwise) of an attitude quaternion body FRD → NED (0 if unknown)."""
+    if not np.all(np.isfinite(q_wxyz_ned)):
+        return 0.0
+    R = rotation_from_wxyz(q_wxyz_ned)
+    return math.atan2(R[1, 0], R[0, 0])
 
 
 def _sensor_pose_of(tel, estimator: str) -> np.ndarray:
@@ -371,6 +399,9 @@ class OnboardService:
         self._log = open(keep_previous_log(cfg.log_path), "w") if cfg.log_path else None
         self._worker: EstimatorProcess | None = None
         self._phase = ""  # takeoff, hover, plan, landing (onboard.log_rows): what the log rows say
+        # fbl-rmpc: this period's commanded acceleration (ENU m/s², (3,)) and until when (monotonic s)
+        # the attitude law may re-send it
+        self._held: tuple[np.ndarray, float] | None = None
         self.clock_offset_s = 0.0  # s: the ground station's clock minus this one's (Health)
 
     def _event(self, text: str) -> None:
@@ -507,7 +538,18 @@ class OnboardService:
         # computer) and restarts from the autopilot's pose just before t0.
         table = contract_table(cfg)
         only = controller_kind(cfg.controller)[1]
-        ctl = self.ctl = ContractMPC(table, controller_config(cfg), only=only)
+        if attitude_level(cfg.controller):
+            hover = cfg.attitude.hover_thrust
+            if hover is None:
+                hover = await ap.read_param("MPC_THR_HOVER")
+                self._event(f"hover thrust {hover:g} (the autopilot's MPC_THR_HOVER)")
+            bias = None if cfg.model is None else read_vehicle_model(cfg.model).per_axis("bias_mps2")
+            try:
+                ctl = self.ctl = FblQuadrotorMPC(table, controller_config(cfg), cfg.attitude, hover, bias)
+            except ValueError as exc:
+                raise ServiceError(f"fbl-rmpc: {exc}") from None
+        else:
+            ctl = self.ctl = ContractMPC(table, controller_config(cfg), only=only)
         if cfg.estimator != "autopilot":
             worker = self._worker = self._start_estimator(ctl, ap)
         feeder = asyncio.create_task(self._feed_camera_height(ap)) \
@@ -528,13 +570,24 @@ class OnboardService:
         self._phase = "hover"
         worker = await self._hover_until_t0(ap, ctl, plan, worker)
         tel = ap.latest
-        notes = ctl.start(ref, tel.position_m, tel.velocity_mps, phase_s=cfg.tick_offset_s)
+        law = None  # fbl-rmpc: the attitude law at its own rate
+        if isinstance(ctl, FblQuadrotorMPC):
+            heading = yaw_ned_to_enu(_yaw_ned(tel.attitude_wxyz_ned))
+            notes = ctl.start(ref, tel.position_m, tel.velocity_mps, phase_s=cfg.tick_offset_s, yaw_rad=heading)
+            law = asyncio.create_task(self._attitude_law(ap, ctl))
+        else:
+            notes = ctl.start(ref, tel.position_m, tel.velocity_mps, phase_s=cfg.tick_offset_s)
         for n in notes:
             self._event(n)
         if worker is not None:
             worker.setting = ctl.ings[ctl.sigma].name
         self._phase = PLAN
-        code = await self._fly(ap, ctl, ref, plan, fleet_link, gate, worker)
+        try:
+            code = await self._fly(ap, ctl, ref, plan, fleet_link, gate, worker)
+        finally:
+            self._held = None
+            if law is not None:
+                law.cancel()
         self._phase = "landing"
         if code != EXIT_LANDED_ON_COMMAND:
             try:
@@ -544,6 +597,25 @@ class OnboardService:
             await ap.land()
         await self._wait_landed(ap)
         return code
+
+    async def _attitude_law(self, ap: AutopilotLink, ctl: FblQuadrotorMPC) -> None:
+        """The linearising law between the MPC's periods, at ``attitude.rate_hz``: this
+        period's commanded acceleration (``_held``, valid until the next period's) at the
+        latest velocity, sent without feeding the watchdog (:meth:`AutopilotLink.refresh`).
+        Nothing is sent once the held acceleration is a period old: a control loop that
+        stops deciding is the watchdog's to brake."""
+        dt, failed = 1.0 / self.cfg.attitude.rate_hz, False
+        while True:
+            await asyncio.sleep(dt)
+            held = self._held
+            if held is None or time.monotonic() >= held[1]:
+                continue
+            try:
+                await ap.refresh(attitude_setpoint(ctl.setpoint(held[0], ap.latest.velocity_mps)))
+            except LinkError as exc:
+                if not failed:
+                    self._event(f"attitude setpoint between periods not sent ({exc})")
+                failed = True
 
     async def _log_phases(self, ap: AutopilotLink, plan: Plan) -> None:
         """A log row every control period outside the plan's (takeoff, hover, landing:
@@ -694,6 +766,7 @@ class OnboardService:
                     return EXIT_LANDED_ON_COMMAND
                 if kind == "hold" and not holding:
                     self._event("command hold: holding (resume continues the plan)")
+                    self._held = None
                     await ap.hold()
                     holding = True
                 elif kind == "resume" and holding:
@@ -770,7 +843,13 @@ class OnboardService:
             if worker is not None:
                 worker.setting = d.setting
             fallback_count += bool(d.fallback)
-            await ap.setpoint(SetpointENU(acceleration_mps2=d.u_mps2))
+            att = None
+            if isinstance(ctl, FblQuadrotorMPC):
+                att = ctl.setpoint(d.u_mps2, tel.velocity_mps)
+                await ap.setpoint(attitude_setpoint(att))
+                self._held = (d.u_mps2, time.monotonic() + h)
+            else:
+                await ap.setpoint(SetpointENU(acceleration_mps2=d.u_mps2))
             if self._log:
                 p_ref, _, _, tube = ref.at(t_s)
                 self._log.write(json.dumps({"t": tick, "phase": PLAN, "late_s": now - tick,
@@ -780,6 +859,8 @@ class OnboardService:
                                             "p_refused": None if p_refused is None else _finite_list(p_refused),
                                             "p_ap": ap_position_m.tolist(), "ap_age_s": tick - unix_time_of(ap_stamp, now, now_mono),
                                             "u": d.u_mps2.tolist(),
+                                            **({} if att is None else {"thrust": att.thrust,
+                                                                       "thrust_limited": att.limited}),
                                             "setting": d.setting, "admissible": d.admissible,
                                             "fallback": d.fallback, "solve_s": d.solve_s,
                                             "est_cpu_s": None if worker is None else worker.cpu_s,

@@ -262,10 +262,12 @@ def fit_axis(logs: list[FlightLog], axis: int, period_s: float = 0.05, quantile:
     _, dead, lag_s, drag, bias = best
     # W is of the model the controller flies, which has no bias: the steady part stays in it
     r = _residuals(data, int(round(dead / FINE_DT_S)), lag_s, drag, period_s)
+    r_compensated = _residuals(data, int(round(dead / FINE_DT_S)), lag_s, drag, period_s, bias)
     dv = np.concatenate([np.diff(d.v_ticks)[d.valid] for d in data]) / period_s
     r2 = 1.0 - float(np.sum(r ** 2) / max(np.sum((dv - dv.mean()) ** 2), 1e-12))
     return AxisFit(dead_time_s=round(dead, 6), lag_s=lag_s, drag_per_s=drag, bias_mps2=bias,
                    w_mps2=float(np.quantile(np.abs(r), quantile)), residual_max_mps2=float(np.abs(r).max()),
+                   w_compensated_mps2=float(np.quantile(np.abs(r_compensated), quantile)),
                    residual_rms_mps2=float(np.sqrt(np.mean(r ** 2))), r2=r2, samples=int(len(r)))
 
 
@@ -284,14 +286,15 @@ def identify(logs: list[FlightLog], period_s: float = 0.05, quantile: float = 0.
 def format_model(model: VehicleModel) -> str:
     """The fit as a small table (one row per axis)."""
     lines = [f"{'axis':>4s} {'dead time':>10s} {'lag':>8s} {'drag':>7s} {'bias':>10s} {'W':>9s} {'max':>9s} "
-             f"{'RMS':>9s} {'R²':>6s} {'periods':>7s}"]
+             f"{'RMS':>9s} {'R²':>6s} {'periods':>7s} {'W − bias':>9s}"]
     for name in AXIS_NAMES:
         a = model.axes[name]
         lines.append(f"{name:>4s} {a.dead_time_s * 1e3:8.1f}ms {a.lag_s * 1e3:6.1f}ms {a.drag_per_s:5.3f}/s "
                      f"{a.bias_mps2:+6.3f}m/s² {a.w_mps2:5.3f}m/s² {a.residual_max_mps2:5.3f}m/s² {a.residual_rms_mps2:5.3f}m/s² "
-                     f"{a.r2:6.3f} {a.samples:7d}")
+                     f"{a.r2:6.3f} {a.samples:7d} "
+                     + ("        -" if a.w_compensated_mps2 is None else f"{a.w_compensated_mps2:5.3f}m/s²"))
     lines.append(f"W = the {100 * model.w_quantile:g} % quantile of |one-step residual| at h = "
-                 f"{model.control_period_s:g} s")
+                 f"{model.control_period_s:g} s; W − bias: of the residual less the bias (a law that cancels it)")
     return "\n".join(lines)
 
 

@@ -7,8 +7,11 @@
 #                                position, under the default disturbances
 #   sitl/models/px4-sih.json     the same for the real PX4 (SITL with SIH, motion capture)
 #   sitl/models/emulator-sih.json  the same for the emulator's sih airframe (PX4 SIH's quadrotor)
+#   sitl/models/*-fbl.json       each of those vehicles' response through the thrust-attitude law
+#                                (fbl-rmpc's attitude setpoints; identified after the models above,
+#                                whose drag the law compensates)
 # (the LiDAR table, sitl/contracts/lidar-arena.json, is made as sitl/harness.py says).
-# About 6 minutes on 2 cores. Usage: bash scripts/sitl_tables.sh
+# About 9 minutes on 2 cores. Usage: bash scripts/sitl_tables.sh
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ./lf profile rendered --camera sitl --repeat 3 -o sitl/contracts/vo-sitl.json
@@ -20,3 +23,13 @@ cd "$(dirname "$0")/.."
 ./lf sitl groundstation/missions/reach-avoid-2.yaml --airframe sih --estimator autopilot --calibration \
   --out out/calibration-sih
 ./lf identify out/calibration-sih --max-dead-time 0.045 -o sitl/models/emulator-sih.json --plot out/calibration-sih/fit.png
+# (dead time searched up to 30 ms on the default airframe, 45 ms on the PX4-like ones, as above)
+for target in "emulator:--autopilot emulator:emulator-fbl:0.03" "px4:--autopilot px4:px4-sih-fbl:0.045" \
+              "sih:--airframe sih:emulator-sih-fbl:0.045"; do
+  IFS=: read -r name option model dead <<<"$target"
+  read -r -a args <<<"$option"
+  ./lf sitl groundstation/missions/reach-avoid-2.yaml "${args[@]}" --estimator autopilot --calibration \
+    --controller fbl-rmpc --out "out/calibration-$name-fbl"
+  ./lf identify "out/calibration-$name-fbl" --max-dead-time "$dead" -o "sitl/models/$model.json" \
+    --plot "out/calibration-$name-fbl/fit.png"
+done

@@ -45,11 +45,12 @@ from groundstation.stl.syntax import Not
 from groundstation.stl.sets import Box
 from groundstation.stl.trace import write_csv
 from onboard.control.config import ControllerConfig
+from onboard.control.fbl.quadrotor import AttitudeConfig, fbl_controller_config
 from onboard.control.rampc import ContractMPC
 from onboard.estimation.base import Camera
 from onboard.log_rows import PHASES, PLAN, read_log
 from onboard.reference import Reference
-from onboard.service import controller_kind
+from onboard.service import attitude_level, controller_kind
 from sitl.faults import EMULATOR_FAULTS, LOOP_FAULTS, parse_faults
 from sitl.flight_figure import CORE_WATTS, plot_flight
 from sitl.flight_log import write_flight_mcap
@@ -92,12 +93,22 @@ ground-link-loss action (the onboard service decides: its ground link is Zenoh, 
 disarm 2 s after landing."""
 
 
-def vehicle_model_path(autopilot: str = "emulator", airframe: str = "default") -> Path:
+def vehicle_model_path(autopilot: str = "emulator", airframe: str = "default", controller: str = "rampc") -> Path:
     """The identified model SITL flights on ``autopilot`` (the emulator: on ``airframe``) fly
-    with (:data:`SITL_MODEL`, :data:`SIH_AIRFRAME_MODEL`, :data:`PX4_MODEL`)."""
-    if autopilot == "px4":
-        return PX4_MODEL
-    return SIH_AIRFRAME_MODEL if airframe == "sih" else SITL_MODEL
+    with (:data:`SITL_MODEL`, :data:`SIH_AIRFRAME_MODEL`, :data:`PX4_MODEL`); for an
+    attitude-level ``controller`` (fbl-rmpc) the same vehicle's response through the
+    thrust-attitude law, identified on its own calibration flight (``<name>-fbl.json``)."""
+    path = PX4_MODEL if autopilot == "px4" else SIH_AIRFRAME_MODEL if airframe == "sih" else SITL_MODEL
+    return path.with_name(path.stem + "-fbl.json") if attitude_level(controller) else path
+
+
+def flight_attitude(autopilot: str = "emulator", airframe: str = "default") -> AttitudeConfig:
+    """The thrust-attitude law of SITL fbl-rmpc flights: it compensates the drag identified at
+    acceleration level (:func:`vehicle_model_path` of ``rampc``; none without that model), the
+    hover thrust is the autopilot's MPC_THR_HOVER."""
+    model = vehicle_model_path(autopilot, airframe)
+    drag = read_vehicle_model(model).per_axis("drag_per_s") if model.exists() else (0.0, 0.0, 0.0)
+    return AttitudeConfig(drag_per_s=tuple(float(c) for c in drag))
 
 SITL_CONTROL = {"r_input": 0.3, "q_velocity": 2.0, "lqr_q": (400.0, 10.0, 0.0), "lag_s": 0.06,
                 "a_max_mps2": (4.0, 4.0, 3.0)}
@@ -212,15 +223,16 @@ def flight_control(autopilot: str = "emulator", airframe: str = "default") -> di
 
 
 def flight_controller_config(calibration: bool = False, autopilot: str = "emulator",
-                             airframe: str = "default") -> ControllerConfig:
+                             airframe: str = "default", controller: str = "rampc") -> ControllerConfig:
     """The controller configuration of SITL flights: :func:`flight_control` with the identified
-    model of ``autopilot`` and ``airframe`` (:func:`vehicle_model_path`; ``calibration`` or no
-    model file: the configured lag alone)."""
+    model of ``autopilot``, ``airframe`` and ``controller`` (:func:`vehicle_model_path`;
+    ``calibration`` or no model file: the configured lag alone); for fbl-rmpc with its law's
+    share of W (:func:`onboard.control.fbl.quadrotor.fbl_controller_config`)."""
     cfg = ControllerConfig(**flight_control(autopilot, airframe))
-    model = vehicle_model_path(autopilot, airframe)
-    if calibration or not model.exists():
-        return cfg
-    return cfg.with_vehicle_model(read_vehicle_model(model))
+    model = vehicle_model_path(autopilot, airframe, controller)
+    if not calibration and model.exists():
+        cfg = cfg.with_vehicle_model(read_vehicle_model(model), bias_compensated=attitude_level(controller))
+    return fbl_controller_config(cfg, flight_attitude(autopilot, airframe)) if attitude_level(controller) else cfg
 
 
 def flight_contract_table(contracts: str | Path):
@@ -229,14 +241,15 @@ def flight_contract_table(contracts: str | Path):
 
 
 def flight_tube_floor_m(contracts: str | Path, estimator: str = "vo", autopilot: str = "emulator",
-                        airframe: str = "default") -> float:
+                        airframe: str = "default", controller: str = "rampc") -> float:
     """The least tube a SITL flight's controller can keep: what its most accurate setting
     needs (:meth:`ContractMPC.tube_needed_m`) with the flight's model and contract table;
     0 for flights on the autopilot's position."""
     if estimator == "autopilot":
         return 0.0
     table = flight_contract_table(contracts)
-    return ContractMPC(table, flight_controller_config(autopilot=autopilot, airframe=airframe)).tube_needed_m()
+    cfg = flight_controller_config(autopilot=autopilot, airframe=airframe, controller=controller)
+    return ContractMPC(table, cfg).tube_needed_m()
 
 
 class PlanNotFlyable(RuntimeError):
@@ -411,8 +424,8 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
     emulator_only = sorted({f.kind for f in injected if f.kind in EMULATOR_FAULTS})
     if autopilot == "px4" and emulator_only:
         raise ValueError(f"the faults {', '.join(emulator_only)} are the emulator's; PX4 SIH cannot inject them")
-    control = flight_controller_config(calibration, autopilot, airframe)
-    floor = 0.0 if calibration else flight_tube_floor_m(contracts, estimator, autopilot, airframe)
+    control = flight_controller_config(calibration, autopilot, airframe, controller)
+    floor = 0.0 if calibration else flight_tube_floor_m(contracts, estimator, autopilot, airframe, controller)
     if plan_path is None:
         result = plan_flight(mission, estimator, min_altitude_m, mode, floor, say=progress, solver=solver)
         write_plan(result, out / "plan.json")
@@ -423,9 +436,12 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
         if Path(plan_path).resolve() != (out / "plan.json").resolve():
             shutil.copyfile(plan_path, out / "plan.json")
         progress(f"flying the plan {plan_path}: {len(ids)} drones, robustness {planned_rho:+.4f}")
-    model = vehicle_model_path(autopilot, airframe)
+    model = vehicle_model_path(autopilot, airframe, controller)
     model_note = (f"the identified vehicle model sitl/models/{model.name}" if not calibration and model.exists()
                   else f"a {control.lag_s[0]:g} s lag, no identified model (calibration)")
+    if attitude_level(controller):
+        model_note += (", attitude setpoints (the thrust-attitude law compensating a drag of "
+                       + "/".join(f"{c:.2f}" for c in flight_attitude(autopilot, airframe).drag_per_s) + " /s)")
     vehicles_note = (f"PX4 SITL with SIH (EKF2 on {'motion capture' if position_source == 'mocap' else 'GPS'})"
                      if autopilot == "px4" else
                      "emulated" + (f" ({airframe} airframe)" if airframe != "default" else "") + ", "
@@ -526,6 +542,7 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
                 "tick_offset_s": i * control.period_s / len(ids), "opencv_threads": 1,
                 "vo_tuning": SITL_VO_TUNING,
                 "control": flight_control(autopilot, airframe),
+                "attitude": flight_attitude(autopilot, airframe).model_dump(mode="json"),
                 "model": None if calibration or not model.exists() else str(model),
                 "failsafe": ({"estimate_max_age_s": LIDAR_MAX_AGE_S} if estimator == "lidar" else {})
                 | ({"autopilot_position_error_m": SITL_AUTOPILOT_POSITION_ERROR_M}

@@ -168,6 +168,33 @@ def test_vo_flight_on_px4_sihs_airframe_keeps_its_tube(tmp_path):
     _assert_the_promise_was_kept(tmp_path, fallback_share_max=0.25)
 
 
+def test_fbl_rmpc_flies_attitude_setpoints_inside_its_tube(tmp_path):
+    """The built-in mission with ``--controller fbl-rmpc``: the contract MPC on the linearised
+    translational dynamics (the emulator's response through the thrust-attitude law,
+    identified), its input box from the thrust and tilt limits, attitude and thrust setpoints
+    over MAVLink at the law's rate; the promise is kept as with the acceleration-level MPC."""
+    import json
+
+    import numpy as np
+
+    from groundstation.examples import MISSIONS_DIR
+
+    r = run("sitl", str(MISSIONS_DIR / "reach-avoid-2.yaml"), "--controller", "fbl-rmpc", "--out", str(tmp_path),
+            timeout=240)
+    assert r.returncode == 0 and "(satisfied)" in r.stdout, r.stdout[-3000:] + r.stderr[-3000:]
+    assert "the identified vehicle model sitl/models/emulator-fbl.json, attitude setpoints" in r.stdout
+    _assert_the_promise_was_kept(tmp_path)
+    for i, d in enumerate(("d1", "d2"), start=1):
+        log = (tmp_path / f"onboard_{d}.log").read_text()
+        assert "hover thrust 0.1" in log and "(the autopilot's MPC_THR_HOVER)" in log
+        assert "input box" in log and "needs more" not in log  # the tube MPC's input need fits the limits
+        rows = read_log(tmp_path / f"onboard_{d}.jsonl")
+        assert all(0 < row["thrust"] <= 0.9 and not row["thrust_limited"] for row in rows)
+        received = json.loads((tmp_path / "vehicles" / f"vehicle{i}.messages.json").read_text())
+        flown_s = np.ptp([row["t_plan"] for row in rows])
+        assert received["SET_ATTITUDE_TARGET"] >= 50 * flown_s, (received, flown_s)  # 50–100 Hz
+
+
 @pytest.mark.slow
 def test_vo_on_frames_without_a_range_flies_on_the_autopilots_altitude(tmp_path):
     # a real camera's frames carry no range: the service gives the VO the autopilot's altitude

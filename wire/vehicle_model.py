@@ -48,6 +48,9 @@ class AxisFit(BaseModel):
     drag_per_s: float = Field(ge=0, le=10)
     bias_mps2: float = Field(0.0, ge=-50, le=50, description="steady acceleration (wind through the drag); inside W")
     w_mps2: float = Field(ge=0, le=50, description="W: the stated quantile of |one-step residual|")
+    w_compensated_mps2: float | None = Field(None, ge=0, le=50, description="W of a controller whose law "
+                                             "cancels the bias (fbl-rmpc): the stated quantile of "
+                                             "|one-step residual − bias|")
     residual_max_mps2: float = Field(ge=0)
     residual_rms_mps2: float = Field(ge=0)
     r2: float = Field(le=1)

@@ -83,15 +83,20 @@ class ControllerConfig(BaseModel):
         return [AxisModel(lag_s=l, drag_per_s=c, dead_time_s=d)
                 for l, c, d in zip(self.lag_s, self.drag_per_s, self.dead_time_s)]
 
-    def with_vehicle_model(self, model: VehicleModel) -> "ControllerConfig":
-        """This configuration with an identified model's axes and its W."""
+    def with_vehicle_model(self, model: VehicleModel, bias_compensated: bool = False) -> "ControllerConfig":
+        """This configuration with an identified model's axes and its W (``bias_compensated``:
+        the W left when the controller's law cancels the model's bias, fbl-rmpc's)."""
         if abs(model.control_period_s - self.period_s) > 1e-9:
             raise ValueError(f"the vehicle model was identified at a {model.control_period_s} s period, "
                              f"the controller runs at {self.period_s} s")
+        w_field = "w_compensated_mps2" if bias_compensated else "w_mps2"
+        if bias_compensated and any(model.axes[a].w_compensated_mps2 is None for a in model.axes):
+            raise ValueError("the vehicle model has no W with its bias compensated (w_compensated_mps2): "
+                             "identify it again with this version of logicflight identify")
         return self.model_validate({**self.model_dump(), "lag_s": model.per_axis("lag_s"),
                                     "drag_per_s": model.per_axis("drag_per_s"),
                                     "dead_time_s": model.per_axis("dead_time_s"),
-                                    "disturbance_accel_mps2": model.per_axis("w_mps2")})
+                                    "disturbance_accel_mps2": model.per_axis(w_field)})
 
     @model_validator(mode="after")
     def _check(self) -> "ControllerConfig":

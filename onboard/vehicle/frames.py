@@ -1,8 +1,9 @@
 """ENU/FLU ↔ NED/FRD: the one place where the mission's frames meet PX4's.
 
 World: ENU (x east, y north, z up) ↔ NED (x north, y east, z down). Body: FLU (x forward,
-y left, z up) ↔ FRD (x forward, y right, z down). Used by the vehicle link and by the
-vehicle emulator only. Vectors (..., 3); rotations as 3×3 matrices or quaternions (w, x, y, z).
+y left, z up) ↔ FRD (x forward, y right, z down). Used by the vehicle link, the
+attitude-level law (:mod:`onboard.control.fbl.quadrotor`) and the vehicle emulator. Vectors
+(..., 3); rotations as 3×3 matrices or quaternions (w, x, y, z).
 """
 
 from __future__ import annotations
@@ -104,3 +105,27 @@ def enu_of(origin: tuple[float, float, float], lat: float, lon: float, alt: floa
     north = math.radians(lat - lat0) * EARTH_RADIUS_M
     east = math.radians(lon - lon0) * EARTH_RADIUS_M * math.cos(math.radians(lat0))
     return np.array([east, north, alt - alt0])
+
+
+def attitude_with_thrust_axis(zx: float, zy: float, zz: float, yaw_rad: float) -> np.ndarray:
+    """The attitude (body FLU → world ENU, (3, 3)) whose body z axis is the unit vector
+    (zx, zy, zz) and whose heading is ``yaw_rad`` (from east, counter-clockwise): y_b = z_b × x_c
+    with x_c the heading's direction, x_b = y_b × z_b. Scalar arithmetic (it runs at every
+    physics step of the emulator)."""
+    cx, cy = math.cos(yaw_rad), math.sin(yaw_rad)
+    yx, yy, yz = -zz * cy, zz * cx, zx * cy - zy * cx
+    n = math.sqrt(yx * yx + yy * yy + yz * yz)
+    yx, yy, yz = yx / n, yy / n, yz / n
+    return np.array([[yy * zz - yz * zy, yx, zx],
+                     [yz * zx - yx * zz, yy, zy],
+                     [yx * zy - yy * zx, yz, zz]])
+
+
+def euler_zyx_deg(R_ned_frd: np.ndarray) -> tuple[float, float, float]:
+    """(roll, pitch, yaw) in degrees of a rotation body FRD → world NED, Z-Y-X (yaw, then
+    pitch, then roll): the angles MAVSDK's ``offboard.set_attitude`` takes."""
+    R = np.asarray(R_ned_frd, float)
+    roll = math.atan2(R[2, 1], R[2, 2])
+    pitch = -math.asin(min(max(R[2, 0], -1.0), 1.0))
+    yaw = math.atan2(R[1, 0], R[0, 0])
+    return math.degrees(roll), math.degrees(pitch), math.degrees(yaw)

@@ -15,7 +15,9 @@ One connection per vehicle, URL from the config (``udpin://0.0.0.0:14540``;
 * offboard entry the way PX4 accepts it: the initial setpoint streamed for a second
   before ``offboard.start()``;
 * setpoints in the mission's ENU frame, converted to NED here and only here, relative to
-  the vehicle's home given in that frame;
+  the vehicle's home given in that frame: position, velocity, acceleration, or attitude and
+  thrust (``offboard.set_attitude``); ``refresh`` re-sends between the owner's periods
+  without feeding the watchdog;
 * a deadline watchdog in its own thread (:mod:`onboard.vehicle.watchdog`): MAVSDK re-sends
   the last setpoint forever, so a dead or hung control loop would never trip PX4's
   offboard-loss failsafe. If the owner misses its deadline the watchdog brakes (decelerates
@@ -39,7 +41,8 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from onboard.vehicle.autopilot_clock import AutopilotClock
-from onboard.vehicle.frames import enu_to_ned, ned_to_enu, rotation_from_wxyz, yaw_enu_to_ned
+from onboard.vehicle.frames import (enu_to_ned, euler_zyx_deg, ned_to_enu, rotation_enu_flu_to_ned_frd, rotation_from_wxyz,
+                                    yaw_enu_to_ned)
 from onboard.vehicle.watchdog import SetpointWatchdog
 
 
@@ -97,12 +100,18 @@ class LinkConfig(BaseModel):
 
 @dataclass
 class SetpointENU:
-    """An offboard setpoint in the mission's ENU frame (None: not given); yaw from east, rad."""
+    """An offboard setpoint in the mission's ENU frame (None: not given); yaw from east, rad.
+
+    Either a position, velocity and/or acceleration setpoint, or an attitude setpoint: the
+    attitude ``attitude_enu_flu`` (body FLU → world ENU, (3, 3)) with the collective thrust
+    ``thrust`` (a fraction of the maximum, 0..1); ``yaw_rad`` is then the attitude's own."""
 
     position_m: np.ndarray | None = None
     velocity_mps: np.ndarray | None = None
     acceleration_mps2: np.ndarray | None = None
     yaw_rad: float = 0.0
+    attitude_enu_flu: np.ndarray | None = None
+    thrust: float | None = None
 
 
 @dataclass
@@ -289,18 +298,25 @@ class AutopilotLink:
             self._mavsdk = None
 
     # ------------------------------------------------------------------ commands
+    async def read_param(self, name: str) -> float:
+        """The autopilot's parameter ``name`` (a float or an int one); LinkError if unreadable."""
+        try:
+            return await self.param.get_param_float(name)
+        except Exception:  # noqa: BLE001 — int parameters answer only as int
+            try:
+                return float(await self.param.get_param_int(name))
+            except Exception as exc:  # noqa: BLE001
+                raise LinkError(f"{name}: unreadable ({exc})") from None
+
     async def check_params(self) -> None:
         """Raise LinkError listing every expected parameter the autopilot does not have."""
         wrong = []
         for name, want in self.cfg.expected_params.items():
             try:
-                got = await self.param.get_param_float(name)
-            except Exception:  # noqa: BLE001 — int parameters answer only as int
-                try:
-                    got = float(await self.param.get_param_int(name))
-                except Exception as exc:  # noqa: BLE001
-                    wrong.append(f"{name}: unreadable ({exc})")
-                    continue
+                got = await self.read_param(name)
+            except LinkError as exc:
+                wrong.append(str(exc))
+                continue
             if not math.isclose(got, want, rel_tol=1e-5, abs_tol=1e-6):
                 wrong.append(f"{name} = {got:g}, expected {want:g}")
         if wrong:
@@ -346,10 +362,17 @@ class AutopilotLink:
 
     # ------------------------------------------------------------------ offboard
     def _to_mavsdk(self, sp: SetpointENU):
-        from mavsdk.asyncio.plugins.offboard import AccelerationNed, PositionNedYaw, VelocityNedYaw
+        from mavsdk.asyncio.plugins.offboard import AccelerationNed, Attitude, PositionNedYaw, VelocityNedYaw
 
         yaw = math.degrees(yaw_enu_to_ned(sp.yaw_rad))
         parts = []
+        if sp.attitude_enu_flu is not None or sp.thrust is not None:
+            if sp.attitude_enu_flu is None or sp.thrust is None or not 0.0 <= sp.thrust <= 1.0 \
+                    or not np.all(np.isfinite(sp.attitude_enu_flu)):
+                raise LinkError(f"an attitude setpoint needs a finite attitude and a thrust in [0, 1], got "
+                                f"thrust {sp.thrust}")
+            roll, pitch, yaw_att = euler_zyx_deg(rotation_enu_flu_to_ned_frd(np.asarray(sp.attitude_enu_flu, float)))
+            parts.append(("att", Attitude(float(roll), float(pitch), float(yaw_att), float(sp.thrust))))
         if sp.position_m is not None:
             n, e, d = enu_to_ned(np.asarray(sp.position_m, float) - self.home)
             parts.append(("p", PositionNedYaw(float(n), float(e), float(d), yaw)))
@@ -373,8 +396,10 @@ class AutopilotLink:
             await self.offboard.set_velocity_ned(p["v"])
         elif set(p) == {"a"}:
             await self.offboard.set_acceleration_ned(p["a"])
+        elif set(p) == {"att"}:
+            await self.offboard.set_attitude(p["att"])
         else:
-            raise LinkError(f"unsupported setpoint combination {sorted(p)} (p, p+v, p+v+a, v or a)")
+            raise LinkError(f"unsupported setpoint combination {sorted(p)} (p, p+v, p+v+a, v, a or att)")
 
     async def start_offboard(self, initial: SetpointENU, stream_s: float | None = None) -> None:
         """Stream ``initial`` for ``stream_s`` (default ``offboard_stream_s``), then enter
@@ -410,6 +435,16 @@ class AutopilotLink:
         await self._send(sp)
         if self.watchdog is not None:
             self.watchdog.feed(enu_to_ned(self.latest.velocity_mps))
+
+    async def refresh(self, sp: SetpointENU) -> bool:
+        """A setpoint between the owner's periods (the attitude law at its own rate, from the
+        latest velocity): sent only while the watchdog is not acting (its brake is never
+        overridden), and it does not feed the watchdog — only the owner's period does. True
+        when sent."""
+        if self.watchdog_stage:
+            return False
+        await self._send(sp)
+        return True
 
     async def send_odometry(self, t_s: float, position_m: np.ndarray, velocity_mps: np.ndarray | None = None,
                             sigma_m: np.ndarray | None = None, quality_percent: int = 0) -> None:

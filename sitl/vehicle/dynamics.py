@@ -20,6 +20,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from onboard.vehicle.frames import attitude_with_thrust_axis
+
 G = 9.81
 
 
@@ -231,14 +233,7 @@ class CascadedController:
                 h = max(math.hypot(zx, zy), 1e-9)
                 s_t = math.sin(g.tilt_max_rad)
                 zx, zy, zz = zx / h * s_t, zy / h * s_t, math.cos(g.tilt_max_rad)
-            yaw = sp.yaw if math.isfinite(sp.yaw) else yaw_of(q.R)
-            cx, cy = math.cos(yaw), math.sin(yaw)
-            yx, yy, yz = -zz * cy, zz * cx, zx * cy - zy * cx
-            n = math.sqrt(yx * yx + yy * yy + yz * yz)
-            yx, yy, yz = yx / n, yy / n, yz / n
-            R_d = np.array([[yy * zz - yz * zy, yx, zx],  # columns x_b = y_b × z_b, y_b, z_b
-                            [yz * zx - yx * zz, yy, zy],
-                            [yx * zy - yy * zx, yz, zz]])
+            R_d = attitude_with_thrust_axis(zx, zy, zz, sp.yaw if math.isfinite(sp.yaw) else yaw_of(q.R))
             r = q.R[:, 2]
             thrust = min(max(fx * r[0] + fy * r[1] + fz * r[2], 0.0), q.max_thrust_n)
         E = R_d.T @ q.R

@@ -54,7 +54,7 @@ from onboard.vehicle.frames import (  # noqa: E402
     enu_of, enu_to_ned, geodetic_of, ned_to_enu, quaternion_wxyz, rotation_enu_flu_to_ned_frd, rotation_from_wxyz,
     rotation_ned_frd_to_enu_flu, yaw_enu_to_ned, yaw_ned_to_enu)
 from sitl.faults import active_fault  # noqa: E402
-from sitl.vehicle.dynamics import AIRFRAMES, CascadedController, Quadrotor, Setpoint, yaw_of  # noqa: E402
+from sitl.vehicle.dynamics import AIRFRAMES, G, CascadedController, Quadrotor, Setpoint, yaw_of  # noqa: E402
 
 # PX4 custom modes: (main, sub)
 MANUAL, ALTCTL, POSCTL, AUTO, OFFBOARD = 1, 2, 3, 4, 6
@@ -70,7 +70,7 @@ DEFAULT_PARAMS = {  # name: (value, type) — PX4 defaults where they matter her
     "MIS_TAKEOFF_ALT": (2.5, REAL), "RTL_RETURN_ALT": (30.0, REAL), "MPC_XY_VEL_MAX": (12.0, REAL),
     "MPC_ACC_HOR_MAX": (5.0, REAL), "MPC_LAND_SPEED": (0.7, REAL), "MPC_TKO_SPEED": (1.5, REAL),
     "EKF2_EV_CTRL": (15, INT), "SYS_AUTOSTART": (4001, INT), "MAV_SYS_ID": (1, INT),
-    "BAT_LOW_THR": (0.15, REAL),
+    "BAT_LOW_THR": (0.15, REAL), "MPC_THR_HOVER": (0.5, REAL), "MPC_TILTMAX_AIR": (45.0, REAL),
 }
 # COM_OBL_RC_ACT: 0 position, 1 altitude, 2 manual, 3 RTL, 4 land, 5 hold, 6 terminate, 7 disarm
 # NAV_DLL_ACT: 0 disabled, 1 hold, 2 RTL, 3 land, 5 terminate, 6 disarm
@@ -135,6 +135,9 @@ class EmulatedPX4:
         self.sysid = c.instance
         self.params = {k: [v, t] for k, (v, t) in DEFAULT_PARAMS.items()}
         self.params["MAV_SYS_ID"][0] = c.instance
+        body, gains = AIRFRAMES[c.airframe]
+        # the airframe's own hover thrust, as a tuned PX4 has it (what attitude setpoints scale by)
+        self.params["MPC_THR_HOVER"][0] = round(body.mass_kg * G / Quadrotor(body).max_thrust_n, 4)
         for k, v in c.params.items():
             if k not in self.params:
                 raise ValueError(f"unknown parameter {k!r}")
@@ -142,7 +145,6 @@ class EmulatedPX4:
         self.rng = np.random.default_rng(c.seed)
         self._steady_wind = np.array(c.wind_mps, float)  # ENU m/s
         self._gust = np.zeros(3)  # m/s: the gust's present value (first-order Gauss–Markov, 2 s)
-        body, gains = AIRFRAMES[c.airframe]
         self.quad = Quadrotor(body, p0=np.array(c.start_enu_m, float))
         self.ctl = CascadedController(self.quad, gains)
         self.home_enu = np.array(c.start_enu_m, float)

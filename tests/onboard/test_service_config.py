@@ -48,7 +48,10 @@ def test_bad_configs_name_the_field(tmp_path):
     assert r.returncode == 2 and "VO parameter window_px: expected a whole number, got 15.5" in r.stderr
     path.write_text("vehicle: d1\npublic_key: /nope.pub\ncontroller: mpc\n")  # it flew rampc silently
     r = run("onboard", "--config", str(path))
-    assert r.returncode == 2 and "controller must be rampc, sampc or fixed:SETTING, got 'mpc'" in r.stderr
+    assert r.returncode == 2 and "controller must be rampc, sampc, fbl-rmpc or fixed:SETTING, got 'mpc'" in r.stderr
+    path.write_text("vehicle: d1\npublic_key: /nope.pub\ncontroller: fbl-rmpc\nattitude: {tilt_max_deg: 95}\n")
+    r = run("onboard", "--config", str(path))
+    assert r.returncode == 2 and "attitude.tilt_max_deg" in r.stderr, r.stderr
 
 
 def test_vo_tuning_overrides_only_what_it_names():
@@ -93,6 +96,12 @@ def test_a_vehicle_model_sets_the_controllers_axes_and_a_bad_one_is_named(tmp_pa
     cfg = OnboardConfig.model_validate({**base, "model": str(SITL_MODEL)})
     control, model = controller_config(cfg), read_vehicle_model(SITL_MODEL)
     assert control.lag_s == model.per_axis("lag_s") and control.disturbance_accel_mps2 == model.per_axis("w_mps2")
+    # fbl-rmpc's law cancels the model's bias: the W it flies with is what the bias leaves
+    from sitl.harness import vehicle_model_path
+
+    fbl_model = vehicle_model_path(controller="fbl-rmpc")
+    fbl = controller_config(OnboardConfig.model_validate({**base, "model": str(fbl_model), "controller": "fbl-rmpc"}))
+    assert fbl.disturbance_accel_mps2 == read_vehicle_model(fbl_model).per_axis("w_compensated_mps2")
     path = tmp_path / "onboard.yaml"
     path.write_text(yaml.safe_dump({**base, "model": str(tmp_path / "none.json")}))
     r = run("onboard", "--config", str(path), "--check")

@@ -67,7 +67,7 @@ def test_flights_leave_the_controller_its_tube_or_say_where_they_cannot():
 
 
 @pytest.mark.parametrize("controller, words", [
-    ("mpc", "controller must be rampc, sampc or fixed:SETTING, got 'mpc'"),
+    ("mpc", "controller must be rampc, sampc, fbl-rmpc or fixed:SETTING, got 'mpc'"),
     ("fixed:999", "controller fixed:999: '999' is not a setting of"),
 ])
 def test_a_bad_controller_is_refused_before_anything_is_planned(tmp_path, controller, words):

@@ -7,6 +7,7 @@ import time
 import numpy as np
 import pytest
 
+from onboard.control.fbl.quadrotor import AttitudeConfig, thrust_attitude
 from onboard.vehicle.link import LinkConfig, LinkError, SetpointENU, AutopilotLink
 from sitl.ports import free_port
 from sitl.vehicle.px4 import EmulatedPX4, VehicleConfig
@@ -38,6 +39,8 @@ def test_fly_through_mavsdk():
     async def fly():
         async with AutopilotLink(cfg) as link:
             assert [e for _, e in link.events][:2] == ["connected to system 1", "gate 'healthy (local position, home, armable)' passed"]
+            hover = await link.read_param("MPC_THR_HOVER")  # the airframe's own (attitude setpoints scale by it)
+            assert abs(hover - v.quad.P.mass_kg * 9.81 / v.quad.max_thrust_n) < 1e-3
             await link.arm()
             await link.takeoff(2.0)
             await _until(lambda: abs(v.quad.p[2] - 2.0) < 0.15 and v.mode_name == "AUTO.LOITER", 8, "hover at 2 m")
@@ -58,19 +61,30 @@ def test_fly_through_mavsdk():
                 await asyncio.sleep(0.05)
                 accels.append(v.quad.accel.copy())
             assert abs(np.mean(accels[5:], axis=0)[0] - 0.6) < 0.25
-            from mavsdk.asyncio.plugins.offboard import Attitude
-            hover = v.quad.P.mass_kg * 9.81 / v.quad.max_thrust_n
             def tilt_deg() -> float:
                 return float(np.degrees(np.arccos(v.quad.R[2, 2])))
 
-            end = time.monotonic() + 3.0  # attitude (SET_ATTITUDE_TARGET): roll 10° right, hover thrust
-            for _ in range(10):
-                await link.offboard.set_attitude(Attitude(10.0, 0.0, 90.0, hover))  # heading east, as before
-                await asyncio.sleep(0.05)
+            # attitude (SET_ATTITUDE_TARGET) through the law: heading east, rolled 10° right
+            # (thrust leaning south), level flight; the hover thrust is the vehicle's MPC_THR_HOVER
+            law = AttitudeConfig().law(hover)
+            att = thrust_attitude(np.array([0.0, -9.81 * np.tan(np.radians(10.0)), 0.0]), np.zeros(3), 0.0, law)
+            sp = SetpointENU(attitude_enu_flu=att.R_enu_flu, thrust=att.thrust)
+            end = time.monotonic() + 3.0
+            for k in range(10):
+                await link.setpoint(sp)  # a period's setpoint, and one between periods (not feeding the watchdog)
+                await asyncio.sleep(0.025)
+                assert await link.refresh(sp)
+                await asyncio.sleep(0.025)
             while abs(tilt_deg() - 10.0) >= 3.0 and time.monotonic() < end:  # a loaded machine delays the stream
-                await link.offboard.set_attitude(Attitude(10.0, 0.0, 90.0, hover))
+                await link.setpoint(sp)
                 await asyncio.sleep(0.05)
             assert abs(tilt_deg() - 10.0) < 3.0 and v.quad.R[1, 2] < 0  # facing east, rolled right: thrust leans south
+            assert abs(v.quad.v[2]) < 0.3  # the thrust holds the altitude
+            with pytest.raises(LinkError, match="thrust in \\[0, 1\\]"):
+                await link.setpoint(SetpointENU(attitude_enu_flu=att.R_enu_flu, thrust=1.5))
+            with pytest.raises(LinkError, match="unsupported setpoint combination"):
+                await link.setpoint(SetpointENU(attitude_enu_flu=att.R_enu_flu, thrust=0.5,
+                                                acceleration_mps2=np.zeros(3)))
             await link.stop_offboard()
             await link.land()
             await _until(lambda: not v.armed, 15, "land and disarm")
@@ -143,6 +157,8 @@ def test_watchdog_brakes_then_holds_then_lands():
                 await asyncio.sleep(0.05)
             await _until(lambda: link.watchdog_stage == "brake", 1, "brake")
             speed_at_brake = abs(v.quad.v[0])
+            # a setpoint between periods (the attitude law's) never overrides the brake
+            assert not await link.refresh(SetpointENU(velocity_mps=np.array([0.6, 0.0, 0.0])))
             await _until(lambda: link.watchdog_stage == "hold" and v.mode_name == "AUTO.LOITER", 2, "hold")
             assert speed_at_brake > 0.45 and abs(v.quad.v[0]) < 0.75 * speed_at_brake  # braking
             await _until(lambda: v.mode_name == "AUTO.LAND", 3, "land")
