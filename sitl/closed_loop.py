@@ -8,6 +8,10 @@ Two plants, both per ENU axis:
   the acceleration follows the setpoint through a first-order lag (the attitude loop),
   linear drag, and Ornstein-Uhlenbeck wind, integrated exactly in 1 ms sub-steps; the new
   setpoint takes effect δ into the period (δ rounded to the sub-step).
+* :class:`RigidBodyPlant` — the emulator's own vehicle (:mod:`sitl.vehicle.dynamics`: rigid
+  body, rotors, PX4-like cascade) at 200 Hz under steady wind and gusts, driven by
+  acceleration setpoints (as PX4's position controller takes them) or, with an attitude-level
+  controller, by its thrust-attitude law at ``law_rate_hz`` from a noisy velocity.
 
 The estimator is modelled by its contract: per frame a position error (Gaussian with the
 contract's σ per axis, optionally truncated at ε), a velocity error, and a deadline miss
@@ -22,8 +26,10 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.linalg import expm
 
+from onboard.control.fbl.quadrotor import FblQuadrotorMPC
 from onboard.control.rampc import ContractMPC, Decision
 from onboard.reference import Reference
+from sitl.vehicle.dynamics import AIRFRAMES, CascadedController, Quadrotor, Setpoint
 
 
 @dataclass
@@ -121,6 +127,80 @@ class LagDragPlant(_AxisPlant):
             cmd = self.u_prev if i < switch else u
             self.x = (self.Ad @ self.x.T + np.outer(self.Bd, cmd) + np.outer(self.Wd, self.wind)).T
             self.wind = self.wind_decay * self.wind + kick * self.rng.standard_normal(3)
+        self.u_prev = np.array(u, dtype=float)
+
+
+class RigidBodyPlant:
+    """The emulator's quadrotor in process (see the module docstring).
+
+    Args:
+        rng: the gusts' and the law's velocity noise's generator.
+        airframe: a key of :data:`sitl.vehicle.dynamics.AIRFRAMES`.
+        law: an attitude-level controller (its ``setpoint``, re-evaluated at ``law_rate_hz``
+            with the velocity plus uniform noise of ``velocity_noise_mps``); None:
+            acceleration setpoints.
+        wind_mps: steady wind (ENU); gust_sigma_mps: σ of a first-order Gauss–Markov gust
+            (``gust_tau_s``) on each axis, as the emulator's.
+    """
+
+    PHYSICS_DT_S = 0.005
+
+    def __init__(self, rng: np.random.Generator, airframe: str = "default", law: FblQuadrotorMPC | None = None,
+                 law_rate_hz: float = 100.0, wind_mps: tuple[float, float, float] = (0.2, 0.0, 0.0),
+                 gust_sigma_mps: float = 0.1, gust_tau_s: float = 2.0, velocity_noise_mps: float = 0.01) -> None:
+        self.rng, self.body, self.gains = rng, *AIRFRAMES[airframe]
+        self.law, self.law_every = law, max(1, int(round(1.0 / (law_rate_hz * self.PHYSICS_DT_S))))
+        self.wind, self.gust_sigma, self.velocity_noise = np.array(wind_mps, float), gust_sigma_mps, velocity_noise_mps
+        self.gust_decay = float(np.exp(-self.PHYSICS_DT_S / gust_tau_s))
+
+    @property
+    def hover_thrust(self) -> float:
+        """The airframe's hover thrust fraction (its MPC_THR_HOVER)."""
+        return self.body.mass_kg * 9.81 / Quadrotor(self.body).max_thrust_n
+
+    def reset(self, p: np.ndarray, v: np.ndarray) -> None:
+        """At ``p``, airborne, after a second of position hold (the loops settled); ``v`` is ignored."""
+        self.quad = Quadrotor(self.body, p0=np.asarray(p, float).copy())
+        self.quad.on_ground = False
+        self.inner = CascadedController(self.quad, self.gains)
+        self.gust = np.zeros(3)
+        hold = Setpoint(position=np.asarray(p, float).copy(), velocity=np.zeros(3))
+        for _ in range(int(1.0 / self.PHYSICS_DT_S)):
+            self._step(hold)
+        self.u_prev, self.sp = np.zeros(3), hold
+
+    def _step(self, sp: Setpoint) -> None:
+        kick = np.sqrt(1.0 - self.gust_decay ** 2) * self.gust_sigma
+        self.gust = self.gust_decay * self.gust + kick * self.rng.standard_normal(3)
+        self.quad.wind = self.wind + self.gust
+        self.quad.step(self.PHYSICS_DT_S, self.inner.rotor_commands(sp, self.PHYSICS_DT_S))
+
+    @property
+    def position(self) -> np.ndarray:
+        return self.quad.p.copy()
+
+    @property
+    def velocity(self) -> np.ndarray:
+        return self.quad.v.copy()
+
+    @property
+    def acceleration(self) -> np.ndarray:
+        return self.quad.accel.copy()
+
+    def _setpoint(self, u: np.ndarray) -> Setpoint:
+        if self.law is None:
+            return Setpoint(acceleration=np.asarray(u, float), yaw=0.0)
+        noise = self.rng.uniform(-1.0, 1.0, 3) * self.velocity_noise
+        att = self.law.setpoint(u, self.quad.v + noise)
+        return Setpoint(attitude=att.R_enu_flu, thrust=att.thrust)
+
+    def advance(self, u: np.ndarray, delay_s: float, period_s: float) -> None:
+        """One period: the previous setpoint until δ, then ``u``'s (the law's at its rate)."""
+        switch = int(round(delay_s / self.PHYSICS_DT_S))
+        for i in range(int(round(period_s / self.PHYSICS_DT_S))):
+            if i == switch or (self.law is not None and i > switch and (i - switch) % self.law_every == 0):
+                self.sp = self._setpoint(u)
+            self._step(self.sp)
         self.u_prev = np.array(u, dtype=float)
 
 

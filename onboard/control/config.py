@@ -69,7 +69,8 @@ class ControllerConfig(BaseModel):
     slack_weight: float = Field(1e2, gt=0, description="soft fallback: cost per metre of tube violation")
     brake_gain_per_s: float = Field(2.0, gt=0, description="last resort: u = −gain · v")
     expected_error_cost: bool = Field(True, description="add N·tr(Q Σ_dev) of each setting to its cost")
-    prune: bool = Field(True, description="skip a setting whose constant cost alone exceeds the best total")
+    prune: bool = Field(True, description="skip a setting whose constant cost plus its unconstrained optimum "
+                        "(a bound of its J*) exceeds the best total")
     osqp_eps: float = Field(1e-5, gt=0)
     osqp_max_iter: int = Field(500, ge=25, description="a hard QP unsolved by then counts as infeasible")
 

@@ -192,6 +192,45 @@ class TubeQP:
         slack = float(x[:, self.nx + N:].max()) if self.soft else 0.0
         return QPResult(True, info.status, float(info.obj_val) + const, X, V, slack, info.iter, elapsed)
 
+    def _condensed(self, step0: SettingIngredients) -> tuple[np.ndarray, ...]:
+        """The dynamics condensed with ``step0``'s first transition, per axis (leading axis 3):
+        X = F z0 + f v_prev + M V (X the stacked x_1..x_N, V = v_0..v_{N−1}), the state and input
+        weights, and the inverse of the unconstrained Hessian H = Mᵀ W_x M + W_u. Cached per
+        step-0 setting (:meth:`condense_for` builds them ahead)."""
+        cache = self.__dict__.setdefault("_condensed_cache", {})
+        if step0.index not in cache:
+            N, n, g = self.N, self.n, self.ing
+            F, f, M = np.zeros((AXES, N * n, n)), np.zeros((AXES, N * n)), np.zeros((AXES, N * n, N))
+            F[:, :n], f[:, :n], M[:, :n, 0] = step0.A, step0.B1, step0.B2
+            for j in range(1, N):
+                r, q = slice(j * n, (j + 1) * n), slice((j - 1) * n, j * n)
+                F[:, r] = np.einsum("aij,ajk->aik", g.A, F[:, q])
+                f[:, r] = np.einsum("aij,aj->ai", g.A, f[:, q])
+                M[:, r] = np.einsum("aij,ajk->aik", g.A, M[:, q])
+                M[:, r, j - 1] += g.B1
+                M[:, r, j] += g.B2
+            w = self.weights.reshape(AXES, self.nvar)
+            wx, wu = w[:, :self.nx], w[:, self.nx:self.nx + N]
+            H = np.einsum("axi,ax,axj->aij", M, wx, M) + np.stack([np.diag(u) for u in wu])
+            cache[step0.index] = (F, f, M, wx, wu, np.linalg.inv(H))
+        return cache[step0.index]
+
+    def condense_for(self, settings: list[SettingIngredients]) -> None:
+        """Build the condensed dynamics for each of ``settings`` as the step-0 setting now,
+        so that no decision pays for it."""
+        for g in settings:
+            self._condensed(g)
+
+    def unconstrained_cost(self, z0: np.ndarray, v_prev: np.ndarray, step0: SettingIngredients,
+                           x_ref: np.ndarray, u_ref: np.ndarray) -> float:
+        """The least cost of this problem without its inequality rows (the dynamics alone,
+        arguments as :meth:`solve`): a lower bound of the constrained optimum, so a setting
+        whose bound plus its constant term cannot beat the best total found need not be solved."""
+        F, f, M, wx, wu, H_inv = self._condensed(step0)
+        d = np.einsum("axi,ai->ax", F, z0) + f * v_prev[:, None] - x_ref.reshape(AXES, -1)
+        g = np.einsum("axj,ax->aj", M, wx * d) - wu * u_ref
+        return float(np.sum(wx * d * d) + np.sum(wu * u_ref * u_ref) - np.einsum("ai,aij,aj->", g, H_inv, g))
+
     def _shifted(self, x: np.ndarray) -> np.ndarray:
         """The previous solution moved one step ahead (last step repeated): a warm start."""
         N, n = self.N, self.n

@@ -120,6 +120,8 @@ class ContractMPC:
         self.name = ("sampc" if self.cfg.policy == "chance" else "rampc") if only is None else f"fixed:{only}"
         self.ings: list[SettingIngredients] = [build_ingredients(i, s, self.cfg) for i, s in enumerate(settings)]
         self.qps = [TubeQP(g, self.cfg) for g in self.ings]
+        for qp in self.qps:  # the bounds that prune the settings' QPs (the step-0 setting is any of them)
+            qp.condense_for(self.ings)
         self._soft_qps: dict[int, TubeQP] = {}
         accurate = min(range(len(self.ings)), key=lambda i: self.ings[i].contract.error_m)
         self.accurate = accurate
@@ -290,13 +292,15 @@ class ContractMPC:
         active = [c for c in self.ings if self.admissible[c.index]]
         results: dict[int, QPResult] = {}
         totals = {c.name: np.inf for c in self.ings}
-        # Cheapest constant term first: J* ≥ 0, so a setting whose constant term alone is
-        # above the best total so far cannot win (``prune``; the argmin is unchanged).
+        # Cheapest constant term first: J* is at least the unconstrained optimum (≥ 0), so a
+        # setting whose bound plus its constant term is above the best total so far cannot
+        # win (``prune``; the argmin is unchanged).
         extra = {c.index: (c.expected_cost if self.cfg.expected_error_cost else 0.0) + self.cfg.alpha * c.cost
                  for c in active}
         best_total = np.inf
         for cand in sorted(active, key=lambda c: extra[c.index]):
-            if self.cfg.prune and extra[cand.index] >= best_total:
+            if self.cfg.prune and np.isfinite(best_total) and (
+                    extra[cand.index] >= best_total or extra[cand.index] + self._cost_bound(win, cand, g) >= best_total):
                 totals[cand.name] = np.nan  # not solved: cannot be the argmin
                 continue
             res = self._solve_candidate(win, cand, tightening[cand.index], g, u_fb)
@@ -376,6 +380,11 @@ class ContractMPC:
         h = self.cfg.period_s
         return {"pos": pos, "inp": inp, "pos_excess": pos_excess, "inp_excess": inp_excess,
                 "violation": max(pos_excess, 0.0) + max(inp_excess, 0.0) * h * h}
+
+    def _cost_bound(self, win: dict, cand: SettingIngredients, now: SettingIngredients) -> float:
+        """A lower bound of the candidate's J* this period: its unconstrained optimum."""
+        i = cand.index
+        return self.qps[i].unconstrained_cost(self.z, self.v_prev, now, win["x_ref"][i], win["u_ref"][i])
 
     def _solve_candidate(self, win: dict, cand: SettingIngredients, tight: dict, now: SettingIngredients,
                          u_fb: np.ndarray) -> QPResult:

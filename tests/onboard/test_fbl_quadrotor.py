@@ -86,45 +86,23 @@ def test_attitude_config_errors_name_the_field():
 
 
 def test_fbl_rmpc_flies_the_rigid_body_inside_its_tube():
-    """The controller with the emulator's identified model through the law, on the
-    emulator's rigid body and attitude loop at 200 Hz in process: attitude setpoints at
-    100 Hz (the MPC's v held over its 50 ms period, the law re-evaluated at the latest
-    velocity), estimates with errors within the chosen setting's contract: the true position
-    stays inside the tube, the tube MPC decides (no fallback), the input box holds."""
+    """The controller with the emulator's model identified through the law, on the
+    emulator's rigid body and attitude loop at 200 Hz in process (steady wind and gusts):
+    attitude setpoints at 100 Hz (the MPC's v held over its 50 ms period, the law
+    re-evaluated at a noisy velocity), estimates with errors within the chosen setting's
+    contract: the true position stays inside the tube, the tube MPC decides (no fallback),
+    its commands stay in the input box, and it moves to a finer setting where the tube narrows."""
+    from sitl.closed_loop import RigidBodyPlant, simulate
     from sitl.harness import VO_CONTRACTS, flight_attitude, flight_contract_table, flight_controller_config
     from sitl.references import hourglass
-    from sitl.vehicle.dynamics import AIRFRAMES, CascadedController, Quadrotor, Setpoint
 
-    ref = hourglass(laps=1)
-    table = flight_contract_table(str(VO_CONTRACTS))
-    body, gains = AIRFRAMES["default"]
-    quad = Quadrotor(body, p0=ref.at(np.array([0.0]))[0][0].copy())
-    quad.on_ground = False
-    inner = CascadedController(quad, gains)
-    hover = body.mass_kg * G / quad.max_thrust_n
-    ctl = FblQuadrotorMPC(table, flight_controller_config(controller="fbl-rmpc"), flight_attitude(), hover)
-    # hover at the start first (the attitude loop settled)
-    for _ in range(200):
-        quad.step(0.005, inner.rotor_commands(Setpoint(position=quad.p.copy(), velocity=np.zeros(3)), 0.005))
-    notes = ctl.start(ref, quad.p.copy(), quad.v.copy(), yaw_rad=0.0)
-    assert notes[0].startswith("input box")
     rng = np.random.default_rng(11)
-    worst, fallbacks, settings, h = -np.inf, 0, set(), ctl.cfg.period_s
-    for k in range(int(ref.duration_s / h)):
-        c = ctl.ings[ctl.sigma].contract
-        p_est = quad.p + rng.uniform(-1, 1, 3) * c.error_m
-        v_est = quad.v + rng.uniform(-1, 1, 3) * ctl.cfg.velocity_error_mps
-        d = ctl.step(k * h, p_est, v_est)
-        fallbacks += bool(d.fallback)
-        settings.add(d.setting)
-        assert np.all(np.abs(d.u_mps2) <= ctl._a_max + 1e-6) or d.fallback
-        for i in range(int(round(h / 0.005))):
-            if i % 2 == 0:  # the law at 100 Hz
-                sp = ctl.setpoint(d.u_mps2, quad.v + rng.uniform(-1, 1, 3) * ctl.cfg.velocity_error_mps)
-                assert not sp.limited
-            quad.step(0.005, inner.rotor_commands(Setpoint(attitude=sp.R_enu_flu, thrust=sp.thrust), 0.005))
-            r, _, _, tube = ref.at(np.array([k * h + (i + 1) * 0.005]))
-            worst = max(worst, float(np.abs(quad.p - r[0]).max() - tube[0]))
-    assert worst <= 0.0, f"left the tube by {worst:.4f} m"
-    assert fallbacks == 0
-    assert len(settings) >= 2, settings
+    plant = RigidBodyPlant(rng)
+    ctl = FblQuadrotorMPC(flight_contract_table(str(VO_CONTRACTS)), flight_controller_config(controller="fbl-rmpc"),
+                          flight_attitude(), plant.hover_thrust)
+    plant.law = ctl
+    result = simulate(ctl, hourglass(laps=1, waist_m=0.075), plant, rng)  # the waist: just above its need
+    assert result.tube_violation_m <= 0.0, f"left the tube by {result.tube_violation_m:.4f} m"
+    assert result.fallbacks == 0, result.events
+    assert all(np.all(np.abs(d.u_mps2) <= ctl.input_box_mps2 + 1e-6) for d in result.decisions)
+    assert {"50", "100"} <= set(result.setting_share), result.setting_share  # a finer one at the waist

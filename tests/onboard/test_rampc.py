@@ -233,3 +233,38 @@ def test_minimal_rpi_bound_is_reported(table):
     for g in ctl.ings:
         assert np.all(g.minimal_rpi_pos > 0)
         assert np.allclose(g.stationary_pos, g.minimal_rpi_pos)  # the robust policy's stationary sum
+
+
+def test_pruning_by_the_unconstrained_bound_changes_no_decision(table):
+    """A setting is left unsolved only when its unconstrained optimum (a lower bound of its
+    J*) plus its constant term cannot beat the best total: the same run with and without
+    pruning chooses the same settings and inputs, and solves fewer QPs; the bound is below
+    every solved QP's cost."""
+    from onboard.control import rampc as rampc_module
+
+    ref = hourglass()
+    runs = {}
+    for prune in (True, False):
+        cfg = ControllerConfig(alpha=0.0, prune=prune)  # α = 0: the settings' totals are close
+        ctl = ContractMPC(table, cfg)
+        solved, gaps = [], []
+        original = rampc_module.ContractMPC._solve_candidate
+
+        def counted(self, win, cand, tight, now, u_fb, original=original, solved=solved, gaps=gaps):
+            res = original(self, win, cand, tight, now, u_fb)
+            solved.append(cand.index)
+            if res.ok:
+                gaps.append(res.cost - self._cost_bound(win, cand, now))
+            return res
+
+        rampc_module.ContractMPC._solve_candidate = counted
+        try:
+            result = simulate(ctl, ref, DiscretePlant(ctl, np.random.default_rng(4)), np.random.default_rng(5), steps=200)
+        finally:
+            rampc_module.ContractMPC._solve_candidate = original
+        runs[prune] = (result, len(solved))
+        assert min(gaps) > -1e-6 * max(1.0, max(gaps)), min(gaps)
+    (pruned, n_pruned), (full, n_full) = runs[True], runs[False]
+    assert pruned.settings == full.settings
+    assert np.allclose([d.u_mps2 for d in pruned.decisions], [d.u_mps2 for d in full.decisions], atol=1e-3)
+    assert n_pruned < 0.8 * n_full, (n_pruned, n_full)

@@ -250,6 +250,11 @@ class FblQuadrotorMPC(ContractMPC):
         deviation bound and the velocity estimate's error."""
         return np.abs(reference.v_mps).max(axis=0) + self._v_dev + self.cfg.velocity_error_mps
 
+    @property
+    def input_box_mps2(self) -> np.ndarray:
+        """(3,) the half-widths of the commanded acceleration's box this plan flies with."""
+        return self._a_max.copy()
+
     def input_need_mps2(self) -> np.ndarray:
         """(3,) what the tube MPC needs of the input box per axis (m/s²): the plan's
         model-consistent input at its largest plus the largest stationary input tightening of
