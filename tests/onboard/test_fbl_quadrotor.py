@@ -31,6 +31,12 @@ def test_the_law_gives_the_commanded_acceleration(law):
         assert abs(R[:, 1] @ heading) < 1e-12 and R[:, 0] @ heading > 0
 
 
+def test_an_unknown_velocity_compensates_no_drag(law):
+    sp = thrust_attitude(np.array([1.0, 0.0, 0.0]), np.array([np.nan, 0.0, np.inf]), 0.0, law)
+    assert np.all(np.isfinite(sp.R_enu_flu)) and np.isfinite(sp.thrust)
+    assert np.allclose(acceleration_of(sp.R_enu_flu, sp.thrust, np.zeros(3), law), [1.0, 0.0, 0.0])
+
+
 def test_the_law_never_commands_beyond_its_limits(law):
     for v in ([30.0, 0.0, 0.0], [0.0, 0.0, -20.0], [0.0, 0.0, 40.0], [8.0, -8.0, 8.0]):
         sp = thrust_attitude(np.array(v), np.zeros(3), 0.0, law)

@@ -130,9 +130,11 @@ def thrust_attitude(v_mps2: np.ndarray, velocity_mps: np.ndarray, yaw_rad: float
                     law: AttitudeLaw) -> AttitudeSetpoint:
     """The linearising law: the attitude and thrust fraction that give the acceleration
     ``v_mps2`` (ENU, (3,)) at the velocity ``velocity_mps`` (ENU, (3,); its drag and the bias
-    compensated) with heading ``yaw_rad``. Outside the limits the specific thrust is cut to them: the lift
+    compensated; a component that is not finite compensates none) with heading ``yaw_rad``. Outside the limits the specific thrust is cut to them: the lift
     first (``min_lift_g``), then the tilt (keeping the lift), then the length (``thrust_max``)."""
-    f = np.asarray(v_mps2, float) - law.bias_mps2 + law.drag_per_s * np.asarray(velocity_mps, float)
+    velocity = np.asarray(velocity_mps, float)
+    velocity = np.where(np.isfinite(velocity), velocity, 0.0)  # unknown: no drag compensated
+    f = np.asarray(v_mps2, float) - law.bias_mps2 + law.drag_per_s * velocity
     f[2] += G
     limited = False
     if f[2] < law.min_lift_g * G:
