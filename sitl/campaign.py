@@ -268,7 +268,7 @@ def plan_once(cfg: CampaignConfig, out: Path, say: Callable[[str], None]) -> Pat
     path = out / "plan.json"
     if not path.exists():
         mission = load_mission(cfg.mission, cfg.drones)
-        floor = flight_tube_floor_m(str(VO_CONTRACTS), "vo", "emulator", cfg.airframe)
+        floor = flight_tube_floor_m(str(VO_CONTRACTS), "vo", "emulator", cfg.airframe, cfg.controller)
         result = plan_flight(mission, "vo", tube_floor_m=floor, say=say)
         write_plan(result, path)
         say(f"planned {mission.name}: robustness {result.rho:+.4f}; every run flies {path}")
