@@ -64,7 +64,8 @@ from onboard.estimation.vo import VOConfig
 from onboard.estimator_process import GROUND_MAX_AGE_S, EstimatorError, EstimatorProcess
 from onboard.log_rows import PLAN
 from onboard.reference import Reference
-from onboard.vehicle.frames import body_pose, camera_pose, rotation_from_wxyz, rotation_ned_frd_to_enu_flu, yaw_ned_to_enu
+from onboard.vehicle.frames import (body_pose, camera_pose, euler_zyx_deg, rotation_from_wxyz,
+                                    rotation_ned_frd_to_enu_flu, yaw_ned_to_enu)
 from onboard.vehicle.link import AutopilotLink, LinkConfig, LinkError, SetpointENU, odometry_quality
 from wire.clock import ClockUnmeasured
 from wire.contracts import published_svo_table, read_contracts
@@ -354,12 +355,11 @@ def attitude_setpoint(sp: AttitudeSetpoint) -> SetpointENU:
     return SetpointENU(attitude_enu_flu=sp.R_enu_flu, thrust=sp.thrust)
 
 
-def _yaw_ned(q_wxyz_ned: np.ndarray) -> float:
-    """The heading (rad, from north, clockwise) of an attitude quaternion body FRD → NED (0 if unknown)."""
+def _heading_enu(q_wxyz_ned: np.ndarray) -> float:
+    """The heading (ENU, rad from east) of an attitude quaternion body FRD → NED (east if unknown)."""
     if not np.all(np.isfinite(q_wxyz_ned)):
         return 0.0
-    R = rotation_from_wxyz(q_wxyz_ned)
-    return math.atan2(R[1, 0], R[0, 0])
+    return yaw_ned_to_enu(math.radians(euler_zyx_deg(rotation_from_wxyz(q_wxyz_ned))[2]))
 
 
 def _sensor_pose_of(tel, estimator: str) -> np.ndarray:
@@ -572,8 +572,8 @@ class OnboardService:
         tel = ap.latest
         law = None  # fbl-rmpc: the attitude law at its own rate
         if isinstance(ctl, FblQuadrotorMPC):
-            heading = yaw_ned_to_enu(_yaw_ned(tel.attitude_wxyz_ned))
-            notes = ctl.start(ref, tel.position_m, tel.velocity_mps, phase_s=cfg.tick_offset_s, yaw_rad=heading)
+            notes = ctl.start(ref, tel.position_m, tel.velocity_mps, phase_s=cfg.tick_offset_s,
+                              yaw_rad=_heading_enu(tel.attitude_wxyz_ned))
             law = asyncio.create_task(self._attitude_law(ap, ctl))
         else:
             notes = ctl.start(ref, tel.position_m, tel.velocity_mps, phase_s=cfg.tick_offset_s)

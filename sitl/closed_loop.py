@@ -156,7 +156,7 @@ class RigidBodyPlant:
     @property
     def hover_thrust(self) -> float:
         """The airframe's hover thrust fraction (its MPC_THR_HOVER)."""
-        return self.body.mass_kg * 9.81 / Quadrotor(self.body).max_thrust_n
+        return Quadrotor(self.body).hover_thrust
 
     def reset(self, p: np.ndarray, v: np.ndarray) -> None:
         """At ``p``, airborne, after a second of position hold (the loops settled); ``v`` is ignored."""

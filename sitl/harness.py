@@ -226,13 +226,14 @@ def flight_controller_config(calibration: bool = False, autopilot: str = "emulat
                              airframe: str = "default", controller: str = "rampc") -> ControllerConfig:
     """The controller configuration of SITL flights: :func:`flight_control` with the identified
     model of ``autopilot``, ``airframe`` and ``controller`` (:func:`vehicle_model_path`;
-    ``calibration`` or no model file: the configured lag alone); for fbl-rmpc with its law's
-    share of W (:func:`onboard.control.fbl.quadrotor.fbl_controller_config`)."""
+    ``calibration`` or no model file: the configured lag alone), as the onboard service's
+    ``controller_config`` builds it (fbl-rmpc: the W with the model's bias cancelled; the
+    controller adds its law's share itself)."""
     cfg = ControllerConfig(**flight_control(autopilot, airframe))
     model = vehicle_model_path(autopilot, airframe, controller)
     if not calibration and model.exists():
         cfg = cfg.with_vehicle_model(read_vehicle_model(model), bias_compensated=attitude_level(controller))
-    return fbl_controller_config(cfg, flight_attitude(autopilot, airframe)) if attitude_level(controller) else cfg
+    return cfg
 
 
 def flight_contract_table(contracts: str | Path):
@@ -249,6 +250,8 @@ def flight_tube_floor_m(contracts: str | Path, estimator: str = "vo", autopilot:
         return 0.0
     table = flight_contract_table(contracts)
     cfg = flight_controller_config(autopilot=autopilot, airframe=airframe, controller=controller)
+    if attitude_level(controller):  # the tube MPC of FblQuadrotorMPC: W with its law's share
+        cfg = fbl_controller_config(cfg, flight_attitude(autopilot, airframe))
     return ContractMPC(table, cfg).tube_needed_m()
 
 

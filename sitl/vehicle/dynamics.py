@@ -115,6 +115,11 @@ class Quadrotor:
     def max_thrust_n(self) -> float:
         return 4 * self.P.k_f * self.P.omega_max ** 2
 
+    @property
+    def hover_thrust(self) -> float:
+        """The fraction of the maximum thrust that hovers (what PX4 calls MPC_THR_HOVER)."""
+        return self.P.mass_kg * G / self.max_thrust_n
+
     def step(self, dt: float, omega_cmd: np.ndarray) -> None:
         """Advance dt seconds with rotor-speed commands (4,) rad/s."""
         P = self.P

@@ -54,7 +54,7 @@ from onboard.vehicle.frames import (  # noqa: E402
     enu_of, enu_to_ned, geodetic_of, ned_to_enu, quaternion_wxyz, rotation_enu_flu_to_ned_frd, rotation_from_wxyz,
     rotation_ned_frd_to_enu_flu, yaw_enu_to_ned, yaw_ned_to_enu)
 from sitl.faults import active_fault  # noqa: E402
-from sitl.vehicle.dynamics import AIRFRAMES, G, CascadedController, Quadrotor, Setpoint, yaw_of  # noqa: E402
+from sitl.vehicle.dynamics import AIRFRAMES, CascadedController, Quadrotor, Setpoint, yaw_of  # noqa: E402
 
 # PX4 custom modes: (main, sub)
 MANUAL, ALTCTL, POSCTL, AUTO, OFFBOARD = 1, 2, 3, 4, 6
@@ -137,7 +137,7 @@ class EmulatedPX4:
         self.params["MAV_SYS_ID"][0] = c.instance
         body, gains = AIRFRAMES[c.airframe]
         # the airframe's own hover thrust, as a tuned PX4 has it (what attitude setpoints scale by)
-        self.params["MPC_THR_HOVER"][0] = round(body.mass_kg * G / Quadrotor(body).max_thrust_n, 4)
+        self.params["MPC_THR_HOVER"][0] = round(Quadrotor(body).hover_thrust, 4)
         for k, v in c.params.items():
             if k not in self.params:
                 raise ValueError(f"unknown parameter {k!r}")
