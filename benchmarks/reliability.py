@@ -76,7 +76,7 @@ PLAN_BUDGET_S = 2.0  # the planner's own time budget in the plan probe (its buil
 ROOT = Path(__file__).resolve().parents[1]
 MISSION_PATH = ROOT / "groundstation" / "missions" / "reach-avoid-2.yaml"
 FAULTS = ["d1:link@0+4", "d1:camera-blackout@1+4", "d1:garbage-frames@1+4", "d1:mavlink-loss@0+6:0.2",
-          "d1:gust@2+1:2.0", "d1:stall@2+2", "d1:stall-blocking@2+3", "d1:loop-exception@2+0"]
+          "d1:gust@2+1:2.0", "d1:stall@2+2", "d1:stall-blocking@2+3", "d1:loop-exception@2+0", "d1:stop@2+0"]
 NASTY = [float("inf"), float("-inf"), float("nan"), 1e308, -1e308, 1e9, -1, 0, 0.0, 1e-300, 2**63, "x", "",
          None, True, [], {}, [1, 2], {"a": 1}, "1e400", [float("nan")] * 3, [1e9, 1e9, 1e9], "\x00" * 10]
 

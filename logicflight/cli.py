@@ -8,6 +8,7 @@ which file, line or field and what was expected).
 from __future__ import annotations
 
 import math
+import signal
 import sys
 import time
 from pathlib import Path
@@ -281,7 +282,10 @@ def _flight_floor(for_flight: Optional[tuple[Path, Path]]) -> float:
 
 
 QGC_PORT = 14550  # where QGroundControl listens for vehicles (UDP), as PX4 SITL's ground-station link sends
-FLIGHT_START_IN_S = 30.0  # s from a SITL flight's launch to t0: on a busy 2-core machine the processes take 10–15 s
+# s from a SITL flight's launch to t0: its processes are up and the plan accepted 6–8 s after the
+# launch on the 2-core machine (two flights at once included; PX4 SITL 11 s), then take-off and
+# hover; the rest is room for a slower or busier computer
+FLIGHT_START_IN_S = 30.0
 FOR_FLIGHT_HELP = ("CONTRACTS MODEL: leave every drone the tube the onboard controller needs with this "
                    "contract table (logicflight profile) and vehicle model (logicflight identify).")
 
@@ -1004,18 +1008,12 @@ def campaign(
 ) -> None:
     """Fly a mission many times under drawn wind, start errors, seeds and faults, and say how
     often it keeps its spec (a 95 % interval), how badly the worst runs fail and why."""
-    import signal
-
     from pydantic import ValidationError
 
     from groundstation.mission import MissionError
     from sitl.campaign import CampaignConfig, CampaignError, run_campaign, write_verdict
     from sitl.harness import PlanNotFlyable
     from wire.validation import describe
-
-    def stop(signum, frame):  # SIGTERM as Ctrl-C: the campaign kills its flights on the way out
-        raise KeyboardInterrupt
-    signal.signal(signal.SIGTERM, stop)
 
     mission, plan, drones = _mission_and_plan(target, plan, drones)
     try:
@@ -1134,7 +1132,8 @@ def onboard(
                                     "autopilot link, then exit without flying."),
     dump: bool = typer.Option(False, "--dump", help="Print the configuration with every default, then exit."),
 ) -> None:
-    """The onboard service of one drone: plan over Zenoh, anytime VO, contract MPC, MAVSDK."""
+    """The onboard service of one drone: plan over Zenoh, anytime VO, contract MPC, MAVSDK.
+    Stopped in flight (SIGTERM or Ctrl-C) it holds, then lands the drone, then exits 130."""
     import asyncio
 
     from onboard.service import OnboardService, ServiceError, contract_table, controller_config, load_config
@@ -1166,7 +1165,15 @@ def onboard(
             typer.echo(f"{config}: configuration, key, contract table, vehicle model, Zenoh security files and "
                        "autopilot link are fine")
             return
-        code = asyncio.run(OnboardService(cfg).run())
+        async def serve() -> int:
+            # SIGTERM (systemd's stop) as Ctrl-C: the service is cancelled and lands the drone first
+            asyncio.get_running_loop().add_signal_handler(signal.SIGTERM, asyncio.current_task().cancel)
+            return await OnboardService(cfg).run()
+
+        try:
+            code = asyncio.run(serve())
+        except asyncio.CancelledError:
+            raise KeyboardInterrupt from None
     except (ServiceError, ValueError, OSError, LinkError) as e:
         _fail(str(e))
     except Exception as e:  # noqa: BLE001 — a fault of the service itself: say it short, exit 3
@@ -1174,9 +1181,17 @@ def onboard(
     raise typer.Exit(code)
 
 
+def _interrupt(signum, frame) -> None:
+    raise KeyboardInterrupt
+
+
 def main() -> None:
     """Console-script entry point: exit 0 success, 1 a computed "no", 2 bad input, 3 an
-    internal error (a one-line message, never a traceback), 130 interrupted."""
+    internal error (a one-line message, never a traceback), 130 interrupted. SIGTERM (a
+    supervisor's stop: systemd, a campaign's deadline, ``kill``) interrupts as Ctrl-C does, so
+    that every command cleans up: a campaign kills its flights, a flight stops its processes,
+    the onboard service lands its drone."""
+    signal.signal(signal.SIGTERM, _interrupt)
     try:
         app()  # usage errors and typer.Exit end here with their codes (SystemExit)
     except KeyboardInterrupt:

@@ -32,7 +32,9 @@ station loss → continue within the tube (the plan is on board) or hold; estima
 invalid or gated estimate, the estimator restarts from the autopilot's pose (at most every
 ``estimator_reanchor_s``; each restart is an event); autopilot telemetry older than
 ``telemetry_max_age_s`` → hold, then land; controller fallback (soft/brake) is reported in
-Health and flying continues; any exception in flight → hold, then land, then the error.
+Health and flying continues; any exception in flight → hold, then land, then the error; a
+stop in flight (SIGTERM, as systemd's ``systemctl stop``, or Ctrl-C) → hold, then land, then exit
+130 (a second Ctrl-C exits at once).
 The autopilot link's watchdog (its own thread) brakes, holds and lands on its own if this
 loop hangs or dies.
 
@@ -81,6 +83,7 @@ from wire.validation import YAMLInputError, describe, load_yaml_file
 VO_ANCHOR_LEAD_S = 0.3  # s before t0: the VO restarts from the autopilot's pose (its first estimates are ready by t0)
 ESTIMATOR_FIRST_WAIT_S = 6.0  # s after listening: a first estimator process that heard no frame is started again
 ESTIMATOR_RESTART_LEAD_S = 2.0  # s before t0: the latest it is
+STOP_LANDING_WAIT_S = 15.0  # s a stopped service waits for the landing it commanded (systemd waits 90 s)
 CLOCK_ATTEMPTS = 3  # rounds of clock queries before the offset counts as unmeasurable
 
 
@@ -460,9 +463,9 @@ class OnboardService:
             return False
         return True
 
-    async def _hold_then_land(self, ap: AutopilotLink) -> None:
+    async def _hold_then_land(self, ap: AutopilotLink, landing_wait_s: float = 20.0) -> None:
         """The end of every failure in flight: Hold (brake to a stop), then Land, each tried,
-        and wait for the landing."""
+        and wait for the landing (up to ``landing_wait_s``)."""
         if not ap.latest.armed:
             return
         for what, call in (("holding", ap.hold), ("landing", ap.land)):
@@ -473,7 +476,7 @@ class OnboardService:
                 self._event(f"{what} failed: {exc}")
             if what == "holding":
                 await asyncio.sleep(1.0)
-        await self._wait_landed(ap)
+        await self._wait_landed(ap, landing_wait_s)
 
     async def _wait_landed(self, ap: AutopilotLink, timeout_s: float = 20.0) -> None:
         end = time.monotonic() + timeout_s
@@ -511,6 +514,12 @@ class OnboardService:
                 phases = asyncio.create_task(self._log_phases(ap, plan)) if self._log else None
                 try:
                     return await self._take_off_and_fly(ap, plan, fleet_link, gate)
+                except asyncio.CancelledError:
+                    # stopped (SIGTERM, as systemd's stop, or Ctrl-C): never leave the drone in the air
+                    self._phase = "landing"
+                    self._event("stopped in flight (SIGTERM or Ctrl-C): hold, then land")
+                    await self._hold_then_land(ap, STOP_LANDING_WAIT_S)
+                    raise
                 except Exception as exc:
                     self._phase = "landing"
                     self._event(f"failure in flight ({type(exc).__name__}: {exc}): hold, then land")

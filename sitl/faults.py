@@ -15,7 +15,9 @@ Spec: comma-separated ``DRONE:KIND@START+DURATION[:VALUE]``, e.g.
 * ``stall-blocking`` — the onboard control loop blocks its event loop (as a C call or a
   blocking write would; the watchdog's own thread must act);
 * ``loop-exception`` — the onboard control loop raises (a bug; the service must hold, then
-  land; DURATION is ignored).
+  land; DURATION is ignored);
+* ``stop`` — the onboard service is sent SIGTERM, as ``systemctl stop`` or a supervisor would
+  (the harness; the service must hold, then land before it exits; DURATION is ignored).
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ import re
 from dataclasses import dataclass
 
 KINDS = ("link", "camera-blackout", "garbage-frames", "mavlink-loss", "gust", "stall", "stall-blocking",
-         "loop-exception")
+         "loop-exception", "stop")
 LOOP_FAULTS = ("stall", "stall-blocking", "loop-exception")  # injected by the onboard service
 EMULATOR_FAULTS = ("mavlink-loss", "gust")  # injected by the emulated vehicle (not by PX4 SIH)
 CAMERA_FAULTS = ("camera-blackout", "garbage-frames")  # injected into the camera's frames (VO flights)
@@ -44,6 +46,7 @@ ACTIONS = {
     "loop-exception":
         r"fault: the control loop raises\n.*failure in flight \(RuntimeError: injected fault: the control loop "
         r"raised\): hold, then land\n(.|\n)*holding\n(.|\n)*landing\n(.|\n)*landed",
+    "stop": r"stopped in flight \(SIGTERM or Ctrl-C\): hold, then land\n(.|\n)*holding\n(.|\n)*landing\n(.|\n)*landed",
 }
 _ITEM = re.compile(r"^(?P<drone>[A-Za-z_][A-Za-z0-9_]*):(?P<kind>[a-z-]+)@(?P<start>[0-9.]+)\+(?P<dur>[0-9.]+)"
                    r"(?::(?P<value>[0-9.]+))?$")

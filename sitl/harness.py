@@ -324,8 +324,10 @@ class FlightReport:
 
 
 def _kill(proc: subprocess.Popen) -> int | None:
+    """Stop one of the flight's processes: SIGTERM (every logicflight command stops on it as
+    on Ctrl-C, also where a background start left SIGINT ignored), then after 5 s SIGKILL."""
     if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(signal.SIGTERM)
         try:
             proc.wait(5)
         except subprocess.TimeoutExpired:
@@ -556,11 +558,16 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
             procs[vid] = subprocess.Popen(py + ["onboard", "--config", str(cfg)], stdout=log,
                                           stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env)
         progress(f"started the ground station, {len(ids)} vehicles and {len(ids)} onboard services")
+        stops = {f.drone: t0 + f.start_s for f in injected if f.kind == "stop"}  # SIGTERM to the service then
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline and any(procs[v].poll() is None for v in ids):
             if status is not None:
                 status(fleet_status(out, ids, t0, mission.horizon, time.time()))
-            time.sleep(0.5)
+            for vid, at in list(stops.items()):
+                if time.time() >= at:
+                    procs[vid].send_signal(signal.SIGTERM)
+                    del stops[vid]
+            time.sleep(0.1 if stops else 0.5)
     finally:
         if status is not None:
             status("")

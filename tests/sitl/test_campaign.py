@@ -168,7 +168,9 @@ def test_a_campaign_of_four_flights_two_at_a_time_interrupted_and_resumed(tmp_pa
         while not read_rows(out) and first.poll() is None:
             assert time.monotonic() < deadline, "no run ended within 300 s"
             time.sleep(0.5)
-        first.send_signal(signal.SIGINT)  # stopped while its other runs fly
+        # stopped while its other runs fly: SIGTERM, which every command takes as Ctrl-C (a SIGINT
+        # is ignored by a process that a shell started in the background, as CI may start the suite)
+        first.send_signal(signal.SIGTERM)
         first.wait(60)
     finally:
         if first.poll() is None:
