@@ -34,7 +34,7 @@ invalid or gated estimate, the estimator restarts from the autopilot's pose (at 
 ``telemetry_max_age_s`` → hold, then land; controller fallback (soft/brake) is reported in
 Health and flying continues; any exception in flight → hold, then land, then the error; a
 stop in flight (SIGTERM, as systemd's ``systemctl stop``, or Ctrl-C) → hold, then land, then exit
-130 (a second Ctrl-C exits at once).
+130 (a second stop exits at once).
 The autopilot link's watchdog (its own thread) brakes, holds and lands on its own if this
 loop hangs or dies.
 
@@ -83,7 +83,7 @@ from wire.validation import YAMLInputError, describe, load_yaml_file
 VO_ANCHOR_LEAD_S = 0.3  # s before t0: the VO restarts from the autopilot's pose (its first estimates are ready by t0)
 ESTIMATOR_FIRST_WAIT_S = 6.0  # s after listening: a first estimator process that heard no frame is started again
 ESTIMATOR_RESTART_LEAD_S = 2.0  # s before t0: the latest it is
-STOP_LANDING_WAIT_S = 15.0  # s a stopped service waits for the landing it commanded (systemd waits 90 s)
+STOP_LANDING_WAIT_S = 15.0  # s a stopped service waits for the landing it commanded (the unit allows 45 s)
 CLOCK_ATTEMPTS = 3  # rounds of clock queries before the offset counts as unmeasurable
 
 

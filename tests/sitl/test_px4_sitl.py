@@ -214,9 +214,10 @@ def _px4_processes() -> set[str]:
 
 @needs_px4
 @pytest.mark.slow
-@pytest.mark.parametrize("fault", ["d1:stall-blocking@2+3", "d1:loop-exception@2+0"])
-def test_a_hung_or_failing_loop_is_caught_on_px4(tmp_path, fault):
-    # the link's watchdog and the service's exception path, against the autopilot users fly
+@pytest.mark.parametrize("fault", ["d1:stall-blocking@2+3", "d1:loop-exception@2+0", "d1:stop@2+0"])
+def test_a_hung_failing_or_stopped_loop_is_caught_on_px4(tmp_path, fault):
+    # the link's watchdog, the service's exception path and its stop (SIGTERM), against the
+    # autopilot users fly
     import re
 
     from groundstation.examples import MISSIONS_DIR
