@@ -186,11 +186,10 @@ def test_px4_flies_the_builtin_mission_securely_through_a_ground_link_cut(tmp_pa
     so the test checks the spec, the chain, the failsafe path and that the controller chose
     among admissible settings wherever it was not on its fallback."""
     from groundstation.examples import MISSIONS_DIR
-    from tests.test_cli import run
 
-    before = _px4_processes()
-    r = run("sitl", str(MISSIONS_DIR / "reach-avoid-2.yaml"), "--autopilot", "px4", "--estimator", "autopilot",
-            "--secure", "--faults", "d1:link@1+3", "--out", str(tmp_path), "--timeout", "120", timeout=300)
+    r, px4s = _fly_watching_px4(["sitl", str(MISSIONS_DIR / "reach-avoid-2.yaml"), "--autopilot", "px4",
+                                 "--estimator", "autopilot", "--secure", "--faults", "d1:link@1+3",
+                                 "--out", str(tmp_path), "--timeout", "120"], timeout_s=300)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     assert "flown robustness +" in r.stdout and "(satisfied)" in r.stdout, r.stdout
     for d in ("d1", "d2"):  # d1 flies on through the cut, d2 is not touched by it
@@ -204,12 +203,44 @@ def test_px4_flies_the_builtin_mission_securely_through_a_ground_link_cut(tmp_pa
     assert truth[:, 3].max() > 1.0  # SIH's ground truth: it really flew
     assert (tmp_path / "flight.csv").is_file() and (tmp_path / "report.md").is_file()
     assert "tls/127.0.0.1:" in (tmp_path / "onboard_d1.yaml").read_text()  # the flight's Zenoh was TLS
-    assert _px4_processes() == before  # every PX4 the flight started has ended
+    assert len(px4s) == 2 and not [p.pid for p in px4s if p.is_running()]  # every PX4 it started has ended
 
 
-def _px4_processes() -> set[str]:
-    out = subprocess.run(["pgrep", "-f", "logicflight-px4-"], capture_output=True, text=True).stdout
-    return set(out.split())
+def _fly_watching_px4(args: list[str], timeout_s: float) -> tuple[subprocess.CompletedProcess, list]:
+    """Run ``logicflight ARGS`` and collect, while it runs, the PX4 processes among its
+    descendants (a PX4 of another flight on the machine, a second copy of the suite's, is not
+    one of them)."""
+    import sys
+    import threading
+
+    import psutil
+
+    proc = subprocess.Popen([sys.executable, "-m", "logicflight", *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    seen: dict[int, psutil.Process] = {}
+    done = threading.Event()
+
+    def watch() -> None:
+        flight = psutil.Process(proc.pid)
+        while not done.wait(0.5):
+            try:
+                for child in flight.children(recursive=True):
+                    if child.pid not in seen and "logicflight-px4-" in " ".join(child.cmdline()):
+                        seen[child.pid] = child
+            except psutil.Error:  # the flight, or the child looked at, has just ended
+                pass
+
+    watcher = threading.Thread(target=watch, daemon=True)
+    watcher.start()
+    try:
+        out, err = proc.communicate(timeout=timeout_s)
+    finally:
+        done.set()
+        watcher.join()
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(10)
+    return subprocess.CompletedProcess(proc.args, proc.returncode, out, err), list(seen.values())
 
 
 @needs_px4
