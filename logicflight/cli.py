@@ -282,9 +282,9 @@ def _flight_floor(for_flight: Optional[tuple[Path, Path]]) -> float:
 
 
 QGC_PORT = 14550  # where QGroundControl listens for vehicles (UDP), as PX4 SITL's ground-station link sends
-# s from a SITL flight's launch to t0: its processes are up and the plan accepted 6–8 s after the
-# launch on the 2-core machine (two flights at once included; PX4 SITL 11 s), then take-off and
-# hover; the rest is room for a slower or busier computer
+# s from a SITL flight's launch to t0: its processes are up and the plan accepted 5–8 s after the
+# launch on a quiet 2-core machine (PX4 SITL 11 s), 10–17 s beside a second copy of the test
+# suite; then take-off (3 s) and the estimator's start before t0
 FLIGHT_START_IN_S = 30.0
 FOR_FLIGHT_HELP = ("CONTRACTS MODEL: leave every drone the tube the onboard controller needs with this "
                    "contract table (logicflight profile) and vehicle model (logicflight identify).")

@@ -13,12 +13,6 @@ from groundstation.stl.trace import write_csv
 ROOT_EXAMPLE = Path(__file__).resolve().parents[1] / "deploy" / "onboard.example.yaml"
 
 
-# Test flights start 18 s after their launch: ample where the flight is the machine's only
-# load or one of two (its processes are up 6–8 s after the launch, two campaign flights at
-# once included); the command's default of 30 s leaves room for a slower computer.
-START_IN = ("--start-in", "18")
-
-
 def run(*args, timeout: float = 120):
     return subprocess.run([sys.executable, "-m", "logicflight", *args], capture_output=True, text=True,
                           timeout=timeout)

@@ -7,7 +7,7 @@ import numpy as np
 
 from groundstation.examples import MISSIONS_DIR
 from onboard.log_rows import read_log
-from tests.test_cli import START_IN, run
+from tests.test_cli import run
 
 MISSION = str(MISSIONS_DIR / "reach-avoid-2.yaml")
 REPLAN_AT_S, HOLD_AT_S, RESUME_AT_S, LAND_AT_S = 0.5, 2.5, 3.5, 4.5
@@ -17,7 +17,7 @@ def test_hold_resume_replan_and_land_act_on_board(tmp_path):
     # the replan comes first: from a fleet on its plan it satisfies (after a hold d1 is far
     # behind, and a replan from there need not)
     commands = f"{REPLAN_AT_S}:replan,{HOLD_AT_S}:hold d1,{RESUME_AT_S}:resume d1,{LAND_AT_S}:land d2"
-    r = run("sitl", MISSION, *START_IN, "--out", str(tmp_path), "--commands", commands, "--timeout", "150", timeout=260)
+    r = run("sitl", MISSION, "--out", str(tmp_path), "--commands", commands, "--timeout", "150", timeout=260)
     assert "flown robustness" in r.stdout, r.stdout[-2000:] + r.stderr[-2000:]  # flown and scored
     logs = {d: (tmp_path / f"onboard_{d}.log").read_text() for d in ("d1", "d2")}
     gs = (tmp_path / "groundstation.log").read_text()

@@ -7,7 +7,7 @@ import time
 import pytest
 
 from onboard.log_rows import read_log
-from tests.test_cli import START_IN, run
+from tests.test_cli import run
 
 
 def test_demo_flies_the_mission_end_to_end(tmp_path):
@@ -107,11 +107,11 @@ def test_a_recorded_flight_replays_into_a_new_one(tmp_path):
     a, b = tmp_path / "a", tmp_path / "b"
     # both calm: b's estimate follows a's images, i.e. a's true path, so wind and gusts of b's
     # own would go uncorrected (open loop); in the same calm world b flies a's flight again
-    r = run("sitl", mission, *START_IN, "--drones", "1", "--out", str(a), "--record-camera", "--calm", timeout=240)
+    r = run("sitl", mission, "--drones", "1", "--out", str(a), "--record-camera", "--calm", timeout=240)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     # b flies a's plan (a plan file as the target: its mission is the built-in one it names),
     # replays a's frames and records what its camera published, to compare
-    r = run("sitl", str(a / "plan.json"), *START_IN, "--out", str(b), "--camera", f"replay:{a}", "--record-camera",
+    r = run("sitl", str(a / "plan.json"), "--out", str(b), "--camera", f"replay:{a}", "--record-camera",
             "--calm", timeout=240)
     assert r.returncode == 0 and "(satisfied)" in r.stdout, r.stdout[-3000:] + r.stderr[-3000:]
     assert f"flying the plan {a / 'plan.json'}: 1 drones" in r.stdout
@@ -134,7 +134,7 @@ def test_lidar_flight_flies_on_kiss_icp(tmp_path):
 
     from groundstation.examples import MISSIONS_DIR
 
-    r = run("sitl", str(MISSIONS_DIR / "reach-avoid-2.yaml"), *START_IN, "--estimator", "lidar", "--out", str(tmp_path),
+    r = run("sitl", str(MISSIONS_DIR / "reach-avoid-2.yaml"), "--estimator", "lidar", "--out", str(tmp_path),
             timeout=240)
     assert r.returncode == 0 and "(satisfied)" in r.stdout, r.stdout[-3000:] + r.stderr[-3000:]
     for d in ("d1", "d2"):
@@ -160,7 +160,7 @@ def test_vo_flight_on_px4_sihs_airframe_keeps_its_tube(tmp_path):
     foresee; so this asserts the 25 % it does keep."""
     from groundstation.examples import MISSIONS_DIR
 
-    r = run("sitl", str(MISSIONS_DIR / "reach-avoid-2.yaml"), *START_IN, "--airframe", "sih", "--out", str(tmp_path),
+    r = run("sitl", str(MISSIONS_DIR / "reach-avoid-2.yaml"), "--airframe", "sih", "--out", str(tmp_path),
             timeout=240)
     assert r.returncode == 0 and "(satisfied)" in r.stdout, r.stdout[-3000:] + r.stderr[-3000:]
     assert "the identified vehicle model sitl/models/emulator-sih.json" in r.stdout
@@ -179,7 +179,7 @@ def test_fbl_rmpc_flies_attitude_setpoints_inside_its_tube(tmp_path):
 
     from groundstation.examples import MISSIONS_DIR
 
-    r = run("sitl", str(MISSIONS_DIR / "reach-avoid-2.yaml"), *START_IN, "--controller", "fbl-rmpc",
+    r = run("sitl", str(MISSIONS_DIR / "reach-avoid-2.yaml"), "--controller", "fbl-rmpc",
             "--out", str(tmp_path),
             timeout=240)
     assert r.returncode == 0 and "(satisfied)" in r.stdout, r.stdout[-3000:] + r.stderr[-3000:]
@@ -205,7 +205,7 @@ def test_vo_on_frames_without_a_range_flies_on_the_autopilots_altitude(tmp_path)
 
     from groundstation.examples import MISSIONS_DIR
 
-    r = run("sitl", str(MISSIONS_DIR / "reach-avoid-2.yaml"), *START_IN, "--camera-height", "autopilot", "--out",
+    r = run("sitl", str(MISSIONS_DIR / "reach-avoid-2.yaml"), "--camera-height", "autopilot", "--out",
             str(tmp_path), timeout=240)
     assert r.returncode == 0 and "(satisfied)" in r.stdout, r.stdout[-3000:] + r.stderr[-3000:]
     for d in ("d1", "d2"):

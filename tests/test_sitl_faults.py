@@ -6,13 +6,13 @@ import pytest
 
 from groundstation.examples import MISSIONS_DIR
 from sitl.faults import ACTIONS, KINDS, parse_faults
-from tests.test_cli import START_IN, run
+from tests.test_cli import run
 
 MISSION = str(MISSIONS_DIR / "reach-avoid-2.yaml")
 
 
 def _fly(tmp_path, faults):
-    r = run("sitl", MISSION, *START_IN, "--out", str(tmp_path), "--faults", faults, "--timeout", "120", timeout=240)
+    r = run("sitl", MISSION, "--out", str(tmp_path), "--faults", faults, "--timeout", "120", timeout=240)
     logs = {d: (tmp_path / f"onboard_{d}.log").read_text() for d in ("d1", "d2")}
     assert "plan flown" in logs["d2"] and "landed" in logs["d2"], logs["d2"][-1500:]  # the other one flies on
     return r, logs
