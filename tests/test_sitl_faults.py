@@ -1,5 +1,6 @@
 """Faults in SITL flights: each configured action happens, and the other drone keeps flying."""
 
+import json
 import re
 
 import pytest
@@ -29,11 +30,21 @@ FLIGHTS = [("d1:camera-blackout@1+4", "d2:link@0+4"), ("d1:garbage-frames@1+4", 
            ("d1:loop-exception@2+0", None), ("d1:stop@2+0", None)]
 
 
+# The onboard service's exit code after each action (onboard.service: 4 estimator lost, 5 watchdog,
+# 3 an internal error, 130 stopped)
+ACTION_EXIT_CODES = {"camera-blackout": 4, "garbage-frames": 4, "stall": 5, "stall-blocking": 5,
+                     "loop-exception": 3, "stop": 130}
+
+
 @pytest.mark.parametrize("action_fault, through_fault", FLIGHTS)
 def test_fault_triggers_its_action_while_the_other_drone_flies_through_its_own(tmp_path, action_fault, through_fault):
     r, logs = _fly(tmp_path, action_fault if through_fault is None else f"{action_fault},{through_fault}")
     assert re.search(ACTIONS[_kind(action_fault)], logs["d1"]), logs["d1"][-2000:]
     assert "landed" in logs["d1"]  # the action ends on the ground, not in a crash
+    last = (tmp_path / "vehicles" / "vehicle1.csv").read_text().strip().splitlines()[-1].split(",")
+    assert float(last[3]) < 0.1 and last[-1] == "0", last  # d1's true state: down and disarmed
+    exit_codes = json.loads((tmp_path / "report.json").read_text())["exit_codes"]
+    assert exit_codes["d1"] == ACTION_EXIT_CODES[_kind(action_fault)], exit_codes
     if through_fault is None:
         return
     if _kind(through_fault) == "garbage-frames":
