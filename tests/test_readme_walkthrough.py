@@ -12,6 +12,8 @@ import subprocess
 import textwrap
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 SECTION = "## A first mission"
 
@@ -32,6 +34,7 @@ def test_the_walkthrough_has_every_step():
         assert command in script, command
 
 
+@pytest.mark.realtime  # it flies: see tests/conftest.py
 def test_a_newcomer_follows_the_walkthrough(tmp_path):
     home = tmp_path / "home"
     home.mkdir()

@@ -4,10 +4,13 @@ SITL flight: hold and resume, a replan taken over in flight, land."""
 import re
 
 import numpy as np
+import pytest
 
 from groundstation.examples import MISSIONS_DIR
 from onboard.log_rows import read_log
 from tests.test_cli import run
+
+pytestmark = pytest.mark.realtime  # flights against the clock: see tests/conftest.py
 
 MISSION = str(MISSIONS_DIR / "reach-avoid-2.yaml")
 REPLAN_AT_S, HOLD_AT_S, RESUME_AT_S, LAND_AT_S = 0.5, 2.5, 3.5, 4.5

@@ -9,6 +9,8 @@ import pytest
 from onboard.log_rows import read_log
 from tests.test_cli import run
 
+pytestmark = pytest.mark.realtime  # flights against the clock: see tests/conftest.py
+
 
 def test_demo_flies_the_mission_end_to_end(tmp_path):
     started = time.monotonic()

@@ -9,6 +9,8 @@ from groundstation.examples import MISSIONS_DIR
 from sitl.faults import ACTIONS, KINDS, parse_faults
 from tests.test_cli import run
 
+pytestmark = pytest.mark.realtime  # flights against the clock: see tests/conftest.py
+
 MISSION = str(MISSIONS_DIR / "reach-avoid-2.yaml")
 
 

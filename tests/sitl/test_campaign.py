@@ -19,6 +19,8 @@ from sitl.harness import start_offsets_m
 from sitl.ports import free_port
 from sitl.vehicle.px4 import EmulatedPX4, VehicleConfig
 
+pytestmark = pytest.mark.realtime  # flights against the clock: see tests/conftest.py
+
 MISSION = MISSIONS_DIR / "reach-avoid-2.yaml"
 
 

@@ -16,6 +16,8 @@ from onboard.vehicle.link import AutopilotLink, LinkConfig, LinkError, SetpointE
 from sitl.vehicle import px4_sitl
 from sitl.vehicle.px4_sitl import PX4NotFound, SIHVehicle, claim_instances, find_px4, px4_home
 
+pytestmark = pytest.mark.realtime  # flights against the clock: see tests/conftest.py
+
 ORIGIN = (47.397742, 8.545594, 488.0)
 
 

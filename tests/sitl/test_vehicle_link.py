@@ -12,6 +12,8 @@ from onboard.vehicle.link import LinkConfig, LinkError, SetpointENU, AutopilotLi
 from sitl.ports import free_port
 from sitl.vehicle.px4 import EmulatedPX4, VehicleConfig
 
+pytestmark = pytest.mark.realtime  # flights against the clock: see tests/conftest.py
+
 
 def _vehicle(instance: int = 1, **kw) -> tuple[EmulatedPX4, LinkConfig]:
     companion = free_port()
