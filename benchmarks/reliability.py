@@ -1,7 +1,7 @@
 """Benchmark: hostile inputs and injected faults — what crashes, hangs, exhausts or gets through.
 
     python benchmarks/reliability.py [--cases 2000] [--long] [--probes P,...] [--flights 1] [--no-flights | --no-inputs]
-                                     [--faults F,...] [--autopilot emulator|px4] [--json PATH]
+                                     [--faults F,...] [--autopilot emulator|px4] [--watchdog D,B] [--json PATH]
 
 Input probes (each in its own process, so that its peak memory is its own; ``--cases``
 per probe, ``--long`` 10,000; seeded): generated and mutated inputs fed to
@@ -37,10 +37,11 @@ state) from where it was when the fault began, over the fault and 2 s after it (
 faults flown through that is the plan's own motion; for the stalls, how far it ran).
 ``--autopilot px4`` flies them against the real PX4 (SITL with SIH) on the autopilot's position
 (VO flights are refused there): the camera faults and the emulator's gust and mavlink-loss
-are skipped.
+are skipped. ``--watchdog DEADLINE_S,BRAKE_MPS2`` flies them with that onboard watchdog
+(``logicflight sitl --watchdog``).
 
 JSON rows: {"probe", "cases", "tracebacks", "hangs", "accepted_forged", "worst_s",
-"worst_rss_mb"} and {"fault", "runs", "action_ok", "others_satisfied", "max_travel_m"}.
+"worst_rss_mb"} and {"autopilot", "watchdog", "fault", "runs", "action_ok", "others_satisfied", "max_travel_m"}.
 Targets: 10,000 cases per input kind with 0 tracebacks, 0 hangs, peak memory < 1 GB;
 0 forged or replayed messages accepted; a 3 s blocking stall braked within 0.3 s and
 ≤ 0.3 m travelled; every fault's action taken with the other drone satisfying its task.
@@ -449,15 +450,17 @@ def run_probe(name: str, n: int, seed: int = 0) -> dict:
     return row
 
 
-def fly_fault(fault: str, out: Path, autopilot: str = "emulator") -> dict:
-    """One SITL flight with ``fault``: whether its action showed, the other drone, the travel."""
+def fly_fault(fault: str, out: Path, autopilot: str = "emulator", watchdog: str | None = None) -> dict:
+    """One SITL flight with ``fault`` (``watchdog``: sitl's --watchdog DEADLINE_S,BRAKE_MPS2):
+    whether its action showed, the other drone, the travel."""
     from sitl.faults import ACTIONS, parse_faults
 
     f = parse_faults(fault, ["d1", "d2"])[0]
     on_px4 = ["--autopilot", "px4", "--estimator", "autopilot"] if autopilot == "px4" else []
+    tuned = [] if watchdog is None else ["--watchdog", watchdog]
     subprocess.run([sys.executable, "-m", "logicflight", "sitl", str(MISSION_PATH), "--out", str(out),
-                    "--faults", fault, "--timeout", "120"] + on_px4, capture_output=True, text=True, timeout=300,
-                   cwd=ROOT)
+                    "--faults", fault, "--timeout", "120"] + on_px4 + tuned, capture_output=True, text=True,
+                   timeout=300, cwd=ROOT)
     logs = {d: (out / f"onboard_{d}.log").read_text() if (out / f"onboard_{d}.log").exists() else "" for d in ("d1", "d2")}
     action = bool(re.search(ACTIONS[f.kind], logs["d1"]))
     other = "plan flown" in logs["d2"] and "landed" in logs["d2"]
@@ -487,6 +490,8 @@ def main() -> None:
     ap.add_argument("--faults", help="comma-separated faults to fly (default: every kind, FAULTS)")
     ap.add_argument("--autopilot", default="emulator", choices=["emulator", "px4"],
                     help="the fault flights' autopilot (px4: PX4 SITL with SIH, its faults only)")
+    ap.add_argument("--watchdog", help="the fault flights' onboard watchdog, DEADLINE_S,BRAKE_MPS2 "
+                    "(logicflight sitl --watchdog; default: the onboard default)")
     ap.add_argument("--json", help="write the rows here")
     args = ap.parse_args()
     n = 10_000 if args.long else args.cases
@@ -512,8 +517,8 @@ def main() -> None:
             results = []
             for k in range(args.flights):
                 with tempfile.TemporaryDirectory(prefix="reliability-fault-") as d:
-                    results.append(fly_fault(fault, Path(d), args.autopilot))
-            row = {"autopilot": args.autopilot, "fault": fault, "runs": len(results),
+                    results.append(fly_fault(fault, Path(d), args.autopilot, args.watchdog))
+            row = {"autopilot": args.autopilot, "watchdog": args.watchdog, "fault": fault, "runs": len(results),
                    "action_ok": sum(r["action_ok"] for r in results),
                    "others_satisfied": sum(r["others_satisfied"] for r in results),
                    "max_travel_m": float(np.nanmax([r["max_travel_m"] for r in results]))

@@ -867,6 +867,10 @@ def sitl(
         "frame", "--camera-height", help="Mission, VO: where the VO's ground depth gets the camera's distance to "
         "the ground: frame (the rendered frames' rangefinder) or autopilot (frames without a range, as a real "
         "camera's; the autopilot's altitude, as on a drone with camera_height: autopilot)."),
+    watchdog: Optional[str] = typer.Option(None, "--watchdog", help="Mission: the onboard services' setpoint "
+                                           "watchdog, DEADLINE_S,BRAKE_MPS2: a setpoint older than the deadline "
+                                           "brakes at that deceleration, then holds, then lands (default 0.2,3; "
+                                           "failsafe.watchdog_deadline_s and watchdog_brake_mps2 on a drone)."),
 ) -> None:
     """'logicflight sitl vehicles --count N': start N emulated PX4 quadrotors speaking MAVLink 2
     over UDP as PX4 SITL does (vehicle i sends to 127.0.0.1:BASE_PORT+i-1, e.g. MAVSDK on
@@ -874,13 +878,17 @@ def sitl(
     the ground station, one emulated vehicle and one onboard service per drone, all on
     loopback; write flight.csv and a report to --out."""
     wind_mps = None if wind is None else _wind_vector(wind)
+    try:
+        watchdog_settings = None if watchdog is None else tuple(_numbers(watchdog, "--watchdog", (2,)))
+    except ValueError as e:
+        _fail(f"{e} (DEADLINE_S,BRAKE_MPS2, e.g. 0.1,5)")
     if target != "vehicles":
         mission, plan, drones = _mission_and_plan(Path(target), plan, drones)
         _fly(mission, out, controller, estimator, contracts, start_in, timeout, faults, drones, min_altitude,
              mode=mode, solver=solver, camera=camera_source, record_camera=record_camera, calm=calm, calibration=calibration,
              commands=commands, autopilot=autopilot, position_source=position_source, secure=secure,
              plan_path=plan, seed=seed, wind_mps=wind_mps, start_error_m=start_error, gcs_port=gcs_port or None,
-             airframe=airframe, camera_height=camera_height, rerun=rerun)
+             airframe=airframe, camera_height=camera_height, watchdog=watchdog_settings, rerun=rerun)
         return
     import time
 
@@ -944,7 +952,7 @@ def _fly(mission: Path, out: Path, controller: str, estimator: str, contracts: O
          secure: bool = False, solver: str = "slp", plan_path: Optional[Path] = None, seed: int = 0,
          wind_mps: tuple[float, float, float] | None = None, start_error_m: float = 0.0,
          gcs_port: int | None = None, airframe: str = "default", camera_height: str = "frame",
-         rerun: bool = False) -> None:
+         watchdog: tuple[float, float] | None = None, rerun: bool = False) -> None:
     from groundstation.mission import MissionError
     from sitl.harness import PlanNotFlyable, fly_mission
     from logicflight.status_line import status_writer
@@ -956,7 +964,8 @@ def _fly(mission: Path, out: Path, controller: str, estimator: str, contracts: O
                         calm=calm, calibration=calibration, commands=commands, autopilot=autopilot,
                         position_source=position_source, secure=secure, solver=solver, plan_path=plan_path,
                         seed=seed, wind_mps=wind_mps, start_error_m=start_error_m, gcs_port=gcs_port,
-                        airframe=airframe, camera_height=camera_height, rerun=rerun, progress=typer.echo,
+                        airframe=airframe, camera_height=camera_height, watchdog=watchdog, rerun=rerun,
+                        progress=typer.echo,
                         status=status_writer())
     except PlanNotFlyable as e:  # the same "no" as plan's
         _fail(str(e), 1)

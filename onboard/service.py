@@ -177,6 +177,13 @@ class FailsafePolicy(BaseModel):
     # Zenoh before take-off, reported in Health); beyond it, or with no answer, it does not fly.
     # The plan's times are the ground station's: 0.1 s at 0.75 m/s is 7.5 cm of tube. None: not checked
     max_clock_offset_s: float | None = Field(0.1, gt=0)
+    # the autopilot link's watchdog (its own thread, onboard.vehicle.watchdog): a setpoint
+    # older than watchdog_deadline_s → brake at watchdog_brake_mps2, then hold, then land. A
+    # stall at speed v runs on about v·(deadline + 0.1 s to tilt) + v²/(2·brake): 0.55 m from
+    # 1.05 m/s at the defaults, 0.2 m from 0.4 m/s. A shorter deadline reacts sooner and brakes
+    # on a loop that is only late (the defaults: four periods of 50 ms)
+    watchdog_deadline_s: float = Field(0.2, gt=0)
+    watchdog_brake_mps2: float = Field(3.0, ge=0, description="0: a zero-velocity setpoint at once")
 
 
 class LoopFault(BaseModel):
@@ -190,6 +197,14 @@ class LoopFault(BaseModel):
     start_s: float = Field(ge=0)
     duration_s: float = Field(0.0, ge=0)
 
+
+
+def link_config(cfg: "OnboardConfig") -> LinkConfig:
+    """The autopilot link of a configuration: its MAVLink URL and system id, home, the
+    controller's period, the parameters to check, and the watchdog's deadline and brake."""
+    return LinkConfig(url=cfg.mavlink_url, sysid=cfg.sysid, home_enu_m=cfg.home_enu_m, period_s=cfg.control.period_s,
+                      expected_params=cfg.expected_params, deadline_s=cfg.failsafe.watchdog_deadline_s,
+                      brake_mps2=cfg.failsafe.watchdog_brake_mps2)
 
 
 CONTROLLERS = "rampc, sampc, fbl-rmpc or fixed:SETTING"
@@ -499,10 +514,7 @@ class OnboardService:
         fleet_link = VehicleLink(session, gate, on_plan=self._on_plan, on_command=self._commands.put,
                                  signing_key=drone_signing_key(cfg))
         try:
-            async with AutopilotLink(LinkConfig(url=cfg.mavlink_url, sysid=cfg.sysid, home_enu_m=cfg.home_enu_m,
-                                                period_s=cfg.control.period_s,
-                                                expected_params=cfg.expected_params),
-                                     on_event=self._link_event) as ap:
+            async with AutopilotLink(link_config(cfg), on_event=self._link_event) as ap:
                 self._event("autopilot ready")
                 plan = await self._wait_for_plan()
                 if plan is None:

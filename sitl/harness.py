@@ -36,6 +36,7 @@ from pathlib import Path
 
 import numpy as np
 import yaml
+from pydantic import ValidationError
 
 from groundstation.mission import Mission, load_mission
 from groundstation.plan_file import read_plan, write_plan
@@ -50,7 +51,7 @@ from onboard.control.rampc import ContractMPC
 from onboard.estimation.base import Camera
 from onboard.log_rows import PHASES, PLAN, read_log
 from onboard.reference import Reference
-from onboard.service import attitude_level, controller_kind
+from onboard.service import FailsafePolicy, attitude_level, controller_kind
 from sitl.faults import EMULATOR_FAULTS, LOOP_FAULTS, parse_faults
 from sitl.flight_figure import CORE_WATTS, plot_flight
 from sitl.flight_log import write_flight_mcap
@@ -67,7 +68,7 @@ from sitl.vehicle.fleet import AUTOPILOTS, Fleet
 from sitl.vehicle.px4 import VehicleConfig
 from wire.contracts import published_svo_table, read_contracts
 from wire.signing import generate_keys
-from wire.validation import load_yaml_file
+from wire.validation import describe, load_yaml_file
 from wire.vehicle_model import read_vehicle_model
 
 
@@ -346,7 +347,8 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
                 plan_path: str | Path | None = None, seed: int = 0,
                 wind_mps: tuple[float, float, float] | None = None, start_error_m: float = 0.0,
                 gcs_port: int | None = None, airframe: str = "default", camera_height: str = "frame",
-                rerun: bool = False, progress=print, status: Callable[[str], None] | None = None) -> FlightReport:
+                watchdog: tuple[float, float] | None = None, rerun: bool = False, progress=print,
+                status: Callable[[str], None] | None = None) -> FlightReport:
     """Plan and fly a mission (``drones`` = N: only its first N drones; ``min_altitude_m`` and
     the planner's ``mode`` and ``solver``: see :func:`plan_flight`; ``camera`` ``render`` or ``replay:DIR``,
     ``record_camera``: see :mod:`sitl.recordings`); see the module. ``estimator``: ``vo``
@@ -378,6 +380,8 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
     ``camera_height``: ``frame`` (the rendered frames carry their rangefinder's range) or
     ``autopilot`` (they carry none, as a real camera's, and the onboard services give the VO
     the autopilot's altitude: ``OnboardConfig.camera_height``).
+    ``watchdog``: (deadline s, brake m/s²) of every onboard service's setpoint watchdog
+    (``FailsafePolicy.watchdog_deadline_s`` and ``watchdog_brake_mps2``; None: their defaults).
     ``rerun``: also write ``flight.rrd``, a rerun recording (:mod:`sitl.rerun_export`; needs rerun-sdk).
     ``status``: called twice a second while the drones fly with the fleet's status line
     (:func:`sitl.live_status.fleet_status`), and with "" when they are done.
@@ -386,7 +390,7 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
         RecordingError: ``camera`` is neither, or DIR is not a recording of these drones.
         ValueError: an unknown estimator, autopilot or controller (or a fixed setting the
             table lacks), camera options with the LiDAR, an emulator-only fault or disturbance
-            on PX4, or a plan file of other drones.
+            on PX4, a watchdog deadline ≤ 0 or a negative brake, or a plan file of other drones.
         groundstation.plan_file.PlanFileError: ``plan_path`` cannot be read as a plan.
         sitl.vehicle.px4_sitl.PX4NotFound: ``autopilot="px4"`` without a PX4 SITL build.
     """
@@ -424,6 +428,11 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
                          "from where its home is, without wind")
     if airframe not in AIRFRAMES:
         raise ValueError(f"airframe must be one of {', '.join(AIRFRAMES)}, got {airframe!r}")
+    watchdog_policy = {} if watchdog is None else {"watchdog_deadline_s": watchdog[0], "watchdog_brake_mps2": watchdog[1]}
+    try:
+        FailsafePolicy(**watchdog_policy)
+    except ValidationError as e:
+        raise ValueError(f"--watchdog {watchdog[0]:g},{watchdog[1]:g}: {describe(e)}") from None
     out.mkdir(parents=True, exist_ok=True)
     injected = parse_faults(faults, ids)
     emulator_only = sorted({f.kind for f in injected if f.kind in EMULATOR_FAULTS})
@@ -551,7 +560,7 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
                 "model": None if calibration or not model.exists() else str(model),
                 "failsafe": ({"estimate_max_age_s": LIDAR_MAX_AGE_S} if estimator == "lidar" else {})
                 | ({"autopilot_position_error_m": SITL_AUTOPILOT_POSITION_ERROR_M}
-                   if autopilot == "emulator" and estimator == "vo" else {}),
+                   if autopilot == "emulator" and estimator == "vo" else {}) | watchdog_policy,
                 "log_path": str(out / f"onboard_{vid}.jsonl"), "state_dir": str(out / "state")}))
             log = open(out / f"onboard_{vid}.log", "w")
             logs.append(log)

@@ -250,7 +250,10 @@ def test_sitl_refuses_bad_flight_options_before_starting_anything(tmp_path):
                         (["--plan", str(both), "--drones", "1"], "a plan of the drones d1, d2; this flight flies d1"),
                         (["--autopilot", "px4", "--wind", "0.3"], "wind, start error and airframe are the emulator's"),
                         (["--airframe", "x500"], "Invalid value for '--airframe'"),
-                        (["--autopilot", "px4", "--airframe", "sih"], "wind, start error and airframe are the emul")]:
+                        (["--autopilot", "px4", "--airframe", "sih"], "wind, start error and airframe are the emul"),
+                        (["--watchdog", "0.1"], "--watchdog takes 2 comma-separated numbers, got '0.1'"),
+                        (["--watchdog", "0,3"], "--watchdog 0,3: watchdog_deadline_s: Input should be greater than 0"),
+                        (["--watchdog", "0.1,-1"], "watchdog_brake_mps2: Input should be greater than or equal")]:
         r = run("sitl", mission, "--out", str(tmp_path / "out"), *args)
         assert r.returncode == 2 and words in r.stderr, (args, r.stderr)
     assert not (tmp_path / "out").exists()  # nothing was planned or started

@@ -5,7 +5,8 @@ import pytest
 import yaml
 from pydantic import ValidationError
 
-from onboard.service import FailsafePolicy, OnboardConfig, autopilot_position_at, outside_its_contract
+from onboard.service import (FailsafePolicy, OnboardConfig, autopilot_position_at, link_config,
+                             outside_its_contract)
 from onboard.vehicle.link import Telemetry
 from tests.test_cli import ROOT_EXAMPLE, run
 
@@ -22,6 +23,16 @@ def test_example_config_is_valid_and_dumps_every_default(tmp_path):
     path.write_text(yaml.safe_dump(cfg))
     r = run("onboard", "--config", str(path), "--dump")
     assert r.returncode == 0 and "estimator_timeout_s: 0.5" in r.stdout and "osqp_eps" in r.stdout
+
+
+def test_the_watchdog_settings_reach_the_autopilot_link(tmp_path):
+    default = link_config(OnboardConfig(vehicle="d1", public_key=tmp_path / "gs.pub"))
+    assert (default.deadline_s, default.brake_mps2) == (0.2, 3.0)
+    tuned = link_config(OnboardConfig(vehicle="d1", public_key=tmp_path / "gs.pub", sysid=3,
+                                      failsafe={"watchdog_deadline_s": 0.08, "watchdog_brake_mps2": 5.0}))
+    assert (tuned.deadline_s, tuned.brake_mps2, tuned.sysid) == (0.08, 5.0, 3)
+    with pytest.raises(ValidationError, match="watchdog_deadline_s"):
+        FailsafePolicy(watchdog_deadline_s=0)
 
 
 def test_bad_configs_name_the_field(tmp_path):
