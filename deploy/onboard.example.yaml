@@ -42,6 +42,6 @@ failsafe:
   telemetry_max_age_s: 0.5     # autopilot telemetry older than this: hold, then land
   max_clock_offset_s: 0.1      # the clock may differ from the ground station's by this much (measured before take-off)
   watchdog_deadline_s: 0.2     # a setpoint older than this: the link's watchdog brakes, then holds, then lands
-  watchdog_brake_mps2: 3.0     # its braking deceleration (0: a zero-velocity setpoint); a stall at v runs on ≈ v·(deadline + 0.1) + v²/(2·brake)
+  watchdog_brake_mps2: 3.0     # its braking deceleration (0: a zero-velocity setpoint); a stall at v runs on v·deadline, then as far as stopping takes
 log_path: /var/log/logicflight/onboard.jsonl
 state_dir: /var/lib/logicflight   # the gate's memory: a restarted service flies no plan (and obeys no command) it accepted before

@@ -179,9 +179,10 @@ class FailsafePolicy(BaseModel):
     max_clock_offset_s: float | None = Field(0.1, gt=0)
     # the autopilot link's watchdog (its own thread, onboard.vehicle.watchdog): a setpoint
     # older than watchdog_deadline_s → brake at watchdog_brake_mps2, then hold, then land. A
-    # stall at speed v runs on about v·(deadline + 0.1 s to tilt) + v²/(2·brake): 0.55 m from
-    # 1.05 m/s at the defaults, 0.2 m from 0.4 m/s. A shorter deadline reacts sooner and brakes
-    # on a loop that is only late (the defaults: four periods of 50 ms)
+    # stall at speed v runs on v·deadline before the brake is sent, then as far as the vehicle
+    # needs to stop (measured from 1.05 m/s on the emulator: 0.55 m in all at the defaults,
+    # 0.36 m at 0.08 s and 5 m/s²). A shorter deadline also brakes on a loop that is only late
+    # (the default is four periods of 50 ms)
     watchdog_deadline_s: float = Field(0.2, gt=0)
     watchdog_brake_mps2: float = Field(3.0, ge=0, description="0: a zero-velocity setpoint at once")
 

@@ -39,13 +39,18 @@ TURNSTILE = Path(tempfile.gettempdir()) / "logicflight-realtime.turnstile"
 @contextlib.contextmanager
 def machine_slot(exclusive: bool):
     """Hold :data:`REALTIME_LOCK` (exclusively for a real-time test) for the ``with`` block."""
-    with open(TURNSTILE, "a") as turnstile, open(REALTIME_LOCK, "a") as lock:
+    # read-only: a lock file another user created (0644) locks as well
+    turnstile, lock = (os.open(path, os.O_RDONLY | os.O_CREAT, 0o644) for path in (TURNSTILE, REALTIME_LOCK))
+    try:
         fcntl.flock(turnstile, fcntl.LOCK_EX)
         try:
             fcntl.flock(lock, fcntl.LOCK_EX if exclusive else fcntl.LOCK_SH)
         finally:
             fcntl.flock(turnstile, fcntl.LOCK_UN)
         yield
+    finally:
+        os.close(lock)
+        os.close(turnstile)
 
 
 @pytest.hookimpl(hookwrapper=True)
