@@ -6,6 +6,7 @@ import re
 import pytest
 
 from groundstation.examples import MISSIONS_DIR
+from onboard.service import EXIT_ESTIMATOR_LOST, EXIT_WATCHDOG
 from sitl.faults import ACTIONS, KINDS, parse_faults
 from tests.test_cli import run
 
@@ -32,10 +33,9 @@ FLIGHTS = [("d1:camera-blackout@1+4", "d2:link@0+4"), ("d1:garbage-frames@1+4", 
            ("d1:loop-exception@2+0", None), ("d1:stop@2+0", None)]
 
 
-# The onboard service's exit code after each action (onboard.service: 4 estimator lost, 5 watchdog,
-# 3 an internal error, 130 stopped)
-ACTION_EXIT_CODES = {"camera-blackout": 4, "garbage-frames": 4, "stall": 5, "stall-blocking": 5,
-                     "loop-exception": 3, "stop": 130}
+# The onboard service's exit code after each action (3: the CLI's internal error, 130: stopped)
+ACTION_EXIT_CODES = {"camera-blackout": EXIT_ESTIMATOR_LOST, "garbage-frames": EXIT_ESTIMATOR_LOST,
+                     "stall": EXIT_WATCHDOG, "stall-blocking": EXIT_WATCHDOG, "loop-exception": 3, "stop": 130}
 
 
 @pytest.mark.parametrize("action_fault, through_fault", FLIGHTS)
