@@ -12,7 +12,9 @@ the same run (default: RAMPC and the fixed-setting robust MPC at the most accura
 Columns: share of runs whose flown trajectory satisfies the spec (exact robustness of the
 true state > 0), median flown and planned ρ, controller fallback share (all periods),
 the largest tube excess (max over runs and drones of |true − planned|∞ − tube at the 20 Hz
-samples: ≤ 0 is inside) and the share of runs with none, the median number of settings
+samples: ≤ 0 is inside) and the share of runs with none, the share of runs whose estimates
+kept their contracts (each setting's flown ε within its table's worst profiled flight's,
+``FlightReport.contracts_kept``), the median number of settings
 flown per drone, the median estimator energy per drone (its CPU time × 2 W), control-period
 jitter p99, deadline-miss rate (periods a late loop skipped or that started more than one
 period late, ``sitl.harness.missed_periods``, over all periods of the flights), CPU load
@@ -22,7 +24,7 @@ time per flight; then RAMPC's energy over the fixed setting's.
 ``--estimator`` as ``logicflight sitl`` (default vo).
 JSON rows: {"autopilot", "estimator", "drones", "controller", "runs", "satisfied_rate", "rho_flown_median",
 "rho_planned_median", "fallback_share", "tube_excess_m_max", "tube_kept_rate",
-"settings_used_median", "estimator_energy_j_median", "jitter_ms_p99", "deadline_miss_rate",
+"contracts_kept_rate", "settings_used_median", "estimator_energy_j_median", "jitter_ms_p99", "deadline_miss_rate",
 "cpu_load_median", "wall_s_median"}.
 """
 
@@ -96,7 +98,7 @@ def main() -> None:
     base = Path(tempfile.mkdtemp(prefix="lf-sitl-bench-"))
     for M in (int(x) for x in args.drones.split(",")):
         acc = {c: {"flown": [], "planned": [], "late": [], "fallbacks": [], "walls": [], "loads": [], "excess": [],
-                   "settings": [], "energy": [], "missed": [], "periods": []} for c in controllers}
+                   "settings": [], "energy": [], "missed": [], "periods": [], "contracts": []} for c in controllers}
         for seed in range(args.runs):
             mission = base / f"m{M}-s{seed}.yaml"
             mission.write_text(yaml.safe_dump(reach_avoid_mission(M, seed=seed)))
@@ -111,6 +113,7 @@ def main() -> None:
                     print(f"  M={M} seed={seed} {c}: {e}")
                     a["flown"].append(float("-inf"))
                     a["excess"].append(float("inf"))
+                    a["contracts"].append(False)
                     continue
                 a["flown"].append(r.rho_flown)
                 a["planned"].append(r.rho_planned)
@@ -118,6 +121,7 @@ def main() -> None:
                 a["missed"].append(sum(r.deadline_misses.values()))
                 a["periods"].append(sum(r.periods.values()))
                 a["excess"].append(max(r.tube_excess_m.values()))
+                a["contracts"].append(r.contracts_kept)
                 ticks = []
                 for d in r.drones:
                     log = read_log(r.out_dir / f"onboard_{d}.jsonl")
@@ -143,6 +147,7 @@ def main() -> None:
                 "rho_planned_median": float(np.median(a["planned"])) if a["planned"] else float("nan"),
                 "fallback_share": float(np.mean(a["fallbacks"])) if a["fallbacks"] else float("nan"),
                 "tube_excess_m_max": float(excess.max()), "tube_kept_rate": float(np.mean(excess <= 0)),
+                "contracts_kept_rate": float(np.mean(a["contracts"])),
                 "settings_used_median": float(np.median(a["settings"])) if a["settings"] else float("nan"),
                 "estimator_energy_j_median": float(np.nanmedian(a["energy"])) if a["energy"] else float("nan"),
                 "jitter_ms_p99": float(np.percentile(late_ms, 99)) if len(late_ms) else float("nan"),
@@ -150,12 +155,13 @@ def main() -> None:
                 "cpu_load_median": float(np.nanmedian(a["loads"])) if a["loads"] else float("nan"),
                 "wall_s_median": float(np.median(a["walls"])) if a["walls"] else float("nan")})
     print(f"\n{'drones':>6s} {'controller':>10s} {'runs':>4s} {'satisfied':>9s} {'ρ flown':>8s} {'ρ planned':>9s} "
-          f"{'fallback':>8s} {'excess max':>10s} {'kept':>5s} {'settings':>8s} {'energy J':>8s} "
+          f"{'fallback':>8s} {'excess max':>10s} {'kept':>5s} {'contracts':>9s} {'settings':>8s} {'energy J':>8s} "
           f"{'jitter p99':>10s} {'misses':>7s} {'CPU':>5s} {'wall':>6s}")
     for r in rows:
         print(f"{r['drones']:6d} {r['controller']:>10s} {r['runs']:4d} {r['satisfied_rate']:9.0%} "
               f"{r['rho_flown_median']:+8.4f} {r['rho_planned_median']:+9.4f} {r['fallback_share']:8.1%} "
-              f"{r['tube_excess_m_max']:+9.3f}m {r['tube_kept_rate']:5.0%} {r['settings_used_median']:8.1f} "
+              f"{r['tube_excess_m_max']:+9.3f}m {r['tube_kept_rate']:5.0%} {r['contracts_kept_rate']:9.0%} "
+              f"{r['settings_used_median']:8.1f} "
               f"{r['estimator_energy_j_median']:8.2f} {r['jitter_ms_p99']:8.2f}ms {r['deadline_miss_rate']:7.2%} "
               f"{r['cpu_load_median']:5.0%} {r['wall_s_median']:5.0f}s")
     for M in sorted({r["drones"] for r in rows}):

@@ -689,7 +689,7 @@ RENDERED = "rendered"
 def profile(
     datasets: list[str] = typer.Argument(..., help="Dataset folders (EuRoC mav0/, TUM, KITTI), pooled; "
                                          "'rendered' for the built-in rendered survey flights (with --estimator "
-                                         "lidar: simulated LiDAR survey flights in the SITL arena)."),
+                                         "lidar: simulated LiDAR flights through the workspace in the SITL arena)."),
     estimator: Literal["vo", "lidar"] = typer.Option("vo", "--estimator", help="vo or lidar."),
     knobs: Optional[str] = typer.Option(None, "--knobs", help="Settings, cheapest first: VO max features "
                                         "(50,100,200,400; N/Lk for k pyramid levels), LiDAR voxel sizes (v2,v1,v0.5)."),
@@ -697,6 +697,8 @@ def profile(
     depth: Optional[str] = typer.Option(None, "--depth", help="VO depth source: ground, rgbd, stereo, mono "
                                         "(default: what the dataset has)."),
     period: float = typer.Option(0.05, "--period", help="Control period (s) for admissibility."),
+    aligned: bool = typer.Option(False, "--aligned", help="ε after aligning each replay to the truth (SE(3)) "
+                                 "instead of anchored at its first pose (drift included; the default)."),
     camera: str = typer.Option("profiling", "--camera", help="For 'rendered' VO: profiling (640×480, default "
                                "VO tuning) or sitl (the 320×240 camera SITL flights render, with their VO tuning)."),
     out: Path = typer.Option(Path("contracts.json"), "-o", "--out", help="Contract table (JSON)."),
@@ -736,22 +738,25 @@ def profile(
         with Progress(TextColumn("profiling"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn()) as bar:
             task = bar.add_task("frames", total=total)
             runs = run_profile(loaded, estimator, settings, repeat, depth, progress=lambda n: bar.advance(task, n),
-                               vo_tuning=vo_tuning)
+                               vo_tuning=vo_tuning, anchored=not aligned)
     except (DatasetError, SettingError, ValueError) as e:
         _fail(str(e))
     name = (RENDERED + (" (sitl camera)" if vo_tuning else "")) if datasets == [RENDERED] else ", ".join(d.name for d in loaded)
     table = contract_table(runs, estimator, name, period, knobs_of(estimator))
     table.write(out)
-    view = Table(title=f"{estimator} contracts on {name} ({sum(len(d) for d in loaded)} frames × {repeat})")
-    for col in ("setting", "delay p50", "p90", "p99", "ε (m)", "σ x/y/z (m)", "ATE (m)", "RPE (m)", "CPU/frame",
-                "valid", "admissible"):
+    view = Table(title=f"{estimator} contracts on {name} ({sum(len(d) for d in loaded)} frames × {repeat}; "
+                       f"ε {table.error_frame})")
+    for col in ("setting", "delay p50", "p90", "p99", "ε (m)", "worst set", "σ x/y/z (m)", "ATE (m)", "RPE (m)",
+                "CPU/frame", "valid", "admissible"):
         view.add_column(col, justify="right")
     for s, run in zip(table.settings, runs):
         view.add_row(s.setting, f"{s.delay_s_p50 * 1e3:.2f} ms", f"{s.delay_s_p90 * 1e3:.2f} ms",
-                     f"{s.delay_s_p99 * 1e3:.2f} ms", f"{s.error_m:.4f}", "/".join(f"{v:.4f}" for v in s.sigma_m),
+                     f"{s.delay_s_p99 * 1e3:.2f} ms", f"{s.error_m:.4f}",
+                     "-" if s.error_m_worst_dataset is None else f"{s.error_m_worst_dataset:.4f}",
+                     "/".join(f"{v:.4f}" for v in s.sigma_m),
                      f"{s.ate_m:.4f}", f"{s.rpe_m:.4f}", f"{s.cpu_s_per_frame * 1e3:.2f} ms",
                      f"{s.valid_rate:.0%}", "yes" if s.admissible else "no")
-    console = Console(width=150)
+    console = Console(width=162)
     console.print(view)
     for d in loaded:
         for note in d.notes:
@@ -980,6 +985,12 @@ def _fly(mission: Path, out: Path, controller: str, estimator: str, contracts: O
                + "; fallback share " + ", ".join(f"{k} {v:.0%}" for k, v in r.fallback_share.items())
                + "; settings " + ", ".join(f"{k} " + "/".join(sorted(r.setting_share[k], key=lambda s: (len(s), s)))
                                            for k in r.drones))
+    accuracy = [f"{vid} {setting} {a.epsilon_m:.3f}" + ("" if a.contract_m is None else f"/{a.contract_m:.3f}")
+                + ("" if a.kept is not False else " (outside)")
+                for vid, per_setting in r.estimate_accuracy.items() for setting, a in per_setting.items()]
+    if accuracy:
+        typer.echo("estimates " + ("within their contracts" if r.contracts_kept else "OUTSIDE their contracts")
+                   + " (ε flown/contract m): " + ", ".join(accuracy))
     typer.echo(f"report: {r.out_dir / 'report.md'}")
     raise typer.Exit(0 if r.satisfied else 1)
 

@@ -9,7 +9,8 @@ One row per control period from the plan's acceptance to landing, each with ``t`
   mode, armed and landed state, and the estimator's latest position (``p_est``, or null).
 * ``plan`` — a control period of the plan: the reference and tube (``p_ref``, ``tube_m``), the
   estimate used (``p_est``, null with ``missing`` saying why; an estimate the gate or the
-  contract check refused is ``p_refused``, carried to the tick as ``p_est`` is), ``p_ap`` and
+  contract check refused is ``p_refused``, carried to the tick as ``p_est`` is; the setting it
+  was computed at, ``est_setting``, the one chosen a period or more before), ``p_ap`` and
   how old it is at the tick (``ap_age_s``, s since the autopilot measured it), the acceleration
   setpoint ``u`` (ENU m/s²), the setting chosen, the admissible ones, the fallback, the solve
   time, how late the period started (``late_s``), the estimator's CPU time, the events.

@@ -815,6 +815,7 @@ class OnboardService:
             p_refused = None  # an estimate the gate or the contract check refused (carried to the tick)
             lost_track = False  # an invalid or gated estimate: the VO restarts from the autopilot's pose
             est_age_s = est_compute_s = None  # s: the estimate's frame age at the tick, its compute time
+            est_setting = None  # the setting the estimate was computed at
             if cfg.estimator == "autopilot":
                 p_est = tel.position_m
                 last_valid = time.monotonic()
@@ -823,7 +824,7 @@ class OnboardService:
                     + _error_note(worker)
             else:
                 restarted_after = ""
-                est_age_s, est_compute_s = now - est.t_s, est.compute_s
+                est_age_s, est_compute_s, est_setting = now - est.t_s, est.compute_s, est.setting
                 if not est.valid:
                     missing, lost_track = f"invalid: {est.reason}", True
                 elif now - est.t_s >= (cfg.failsafe.estimate_max_age_s or 3 * h):
@@ -887,7 +888,7 @@ class OnboardService:
                                             "fallback": d.fallback, "solve_s": d.solve_s,
                                             "est_cpu_s": None if worker is None else worker.cpu_s,
                                             "est_age_s": est_age_s, "est_compute_s": est_compute_s,
-                                            "events": d.events}) + "\n")
+                                            "est_setting": est_setting, "events": d.events}) + "\n")
             if k % 2 == 0:
                 self._publish(fleet_link, gate, tel, p_est, d, plan, misses)
             k += 1

@@ -1,11 +1,14 @@
 """Errors of an estimated trajectory against ground truth, with evo doing alignment and ATE/RPE.
 
-The estimate's valid poses are paired with the ground truth interpolated at their times
-(the estimator's world frame is arbitrary), then aligned: rigid (SE(3), Umeyama) for a
-metric estimator, similarity (Sim(3)) for monocular VO. From the aligned positions:
-per-axis errors, ε = the ∞-norm over axes of the 90th percentile of |error| (method.md
-§4), σ per axis, ATE (RMSE of the translation error) and RPE (RMSE of the frame-to-frame
-translation error). Metres.
+The estimate's valid poses are paired with the ground truth interpolated at their times,
+then aligned: rigid (SE(3), Umeyama) for a metric estimator, similarity (Sim(3)) for
+monocular VO. ATE (RMSE of the translation error) and RPE (RMSE of the frame-to-frame
+translation error) are of the aligned positions. The per-axis errors, ε = the ∞-norm over
+axes of the 90th percentile of |error| (method.md §4) and σ per axis are of the aligned
+positions too, or, ``anchored``, of the estimate as it is: an estimator started at the
+truth's first pose, as the onboard service starts one at the autopilot's, is judged in the
+frame the controller uses it in, its drift and any offset it builds up included (what an
+alignment would hide). Metres.
 """
 
 from __future__ import annotations
@@ -24,7 +27,8 @@ MIN_POSES = 3
 
 @dataclass
 class TrajectoryErrors:
-    """Errors of one run (metres); ``errors`` (K, 3) per valid frame after alignment."""
+    """Errors of one run (metres); ``errors`` (K, 3) per valid frame (after alignment, or
+    anchored: see the module docstring)."""
 
     t_s: np.ndarray
     errors: np.ndarray
@@ -43,16 +47,22 @@ def _evo(t: np.ndarray, T: np.ndarray) -> PoseTrajectory3D:
 
 
 def trajectory_errors(t_s: np.ndarray, T_est: np.ndarray, ground_truth: Trajectory3D,
-                      similarity: bool = False) -> TrajectoryErrors:
-    """Align the estimate (poses T_est (K, 4, 4) at t_s (K,)) to the ground truth and measure."""
+                      similarity: bool = False, anchored: bool = False) -> TrajectoryErrors:
+    """Align the estimate (poses T_est (K, 4, 4) at t_s (K,)) to the ground truth and measure;
+    ``anchored``: ε, σ and the errors of the estimate unaligned (it started at the truth's
+    first pose; not with ``similarity``, whose scale only an alignment gives)."""
+    if anchored and similarity:
+        raise ValueError("an anchored error needs a metric estimate; a similarity alignment has no anchor")
     t_s = np.asarray(t_s, float)
     if len(t_s) < MIN_POSES:
         raise ValueError(f"need at least {MIN_POSES} valid estimates to align, got {len(t_s)}")
     ref = _evo(t_s, ground_truth.at(t_s))
     est = _evo(t_s, np.asarray(T_est, float))
     moved = np.linalg.norm(np.ptp(ref.positions_xyz, axis=0))
+    ref_positions = ref.positions_xyz.copy()
+    unaligned = np.asarray(T_est, float)[:, :3, 3]
     _, _, scale = est.align(ref, correct_scale=similarity and moved > 1e-3)
-    errors = est.positions_xyz - ref.positions_xyz
+    errors = (unaligned if anchored else est.positions_xyz) - ref_positions
     ape = metrics.APE(metrics.PoseRelation.translation_part)
     ape.process_data((ref, est))
     rpe = metrics.RPE(metrics.PoseRelation.translation_part, delta=1, delta_unit=metrics.Unit.frames,

@@ -3,10 +3,14 @@
 For every setting, every dataset is replayed ``repeat`` times from its ground-truth start
 pose (the estimator's world frame is then the dataset's). Delay = wall time per frame
 (all repeats), CPU time per frame = the energy proxy; errors come from the first replay
-(the estimators are deterministic), each dataset aligned on its own (rigid, or similarity
-for monocular VO) and the aligned errors pooled over datasets. The contract of a setting:
+(the estimators are deterministic) and are pooled over datasets: by default a metric
+estimator's errors as they are, in the frame it started in (anchored: what the controller
+sees, its drift included), or, ``anchored=False``, after a rigid alignment per dataset;
+monocular VO's always after a similarity alignment (its scale is unobservable); ATE and RPE
+after alignment (rigid, or similarity). The contract of a setting:
 ``delay_s`` = p99 of the delay (what the controller budgets), p50/p90/p99, ε = ∞-norm over
-axes of the p90 |error|, σ per axis, ATE and RPE (mean over datasets), the share of valid
+axes of the p90 |error| (and, of several datasets, the ε of the least accurate one: how far
+one flight strays), σ per axis, ATE and RPE (mean over datasets), the share of valid
 frames, and admissibility (``delay_s`` below the control period).
 """
 
@@ -32,9 +36,11 @@ class SettingRun:
     setting: str
     delays_s: np.ndarray
     cpu_s: np.ndarray
-    errors: np.ndarray  # (K, 3) aligned errors, pooled
+    errors: np.ndarray  # (K, 3) errors (anchored, or aligned for mono VO), pooled
     error_t_s: list[np.ndarray]  # per dataset: times of the valid frames
     error_norm: list[np.ndarray]  # per dataset: |error| per valid frame
+    dataset_epsilon_m: list[float]  # per dataset: its own ε
+    anchored: bool  # the errors as they are (True) or after alignment
     ate_m: float
     rpe_m: float
     valid_rate: float
@@ -61,16 +67,19 @@ def make_estimator(kind: str, dataset: Dataset, settings: list[str] | None,
 
 def profile(datasets: list[Dataset], kind: str, settings: list[str] | None = None, repeat: int = 3,
             depth_source: str | None = None, progress: Callable[[int], None] | None = None,
-            vo_tuning: dict[str, float] | None = None) -> list[SettingRun]:
-    """Replay every dataset at every setting; ``progress(frames_done)`` after each frame."""
+            vo_tuning: dict[str, float] | None = None, anchored: bool = True) -> list[SettingRun]:
+    """Replay every dataset at every setting; ``progress(frames_done)`` after each frame;
+    ``anchored``: errors as they are (see the module docstring), else after alignment."""
     estimators = [make_estimator(kind, d, settings, depth_source, vo_tuning) for d in datasets]
     names = estimators[0].settings
     runs = []
     for name in names:
-        delays, cpus, pooled, times, norms, ates, rpes, reasons = [], [], [], [], [], [], [], {}
+        delays, cpus, pooled, times, norms, epsilons, ates, rpes, reasons = [], [], [], [], [], [], [], [], {}
         valid_frames = total_frames = 0
+        every_one_anchored = True
         for d, est in zip(datasets, estimators):
             similarity = kind == "vo" and (depth_source or d.depth_source) == "mono"
+            every_one_anchored &= anchored and not similarity
             for r in range(repeat):
                 est.reset(d.ground_truth.at([d.timestamps[0]])[0])
                 ts, Ts = [], []
@@ -89,14 +98,17 @@ def profile(datasets: list[Dataset], kind: str, settings: list[str] | None = Non
                     if progress:
                         progress(1)
                 if r == 0:
-                    err = trajectory_errors(np.array(ts), np.array(Ts), d.ground_truth, similarity=similarity)
+                    err = trajectory_errors(np.array(ts), np.array(Ts), d.ground_truth, similarity=similarity,
+                                            anchored=anchored and not similarity)
                     pooled.append(err.errors)
                     times.append(err.t_s)
                     norms.append(np.linalg.norm(err.errors, axis=1))
+                    epsilons.append(err.epsilon_m)
                     ates.append(err.ate_m)
                     rpes.append(err.rpe_m)
         runs.append(SettingRun(setting=name, delays_s=np.array(delays), cpu_s=np.array(cpus),
                                errors=np.vstack(pooled), error_t_s=times, error_norm=norms,
+                               dataset_epsilon_m=epsilons, anchored=every_one_anchored,
                                ate_m=float(np.mean(ates)), rpe_m=float(np.mean(rpes)),
                                valid_rate=valid_frames / max(total_frames, 1), frames=total_frames,
                                reasons=reasons))
@@ -112,10 +124,13 @@ def contract_table(runs: list[SettingRun], kind: str, dataset_name: str, control
         sigma = [max(float(s), 1e-6) for s in run.errors.std(axis=0)]
         settings.append(SettingContract(
             setting=run.setting, knobs=knobs(run.setting) if knobs else {}, delay_s=p99, delay_s_p50=p50,
-            delay_s_p90=p90, delay_s_p99=p99, error_m=max(eps, 1e-6), sigma_m=sigma, ate_m=run.ate_m,
+            delay_s_p90=p90, delay_s_p99=p99, error_m=max(eps, 1e-6),
+            error_m_worst_dataset=max(max(run.dataset_epsilon_m), 1e-6) if len(run.dataset_epsilon_m) > 1 else None,
+            sigma_m=sigma, ate_m=run.ate_m,
             rpe_m=run.rpe_m, cpu_s_per_frame=float(np.mean(run.cpu_s)), frames=run.frames,
             valid_rate=run.valid_rate, admissible=p99 < control_period_s))
-    return ContractTable(estimator=kind, dataset=dataset_name, control_period_s=control_period_s, settings=settings)
+    return ContractTable(estimator=kind, dataset=dataset_name, control_period_s=control_period_s,
+                         error_frame="anchored" if all(run.anchored for run in runs) else "aligned", settings=settings)
 
 
 def trade_off_notes(table: ContractTable) -> list[str]:

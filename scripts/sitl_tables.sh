@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # Regenerates the tables SITL flights fly with, each measured on the component that uses it:
 #   sitl/contracts/vo-sitl.json  the OpenCV VO at the SITL camera's resolution and tuning
-#                                (rendered survey flights, every setting, 3 replays)
+#                                (rendered survey flights, every setting, 3 replays; ε aligned)
+#   sitl/contracts/lidar-arena.json  kiss-icp on the SITL drone's LiDAR in its arena (ten
+#                                arena flights at the missions' speeds, 3 replays)
 #   sitl/models/emulator.json    the emulated vehicle's response and W, identified from a
 #                                calibration flight of the built-in mission on the autopilot's
 #                                position, under the default disturbances
@@ -10,11 +12,12 @@
 #   sitl/models/*-fbl.json       each of those vehicles' response through the thrust-attitude law
 #                                (fbl-rmpc's attitude setpoints; identified after the models above,
 #                                whose drag the law compensates)
-# (the LiDAR table, sitl/contracts/lidar-arena.json, is made as sitl/harness.py says).
-# About 9 minutes on 2 cores. Usage: bash scripts/sitl_tables.sh
+# About 11 minutes on 2 cores. Usage: bash scripts/sitl_tables.sh
 set -euo pipefail
 cd "$(dirname "$0")/.."
-./lf profile rendered --camera sitl --repeat 3 -o sitl/contracts/vo-sitl.json
+./lf profile rendered --camera sitl --aligned --repeat 3 -o sitl/contracts/vo-sitl.json
+./lf profile rendered --estimator lidar --knobs v1/p3/r20,v0.75/p3/r20,v0.5/p3/r20,v0.3/p2/r20 --repeat 3 \
+  -o sitl/contracts/lidar-arena.json
 ./lf sitl groundstation/missions/reach-avoid-2.yaml --estimator autopilot --calibration --out out/calibration
 ./lf identify out/calibration -o sitl/models/emulator.json --plot out/calibration/fit.png
 ./lf sitl groundstation/missions/reach-avoid-2.yaml --autopilot px4 --estimator autopilot --calibration \

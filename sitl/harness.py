@@ -52,6 +52,7 @@ from onboard.estimation.base import Camera
 from onboard.log_rows import PHASES, PLAN, read_log
 from onboard.reference import Reference
 from onboard.service import FailsafePolicy, attitude_level, controller_kind
+from sitl.estimates_in_flight import SettingAccuracy, estimate_accuracy
 from sitl.faults import EMULATOR_FAULTS, LOOP_FAULTS, parse_faults
 from sitl.flight_figure import CORE_WATTS, plot_flight
 from sitl.flight_log import write_flight_mcap
@@ -66,7 +67,7 @@ from sitl.tum_export import write_tum_files
 from sitl.vehicle.dynamics import AIRFRAMES
 from sitl.vehicle.fleet import AUTOPILOTS, Fleet
 from sitl.vehicle.px4 import VehicleConfig
-from wire.contracts import published_svo_table, read_contracts
+from wire.contracts import SettingContract, published_svo_table, read_contracts
 from wire.signing import generate_keys
 from wire.validation import describe, load_yaml_file
 from wire.vehicle_model import read_vehicle_model
@@ -125,6 +126,14 @@ identified response (:data:`PX4_MODEL`: a 0.22–0.24 s lag after 45 ms in x/y; 
 0.20–0.22 s; the default airframe's 0.09 s after 58 ms) leaves no box that the 400-weighted LQR
 gain contracts; 200 contracts (tube 0.20 m with the VO table on PX4, 0.146 m on the airframe)."""
 
+LIDAR_LQR_Q = (100.0, 10.0, 0.0)
+"""The LQR weights of LiDAR flights, on any vehicle: kiss-icp's centimetre errors
+(:data:`LIDAR_CONTRACTS`) fed back through the 400-weighted gain take 2.8 of the 3 m/s²
+vertical bound at the most accurate setting before the plan asks for any acceleration (2.2
+at 200); 100 takes 1.7 and leaves 1.3 m/s² for the plan's ≤ 1 m/s², for a tube floor of
+0.131 m instead of 0.108 m (the ingredients of ``ContractMPC`` with the table and the
+emulator's model)."""
+
 SITL_DISTURBANCES = {"wind_mps": (0.2, 0.0, 0.0), "gust_sigma_mps": 0.1, "position_noise_m": 0.003,
                      "velocity_noise_mps": 0.01, "latency_s": 0.005}
 """What every SITL flight's vehicles feel unless ``calm``: a light breeze of 0.2 m/s from the
@@ -179,13 +188,17 @@ FLIGHT_MAX_STARTS = 8
 VO_CONTRACTS = Path(__file__).resolve().parent / "contracts" / "vo-sitl.json"
 """The VO contract table a SITL flight flies with: the OpenCV VO at the SITL camera's
 resolution and tuning (:data:`SITL_CAMERA`, :data:`SITL_VO_TUNING`) on the rendered survey
-flights, ``logicflight profile rendered --camera sitl --repeat 3 -o sitl/contracts/vo-sitl.json``
-(``scripts/sitl_tables.sh``)."""
+flights, ε after alignment, ``logicflight profile rendered --camera sitl --aligned --repeat 3 -o
+sitl/contracts/vo-sitl.json`` (``scripts/sitl_tables.sh``). Anchored, its ε are 7–26 % larger
+(docs/estimators.md)."""
 
 LIDAR_CONTRACTS = Path(__file__).resolve().parent / "contracts" / "lidar-arena.json"
 """The LiDAR contract table a SITL flight flies with (kiss-icp on the SITL drone's LiDAR in
-its arena), measured by ``logicflight profile rendered --estimator lidar --knobs
-v1.0/r20,v0.5/r20,v0.4/r20 --repeat 3 -o sitl/contracts/lidar-arena.json``."""
+its arena, on ten flights through the workspace at the missions' speeds, ε anchored), measured by
+``logicflight profile rendered --estimator lidar --knobs v1/p3/r20,v0.75/p3/r20,v0.5/p3/r20,v0.3/p2/r20
+--repeat 3 -o sitl/contracts/lidar-arena.json`` (``scripts/sitl_tables.sh``). Few points per
+voxel (3, 2) keep the local map fresh (docs/estimators.md); finer voxels than 0.3 m are slower
+than the period leaves room for."""
 
 
 LIDAR_MAX_AGE_S = 0.4
@@ -217,20 +230,23 @@ def flight_mission(mission: Mission, min_altitude_m: float) -> Mission:
     return mission.model_copy(update={"workspace": Box(lo, hi)})
 
 
-def flight_control(autopilot: str = "emulator", airframe: str = "default") -> dict:
+def flight_control(autopilot: str = "emulator", airframe: str = "default", estimator: str = "vo") -> dict:
     """The controller weights of SITL flights on ``autopilot``: :data:`SITL_CONTROL`, or
-    :data:`PX4_CONTROL` on PX4 and on the emulator's PX4-like ``sih`` airframe."""
-    return PX4_CONTROL if autopilot == "px4" or airframe == "sih" else SITL_CONTROL
+    :data:`PX4_CONTROL` on PX4 and on the emulator's PX4-like ``sih`` airframe; LiDAR flights
+    with the gain of :data:`LIDAR_LQR_Q`."""
+    control = PX4_CONTROL if autopilot == "px4" or airframe == "sih" else SITL_CONTROL
+    return {**control, "lqr_q": LIDAR_LQR_Q} if estimator == "lidar" else control
 
 
 def flight_controller_config(calibration: bool = False, autopilot: str = "emulator",
-                             airframe: str = "default", controller: str = "rampc") -> ControllerConfig:
+                             airframe: str = "default", controller: str = "rampc",
+                             estimator: str = "vo") -> ControllerConfig:
     """The controller configuration of SITL flights: :func:`flight_control` with the identified
     model of ``autopilot``, ``airframe`` and ``controller`` (:func:`vehicle_model_path`;
     ``calibration`` or no model file: the configured lag alone), as the onboard service's
     ``controller_config`` builds it (fbl-rmpc: the W with the model's bias cancelled; the
     controller adds its law's share itself)."""
-    cfg = ControllerConfig(**flight_control(autopilot, airframe))
+    cfg = ControllerConfig(**flight_control(autopilot, airframe, estimator))
     model = vehicle_model_path(autopilot, airframe, controller)
     if not calibration and model.exists():
         cfg = cfg.with_vehicle_model(read_vehicle_model(model), bias_compensated=attitude_level(controller))
@@ -250,7 +266,7 @@ def flight_tube_floor_m(contracts: str | Path, estimator: str = "vo", autopilot:
     if estimator == "autopilot":
         return 0.0
     table = flight_contract_table(contracts)
-    cfg = flight_controller_config(autopilot=autopilot, airframe=airframe, controller=controller)
+    cfg = flight_controller_config(autopilot=autopilot, airframe=airframe, controller=controller, estimator=estimator)
     if attitude_level(controller):  # the tube MPC of FblQuadrotorMPC: W with its law's share
         cfg = fbl_controller_config(cfg, flight_attitude(autopilot, airframe))
     return ContractMPC(table, cfg).tube_needed_m()
@@ -305,6 +321,13 @@ class FlightReport:
     periods: dict[str, int]  # control periods of the flight: decided (a jsonl row each) or skipped by a late loop
     deadline_misses: dict[str, int]  # of those, skipped or started more than one period late (missed_periods)
     decided_by: str  # the atom that decides the flown robustness, at its time (stl.exact.explain)
+    estimate_accuracy: dict[str, dict[str, SettingAccuracy]]  # drone -> setting -> flown ε beside the contract's
+
+    @property
+    def contracts_kept(self) -> bool:
+        """No setting's estimates outside their contract (:attr:`SettingAccuracy.kept`; settings
+        not judged count for none)."""
+        return all(a.kept is not False for per_drone in self.estimate_accuracy.values() for a in per_drone.values())
 
     @property
     def satisfied(self) -> bool:
@@ -320,8 +343,10 @@ class FlightReport:
 
     def to_json(self) -> dict:
         """The report as written to ``report.json`` beside ``report.md``."""
-        doc = {k: v for k, v in self.__dict__.items() if k != "out_dir"}
-        return {**doc, "satisfied": self.satisfied, "tube_kept": self.tube_kept}
+        doc = {k: v for k, v in self.__dict__.items() if k not in ("out_dir", "estimate_accuracy")}
+        accuracy = {vid: {s: a.to_json() for s, a in per.items()} for vid, per in self.estimate_accuracy.items()}
+        return {**doc, "estimate_accuracy": accuracy, "satisfied": self.satisfied, "tube_kept": self.tube_kept,
+                "contracts_kept": self.contracts_kept}
 
 
 def _kill(proc: subprocess.Popen) -> int | None:
@@ -438,7 +463,7 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
     emulator_only = sorted({f.kind for f in injected if f.kind in EMULATOR_FAULTS})
     if autopilot == "px4" and emulator_only:
         raise ValueError(f"the faults {', '.join(emulator_only)} are the emulator's; PX4 SIH cannot inject them")
-    control = flight_controller_config(calibration, autopilot, airframe, controller)
+    control = flight_controller_config(calibration, autopilot, airframe, controller, estimator)
     floor = 0.0 if calibration else flight_tube_floor_m(contracts, estimator, autopilot, airframe, controller)
     if plan_path is None:
         result = plan_flight(mission, estimator, min_altitude_m, mode, floor, say=progress, solver=solver)
@@ -555,7 +580,7 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
                 # one machine hosts every drone: ticks staggered, one OpenCV thread each
                 "tick_offset_s": i * control.period_s / len(ids), "opencv_threads": 1,
                 "vo_tuning": SITL_VO_TUNING,
-                "control": flight_control(autopilot, airframe),
+                "control": flight_control(autopilot, airframe, estimator),
                 "attitude": flight_attitude(autopilot, airframe).model_dump(mode="json"),
                 "model": None if calibration or not model.exists() else str(model),
                 "failsafe": ({"estimate_max_age_s": LIDAR_MAX_AGE_S} if estimator == "lidar" else {})
@@ -592,7 +617,10 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
             f.close()
             _strip_terminal_colours(Path(f.name))
     progress("all processes stopped; scoring the flight")
-    return _score(mission, planned_rho, out, ids, codes, time.monotonic() - started, control.period_s, rerun)
+    flown_contracts = {} if estimator == "autopilot" else \
+        {c.setting: c for c in flight_contract_table(contracts).settings}
+    return _score(mission, planned_rho, out, ids, codes, time.monotonic() - started, control.period_s,
+                  flown_contracts, rerun)
 
 
 def start_offsets_m(n: int, radius_m: float, seed: int) -> np.ndarray:
@@ -668,7 +696,8 @@ def missed_periods(rows: list[dict], period_s: float) -> tuple[int, int]:
 
 
 def _score(mission, rho_planned: float, out: Path, ids: list[str], codes: dict, wall_s: float,
-           period_s: float, rerun: bool = False) -> FlightReport:
+           period_s: float, contracts: dict[str, SettingContract], rerun: bool = False) -> FlightReport:
+    """The flight in ``out`` scored; ``contracts``: its contract table's settings by name."""
     t0 = None
     per_drone_logs, every_row = {}, {}  # the plan's rows; every row from takeoff to landing
     for vid in ids:
@@ -719,9 +748,10 @@ def _score(mission, rho_planned: float, out: Path, ids: list[str], codes: dict, 
                      None) for vid in ids}
     chain = explain(mission.spec, signals)
     atom = chain[-2] if len(chain) > 1 and isinstance(chain[-2].formula, Not) else chain[-1]  # "!(d1 in unsafe)"
+    accuracy = {vid: estimate_accuracy(per_drone_logs[vid], true_states[vid], contracts) for vid in ids}
     report = FlightReport(out, rho_planned, rho, ids, errors, fallbacks, shares, codes, wall_s, cpu, excess,
                           {vid: fallbacks[vid] / max(periods[vid], 1) for vid in ids}, periods, misses,
-                          f"{atom.formula} at t = {atom.time_s:.2f} s (ρ {atom.value:+.4f})")
+                          f"{atom.formula} at t = {atom.time_s:.2f} s (ρ {atom.value:+.4f})", accuracy)
     _write_report(report, mission, doc, signals, t, tracking, true_states, per_drone_logs, period_s)
     (out / "report.json").write_text(json.dumps(report.to_json(), indent=1))
     return report
@@ -745,6 +775,17 @@ def _write_report(r: FlightReport, mission: Mission, doc: dict, signals: dict, t
         energy = "-" if cpu is None else f"{cpu:.2f} ({CORE_WATTS * cpu:.1f})"
         lines.append(f"| {vid} | {r.max_tracking_error_m[vid]:.3f} | {np.min(d['tube_m']):.3f} | "
                      f"{r.tube_excess_m[vid]:+.3f} | {r.fallbacks[vid]} of {r.periods[vid]} | {share} | {energy} |")
+    if any(r.estimate_accuracy.values()):
+        lines += ["", "Estimates against the true position, per setting (ε: ∞-norm over axes of the 90th "
+                  "percentile of |error|, m), beside the contract's ε and that of its least accurate profiling "
+                  "flight; kept: within the latter:", "",
+                  "| drone | setting | estimates | ε flown | ε contract | worst profiled | kept |",
+                  "|---|---|---|---|---|---|---|"]
+        for vid, per_setting in r.estimate_accuracy.items():
+            for setting, a in per_setting.items():
+                contract, worst = ("-" if v is None else f"{v:.4f}" for v in (a.contract_m, a.contract_worst_m))
+                kept = "not judged" if a.kept is None else ("yes" if a.kept else "**no**")
+                lines.append(f"| {vid} | {setting} | {a.estimates} | {a.epsilon_m:.4f} | {contract} | {worst} | {kept} |")
     lines += ["", "![flight](flight.png)", "", "## Events", ""]
     for d in doc["drones"]:
         log = r.out_dir / f"onboard_{d['id']}.log"

@@ -68,13 +68,21 @@ def _assert_the_promise_was_kept(out, fallback_share_max=0.05):
     """The plan's tube is a promise: the true state inside it at every 20 Hz sample, the
     robust MPC (not its fallback) in at least 95 % of the periods, and the controller really
     choosing: more than one setting admissible at times, what it flies one of them, and at
-    least two settings flown where the tube has narrow and wide parts."""
+    least two settings flown where the tube has narrow and wide parts. The contracts it chose
+    by are kept: each setting's estimates (a second of them or more) against the true
+    position within the ε of the least accurate flight its table was profiled on."""
     import json
 
     import numpy as np
 
     from onboard.reference import Reference
 
+    accuracy = json.loads((out / "report.json").read_text())["estimate_accuracy"]
+    for vid, per_setting in accuracy.items():
+        for setting, a in per_setting.items():
+            assert a["kept"] is not False, f"{vid} at {setting}: ε {a['epsilon_m']:.4f} m flown, " \
+                f"{a['contract_worst_m']:.4f} m in the worst profiled flight ({a['estimates']} estimates)"
+    assert any(a["kept"] for per_setting in accuracy.values() for a in per_setting.values()), accuracy
     plan = json.loads((out / "plan.json").read_text())
     flown = np.genfromtxt(out / "flight.csv", delimiter=",", names=True)
     used = set()
@@ -132,22 +140,26 @@ def test_a_recorded_flight_replays_into_a_new_one(tmp_path):
 
 
 def test_lidar_flight_flies_on_kiss_icp(tmp_path):
-    import numpy as np
-
+    """kiss-icp on the simulated LiDAR flies the mission and keeps its promise: the tube, the
+    robust MPC's choice among admissible settings, and each setting's estimates as accurate
+    against the true position as the arena's contract table says."""
     from groundstation.examples import MISSIONS_DIR
+    from sitl.harness import LIDAR_CONTRACTS
+    from wire.contracts import read_contracts
 
     r = run("sitl", str(MISSIONS_DIR / "reach-avoid-2.yaml"), "--estimator", "lidar", "--out", str(tmp_path),
             timeout=240)
     assert r.returncode == 0 and "(satisfied)" in r.stdout, r.stdout[-3000:] + r.stderr[-3000:]
+    assert "estimates within their contracts" in r.stdout, r.stdout[-3000:]
+    table = {s.setting for s in read_contracts(LIDAR_CONTRACTS).settings}
     for d in ("d1", "d2"):
         log = (tmp_path / f"onboard_{d}.log").read_text()
         assert "plan flown" in log and "0 rejected by the gate" in log and "landed" in log, log[-2000:]
         rows = read_log(tmp_path / f"onboard_{d}.jsonl")
-        assert {row["setting"] for row in rows} <= {"v1/r20", "v0.5/r20", "v0.4/r20"}  # the arena's table
+        assert {row["setting"] for row in rows} <= table
         estimated = [row for row in rows if row["p_est"] is not None]
         assert len(estimated) > 0.9 * len(rows)
-        error = [np.abs(np.array(row["p_est"]) - row["p_ap"]).max() for row in estimated]
-        assert np.percentile(error, 90) < 0.1  # kiss-icp against the autopilot's position
+    _assert_the_promise_was_kept(tmp_path)
 
 
 def test_vo_flight_on_px4_sihs_airframe_keeps_its_tube(tmp_path):

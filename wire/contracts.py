@@ -5,11 +5,13 @@ schema lives here, below both. A table is JSON::
 
     {"schema": "logicflight.contracts", "version": 1,
      "estimator": "vo", "dataset": "tum-fr1-rpy", "control_period_s": 0.05,
+     "error_frame": "anchored",          # how ε was measured (see below; absent: "aligned")
      "settings": [                       # ordered from cheapest to most accurate
         {"setting": "100", "knobs": {"max_features": 100},
          "delay_s": 0.0041,              # the delay the controller budgets (p99 if profiled)
          "delay_s_p50": 0.0030, "delay_s_p90": 0.0038, "delay_s_p99": 0.0041,
          "error_m": 0.021,               # ε: ∞-norm over axes of the p90 |position error|
+         "error_m_worst_dataset": 0.029, # optional: the ε of the profile's least accurate dataset
          "sigma_m": [0.011, 0.009, 0.013],   # per-axis standard deviation of the error
          "ate_m": 0.015, "rpe_m": 0.004,     # optional: absolute / relative trajectory error
          "cpu_s_per_frame": 0.0040,      # energy proxy: CPU time per frame
@@ -17,7 +19,10 @@ schema lives here, below both. A table is JSON::
          "frames": 200, "valid_rate": 1.0,
          "admissible": true}]}           # delay_s < control period
 
-Units: seconds, metres, watts. ``cost`` (π in the controller's α π(δ)) is the power in W
+``error_frame``: ``anchored`` — each replay started at the truth's first pose and its errors
+taken as they are, drift included, as the controller meets them; ``aligned`` — after a rigid
+(or, monocular, similarity) alignment of each replay to the truth, which takes a built-up
+offset out. Units: seconds, metres, watts. ``cost`` (π in the controller's α π(δ)) is the power in W
 where known, else the CPU share ``cpu_s_per_frame / control_period_s`` times the power of a
 busy core.
 """
@@ -27,6 +32,7 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
+from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
@@ -52,6 +58,7 @@ class SettingContract(BaseModel):
     delay_s_p90: float | None = Field(default=None, ge=0)
     delay_s_p99: float | None = Field(default=None, ge=0)
     error_m: float = Field(gt=0)
+    error_m_worst_dataset: float | None = Field(default=None, gt=0)  # how far one flight's ε strays
     sigma_m: list[float] = Field(min_length=3, max_length=3)
     ate_m: float | None = Field(default=None, ge=0)
     rpe_m: float | None = Field(default=None, ge=0)
@@ -86,6 +93,7 @@ class ContractTable(BaseModel):
     estimator: str
     dataset: str = ""
     control_period_s: float = Field(gt=0)
+    error_frame: Literal["anchored", "aligned"] = "aligned"
     settings: list[SettingContract] = Field(min_length=1)
 
     @model_validator(mode="after")

@@ -55,6 +55,23 @@ class LidarSetting:
             raise SettingError(f"LiDAR setting {text!r}: expected vVOXEL[/pN][/rRANGE], e.g. v1.0/p20/r100") from None
 
 
+def rigid_pose(T: np.ndarray) -> np.ndarray:
+    """T (4, 4) with its rotation projected onto SO(3) (the nearest rotation, by SVD).
+
+    Raises:
+        ValueError: T is not a finite 4×4 pose with a proper rotation part.
+    """
+    T = np.array(T, dtype=float)
+    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+        raise ValueError(f"a pose is a finite 4×4 matrix, got shape {T.shape}")
+    U, _, Vt = np.linalg.svd(T[:3, :3])
+    R = U @ Vt
+    if np.linalg.det(R) < 0 or np.abs(R - T[:3, :3]).max() > 1e-3:
+        raise ValueError("the pose's rotation part is not a rotation")
+    T[:3, :3], T[3] = R, [0.0, 0.0, 0.0, 1.0]
+    return T
+
+
 class LidarOdometry:
     """kiss-icp at several settings (see the module docstring)."""
 
@@ -70,9 +87,12 @@ class LidarOdometry:
         return list(self._settings)
 
     def reset(self, initial_pose: np.ndarray | None = None) -> None:
+        """Start again at ``initial_pose`` (T_world_lidar, (4, 4); default the identity). Its
+        rotation is made orthonormal first: kiss-icp aborts the process on one that is off by
+        more than its tolerance (~1e-10), which a pose read from text already is."""
         self._odoms: dict[str, object] = {}
         self._active: str | None = None
-        self.T = np.eye(4) if initial_pose is None else np.array(initial_pose, dtype=float)
+        self.T = np.eye(4) if initial_pose is None else rigid_pose(initial_pose)
         self.delta = np.eye(4)
         self.last_valid: tuple[float, np.ndarray] | None = None
 

@@ -2,7 +2,8 @@
 
 :class:`FrameRecorder` writes frames as they come (a SITL flight's camera, ``logicflight sitl
 --record-camera``); :func:`record_rendered_flight` renders a survey flight with it.
-:func:`record_lidar_flight` simulates the SITL drone's LiDAR on a survey flight in KITTI layout.
+:func:`record_lidar_flight` simulates the SITL drone's LiDAR in KITTI layout on a
+:func:`workspace_flight`, through the missions' workspace at their speeds.
 
 Layout written (readable by ``profiling.datasets.read_euroc``)::
 
@@ -62,6 +63,44 @@ def survey_flight(frames: int = 240, rate_hz: float = 20.0, altitude_m: float = 
     yaw = 0.3 * np.sin(2 * np.pi * t / duration)
     R = np.array([attitude_from_acceleration(a[i], yaw[i]) for i in range(frames)])
     return t, p, v, R
+
+
+MAP0_WORKSPACE = (np.array([-2.0, -2.0, 0.0]), np.array([2.0, 2.0, 2.0]))
+"""The workspace of the built-in missions (map0), m ENU: where the profiling flights fly."""
+
+
+def workspace_flight(frames: int, rate_hz: float, floor_m: float, seed: int = 0,
+                     speed_mps: np.ndarray = np.array([0.75, 0.75, 0.75]), accelerate_s: float = 0.75,
+                     workspace: tuple[np.ndarray, np.ndarray] = MAP0_WORKSPACE):
+    """A flight through ``workspace`` (lo, hi; m ENU) as the missions fly it: from rest, each
+    axis swinging across it (horizontally to 0.2 m inside its sides, vertically from
+    ``floor_m`` to its top) at up to ``speed_mps`` per axis (m/s, seeded ×0.8–1; the missions'
+    v_max), accelerating within ``accelerate_s`` (s; 1 m/s² at the defaults, their a_max),
+    tilting with its acceleration, with a slow yaw.
+
+    Returns (t (F,), p (F, 3), v (F, 3), R_world_body (F, 3, 3)), F = ``frames``.
+    """
+    rng = np.random.default_rng(seed)
+    lo, hi = workspace
+    inner_lo = np.array([lo[0] + 0.2, lo[1] + 0.2, floor_m])
+    inner_hi = np.array([hi[0] - 0.2, hi[1] - 0.2, hi[2]])
+    centre, amplitude = 0.5 * (inner_lo + inner_hi), 0.5 * (inner_hi - inner_lo)
+    omega = np.asarray(speed_mps, float) * rng.uniform(0.8, 1.0, 3) / amplitude  # rad/s
+    phase = rng.uniform(0.0, 2 * np.pi, 3)
+    t = np.arange(frames) / rate_hz
+    ramp = np.exp(-t / accelerate_s)
+    s, ds, dds = t - accelerate_s * (1 - ramp), 1 - ramp, ramp / accelerate_s  # a warped clock that starts at rest
+    theta = np.outer(s, omega) + phase
+    p = centre + amplitude * np.sin(theta)
+    v = amplitude * omega * np.cos(theta) * ds[:, None]
+    a = amplitude * omega * (np.cos(theta) * dds[:, None] - omega * np.sin(theta) * ds[:, None] ** 2)
+    yaw = 0.3 * np.sin(2 * np.pi * t / max(t[-1], 1e-9))
+    R = np.array([attitude_from_acceleration(a[i], yaw[i]) for i in range(frames)])
+    return t, p, v, R
+
+
+LIDAR_FLOOR_M = 0.3
+"""The lowest point of the simulated LiDAR flights, m (LiDAR flights have no floor)."""
 
 
 GROUND_TRUTH_HEADER = (
@@ -141,18 +180,16 @@ def record_rendered_flight(folder: str | Path, frames: int = 240, rate_hz: float
     return Path(folder)
 
 
-def record_lidar_flight(folder: str | Path, scans: int = 120, rate_hz: float = 10.0, seed: int = 0,
+def record_lidar_flight(folder: str | Path, scans: int = 80, rate_hz: float = 10.0, seed: int = 0,
                         lidar: SimulatedLidar | None = None) -> Path:
-    """Simulate :func:`survey_flight` (1 m up, centred in map0's workspace) with the SITL
-    drone's LiDAR in its arena (:func:`sitl.sensors.lidar.drone_lidar`, :func:`arena_boxes`)
-    and write it in KITTI layout: ``velodyne/%06d.bin`` (float32 x, y, z, 0), ``poses.txt``
-    (T_world_lidar, 3×4 rows), ``times.txt`` (s) and ``calib.txt`` (Tr = identity: the
-    LiDAR frame is the pose frame; P0 a placeholder). Returns the folder."""
+    """Simulate :func:`workspace_flight` (from :data:`LIDAR_FLOOR_M` up) with the SITL drone's
+    LiDAR in its arena (:func:`sitl.sensors.lidar.drone_lidar`, :func:`arena_boxes`) and write it in KITTI
+    layout: ``velodyne/%06d.bin`` (float32 x, y, z, 0), ``poses.txt`` (T_world_lidar, 3×4
+    rows), ``times.txt`` (s) and ``calib.txt`` (Tr = identity: the LiDAR frame is the pose
+    frame; P0 a placeholder). Returns the folder."""
     folder = Path(folder)
-    lidar = lidar or drone_lidar(arena_boxes(np.array([-2.0, -2.0, 0.0]), np.array([2.0, 2.0, 2.0])))
-    t, p, _, R = survey_flight(scans * 2, 2 * rate_hz, altitude_m=1.0, seed=seed)
-    t, p, R = t[::2], p[::2].copy(), R[::2]
-    p[:, 0] -= 0.5 * (p[:, 0].min() + p[:, 0].max())  # centred in x, as it is in y
+    lidar = lidar or drone_lidar(arena_boxes(*MAP0_WORKSPACE))
+    t, p, _, R = workspace_flight(scans, rate_hz, LIDAR_FLOOR_M, seed=seed)
     (folder / "velodyne").mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(seed + 1)
     poses = []
@@ -170,7 +207,8 @@ def record_lidar_flight(folder: str | Path, scans: int = 120, rate_hz: float = 1
 
 RENDERED_FLIGHTS = 5
 RENDERED_FRAMES = 240
-RENDERED_SCANS = 120
+RENDERED_SCANS = 80
+RENDERED_LIDAR_FLIGHTS = 10
 
 
 def rendered_datasets(folder: str | Path, flights: int = RENDERED_FLIGHTS, frames: int = RENDERED_FRAMES,
@@ -189,12 +227,13 @@ def rendered_datasets(folder: str | Path, flights: int = RENDERED_FLIGHTS, frame
     return paths
 
 
-def rendered_lidar_datasets(folder: str | Path, flights: int = RENDERED_FLIGHTS, scans: int = RENDERED_SCANS) -> list[Path]:
-    """The built-in simulated LiDAR profiling set: ``flights`` seeded survey flights of
+def rendered_lidar_datasets(folder: str | Path, flights: int = RENDERED_LIDAR_FLIGHTS,
+                            scans: int = RENDERED_SCANS) -> list[Path]:
+    """The built-in simulated LiDAR profiling set: ``flights`` seeded workspace flights of
     ``scans`` sweeps (10 Hz) in KITTI layout under ``folder``, recorded once and reused."""
     paths = []
     for seed in range(flights):
-        path = Path(folder) / f"lidar{seed}-{scans}"
+        path = Path(folder) / f"lidar-workspace{seed}-{scans}"
         if not (path / "times.txt").is_file():
             record_lidar_flight(path, scans=scans, seed=seed)
         paths.append(path)

@@ -85,6 +85,26 @@ def test_lidar_setting_switch_keeps_the_pose():
     assert second.valid and 0.8 < second.position_m[0] < 1.2  # moved ~1 m forward, not restarted
 
 
+def test_kiss_icp_starts_from_a_pose_read_from_text():
+    # a tilted pose written with 9 decimals is orthogonal only to ~1e-9, which kiss-icp
+    # (Sophus) refuses by aborting the whole process; reset makes it a rotation first
+    from scipy.spatial.transform import Rotation
+
+    d = open_dataset(data(KITTI), sensor="lidar")
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_euler("xyz", [0.08, -0.05, 0.7]).as_matrix()
+    T = np.round(T, 9)
+    T[0, 1] += 3e-10
+    lidar = LidarOdometry(["v1.0"])
+    lidar.reset(T)
+    assert abs(np.linalg.det(lidar.T[:3, :3]) - 1) < 1e-12 and np.abs(lidar.T - T).max() < 1e-8
+    assert lidar.estimate(next(iter(d.frames())), "v1.0").valid
+    for bad, why in ((np.eye(3), "finite 4×4"), (np.full((4, 4), np.nan), "finite 4×4"),
+                     (np.diag([1.0, 1.0, -1.0, 1.0]), "not a rotation"), (np.diag([2.0, 2.0, 2.0, 1.0]), "not a rotation")):
+        with pytest.raises(ValueError, match=why):
+            lidar.reset(bad)
+
+
 def test_garbage_in_is_reported_not_raised():
     cam_less = SensorFrame(t_s=0.0)
     d = open_dataset(data(TUM))

@@ -91,7 +91,7 @@ def test_the_contract_table_must_be_the_estimators(tmp_path):
     with pytest.raises(ValueError, match="no published LiDAR contract table"):
         OnboardConfig(vehicle="d1", public_key="/k.pub", estimator="lidar")
     lidar = OnboardConfig(vehicle="d1", public_key="/k.pub", estimator="lidar", contracts=str(LIDAR_CONTRACTS))
-    assert [s.setting for s in contract_table(lidar).settings] == ["v1/r20", "v0.5/r20", "v0.4/r20"]
+    assert [s.setting for s in contract_table(lidar).settings] == ["v1/p3/r20", "v0.75/p3/r20", "v0.5/p3/r20", "v0.3/p2/r20"]
     vo = OnboardConfig(vehicle="d1", public_key="/k.pub", estimator="vo", contracts=str(LIDAR_CONTRACTS))
     with pytest.raises(ValueError, match="a contract table of the lidar estimator, but this service flies vo"):
         contract_table(vo)

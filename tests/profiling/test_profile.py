@@ -62,3 +62,24 @@ def test_builtin_rendered_profile_is_monotone(tmp_path):
     table = json.loads(out.read_text())
     errors = [s["error_m"] for s in table["settings"]]
     assert errors == sorted(errors, reverse=True)
+
+
+def test_an_anchored_error_keeps_the_drift_an_alignment_hides():
+    import numpy as np
+
+    from profiling.datasets.base import Trajectory3D
+    from profiling.metrics import trajectory_errors
+
+    t = np.linspace(0.0, 4.0, 41)
+    truth = np.tile(np.eye(4), (len(t), 1, 1))
+    truth[:, 0, 3], truth[:, 2, 3] = 0.5 * t, 1.0 + 0.2 * np.sin(t)
+    estimate = truth.copy()
+    estimate[:, 2, 3] += 0.05  # an offset built up before these frames: every estimate 5 cm high
+    gt = Trajectory3D(t, truth)
+    aligned = trajectory_errors(t, estimate, gt)
+    anchored = trajectory_errors(t, estimate, gt, anchored=True)
+    assert aligned.epsilon_m < 1e-9  # a rigid alignment takes the offset out
+    assert abs(anchored.epsilon_m - 0.05) < 1e-9 and np.allclose(anchored.errors, [0.0, 0.0, 0.05])
+    assert anchored.ate_m == pytest.approx(aligned.ate_m)  # ATE and RPE stay after alignment
+    with pytest.raises(ValueError, match="anchored error needs a metric estimate"):
+        trajectory_errors(t, estimate, gt, similarity=True, anchored=True)
