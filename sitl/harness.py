@@ -128,11 +128,11 @@ gain contracts; 200 contracts (tube 0.20 m with the VO table on PX4, 0.146 m on 
 
 LIDAR_LQR_Q = (100.0, 10.0, 0.0)
 """The LQR weights of LiDAR flights, on any vehicle: kiss-icp's centimetre errors
-(:data:`LIDAR_CONTRACTS`) fed back through the 400-weighted gain take 2.8 of the 3 m/s²
-vertical bound at the most accurate setting before the plan asks for any acceleration (2.2
-at 200); 100 takes 1.7 and leaves 1.3 m/s² for the plan's ≤ 1 m/s², for a tube floor of
-0.131 m instead of 0.108 m (the ingredients of ``ContractMPC`` with the table and the
-emulator's model)."""
+(:data:`LIDAR_CONTRACTS`) fed back through the 400-weighted gain take 3.0 of the 3 m/s²
+vertical bound at the most accurate setting (its stationary input bound) before the plan asks
+for any acceleration (2.3 at 200); 100 takes 1.8 and leaves 1.2 m/s² for the plan's ≤ 1 m/s²,
+for a tube floor of 0.135 m instead of 0.112 m (the ingredients of ``ContractMPC`` with the
+table and the emulator's model)."""
 
 SITL_DISTURBANCES = {"wind_mps": (0.2, 0.0, 0.0), "gust_sigma_mps": 0.1, "position_noise_m": 0.003,
                      "velocity_noise_mps": 0.01, "latency_s": 0.005}
