@@ -1,14 +1,15 @@
 """Benchmark: whole SITL flights of the map0 reach-avoid, 2 and 4 drones, seeded start sets.
 
-    python benchmarks/sitl.py [--runs 20] [--drones 2,4] [--controllers rampc,fixed:400]
+    python benchmarks/sitl.py [--runs 20] [--drones 2,4] [--controllers rampc,fixed:SETTING]
                               [--autopilot emulator|px4] [--estimator vo|lidar|autopilot] [--json PATH]
 
 Each run plans the mission (``groundstation.examples.reach_avoid_mission(M, seed)``) and
 flies it with ``sitl.harness.fly_mission``: ground station, M emulated PX4 vehicles with
 rendered cameras and the default disturbances, M onboard services (VO + the controller +
 MAVSDK), all processes on this machine; every start set is flown once per controller in
-the same run (default: RAMPC and the fixed-setting robust MPC at the most accurate setting,
-"400"), so that their energies compare side by side.
+the same run (default: RAMPC and the fixed-setting robust MPC at the most accurate setting of
+the estimator's table, "400" for VO, "v0.3/p2/r20" for LiDAR; RAMPC alone on the autopilot's
+position), so that their energies compare side by side.
 Columns: share of runs whose flown trajectory satisfies the spec (exact robustness of the
 true state > 0), median flown and planned ρ, controller fallback share (all periods),
 the largest tube excess (max over runs and drones of |true − planned|∞ − tube at the 20 Hz
@@ -46,7 +47,8 @@ import yaml  # noqa: E402
 
 from groundstation.examples import reach_avoid_mission  # noqa: E402
 from onboard.log_rows import read_log  # noqa: E402
-from sitl.harness import CORE_WATTS, fly_mission  # noqa: E402
+from sitl.harness import CORE_WATTS, LIDAR_CONTRACTS, VO_CONTRACTS, fly_mission  # noqa: E402
+from wire.contracts import read_contracts  # noqa: E402
 
 
 class CpuSampler:
@@ -81,11 +83,22 @@ class CpuSampler:
         return (b1 - b0) / max(n1 - n0, 1)
 
 
+def default_controllers(estimator: str) -> list[str]:
+    """RAMPC and the fixed-setting robust MPC at the most accurate setting of the SITL contract
+    table of ``estimator`` (RAMPC alone on the autopilot's position, which has no settings)."""
+    if estimator == "autopilot":
+        return ["rampc"]
+    table = read_contracts(LIDAR_CONTRACTS if estimator == "lidar" else VO_CONTRACTS)
+    return ["rampc", f"fixed:{table.admissible()[-1].setting}"]
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--runs", type=int, default=20)
     ap.add_argument("--drones", default="2,4")
-    ap.add_argument("--controllers", default="rampc,fixed:400")
+    ap.add_argument("--controllers", default=None,
+                    help="comma-separated (default: rampc and fixed: the most accurate setting of the estimator's "
+                         "contract table; rampc alone with --estimator autopilot)")
     ap.add_argument("--start-in", type=float, default=None,
                     help="s from launch to t0 (default 30 + 6 per drone above 2: every process of a flight "
                          "starts at once, and on a busy 2-core machine a 4-drone flight's take 20 s and more)")
@@ -93,7 +106,7 @@ def main() -> None:
     ap.add_argument("--estimator", default="vo", choices=["vo", "lidar", "autopilot"])
     ap.add_argument("--json")
     args = ap.parse_args()
-    controllers = args.controllers.split(",")
+    controllers = args.controllers.split(",") if args.controllers else default_controllers(args.estimator)
     rows = []
     base = Path(tempfile.mkdtemp(prefix="lf-sitl-bench-"))
     for M in (int(x) for x in args.drones.split(",")):
@@ -106,7 +119,8 @@ def main() -> None:
                 a = acc[c]
                 try:
                     with CpuSampler() as cpu:
-                        r = fly_mission(mission, base / f"m{M}-s{seed}-{c.replace(':', '')}", controller=c,
+                        out = base / f"m{M}-s{seed}-{c.replace(':', '').replace('/', '-')}"
+                        r = fly_mission(mission, out, controller=c,
                                         start_in_s=args.start_in or 30.0 + 6.0 * (M - 2), autopilot=args.autopilot,
                                         estimator=args.estimator, progress=lambda *_: None)
                 except RuntimeError as e:  # a plan that does not satisfy, or nothing flew
