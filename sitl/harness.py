@@ -197,8 +197,8 @@ LIDAR_CONTRACTS = Path(__file__).resolve().parent / "contracts" / "lidar-arena.j
 its arena, on ten flights through the workspace at the missions' speeds, ε anchored), measured by
 ``logicflight profile rendered --estimator lidar --knobs v1/p3/r20,v0.75/p3/r20,v0.5/p3/r20,v0.3/p2/r20
 --repeat 3 -o sitl/contracts/lidar-arena.json`` (``scripts/sitl_tables.sh``). Few points per
-voxel (3, 2) keep the local map fresh (docs/estimators.md); finer voxels than 0.3 m are slower
-than the period leaves room for."""
+voxel (3, 2): 1.6–3× more accurate on these flights than kiss-icp's default 20
+(docs/estimators.md); finer voxels than 0.3 m are slower than the period leaves room for."""
 
 
 LIDAR_MAX_AGE_S = 0.4
