@@ -41,6 +41,12 @@ class TrajectoryErrors:
     reference: np.ndarray  # (K, 3) ground-truth positions
 
 
+def epsilon_m(errors: np.ndarray) -> float:
+    """ε of position errors (K, 3), m: the ∞-norm over axes of the 90th percentile of |error|
+    (method.md §4), the contract's error bound."""
+    return float(np.percentile(np.abs(np.asarray(errors, float)), 90, axis=0).max())
+
+
 def _evo(t: np.ndarray, T: np.ndarray) -> PoseTrajectory3D:
     q = Rotation.from_matrix(T[:, :3, :3]).as_quat()[:, [3, 0, 1, 2]]
     return PoseTrajectory3D(positions_xyz=T[:, :3, 3].copy(), orientations_quat_wxyz=q, timestamps=t.copy())
@@ -68,8 +74,7 @@ def trajectory_errors(t_s: np.ndarray, T_est: np.ndarray, ground_truth: Trajecto
     rpe = metrics.RPE(metrics.PoseRelation.translation_part, delta=1, delta_unit=metrics.Unit.frames,
                       all_pairs=False)
     rpe.process_data((ref, est))
-    p90 = np.percentile(np.abs(errors), 90, axis=0)
-    return TrajectoryErrors(t_s=t_s, errors=errors, epsilon_m=float(p90.max()), sigma_m=errors.std(axis=0),
+    return TrajectoryErrors(t_s=t_s, errors=errors, epsilon_m=epsilon_m(errors), sigma_m=errors.std(axis=0),
                             ate_m=float(ape.get_statistic(metrics.StatisticsType.rmse)),
                             rpe_m=float(rpe.get_statistic(metrics.StatisticsType.rmse)), scale=float(scale),
                             aligned=est.positions_xyz.copy(), reference=ref.positions_xyz.copy())

@@ -25,7 +25,7 @@ from onboard.estimation.base import AnytimeEstimator
 from onboard.estimation.lidar import LidarOdometry
 from onboard.estimation.vo import VOConfig, VisualOdometry
 from profiling.datasets.base import Dataset
-from profiling.metrics import trajectory_errors
+from profiling.metrics import epsilon_m, trajectory_errors
 from wire.contracts import ContractTable, SettingContract
 
 
@@ -120,7 +120,7 @@ def contract_table(runs: list[SettingRun], kind: str, dataset_name: str, control
     settings = []
     for run in runs:
         p50, p90, p99 = (float(np.percentile(run.delays_s, q)) for q in (50, 90, 99))
-        eps = float(np.percentile(np.abs(run.errors), 90, axis=0).max())
+        eps = epsilon_m(run.errors)
         sigma = [max(float(s), 1e-6) for s in run.errors.std(axis=0)]
         settings.append(SettingContract(
             setting=run.setting, knobs=knobs(run.setting) if knobs else {}, delay_s=p99, delay_s_p50=p50,

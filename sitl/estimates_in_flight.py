@@ -4,8 +4,8 @@ The onboard log's plan rows carry the estimate the controller used (``p_est``, c
 tick, ENU m) and the setting it was computed at (``est_setting``); the vehicle's true
 position at the tick comes from its state CSV (UNIX s, ENU m). Per setting, the flight's ε is
 what the contract table states for it: the ∞-norm over axes of the 90th percentile of
-|estimate − truth| (``profiling.metrics``, anchored). One flight's ε strays from the table's,
-which pools several profiling flights: the table also gives the ε of its least accurate
+|estimate − truth| (:func:`profiling.metrics.epsilon_m`, anchored). One flight's ε strays from
+the table's, which pools several profiling flights: the table also gives the ε of its least accurate
 flight (``error_m_worst_dataset``). A setting's contract is kept in a flight when its flown ε
 is within that (within ε itself where the table has no such figure); a setting with fewer
 than :data:`MIN_ESTIMATES` estimates in the flight is not judged.
@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from profiling.metrics import epsilon_m
 from wire.contracts import SettingContract
 
 MIN_ESTIMATES = 20
@@ -63,7 +64,7 @@ def estimate_accuracy(rows: list[dict], truth: np.ndarray,
     order = {name: i for i, name in enumerate(contracts)}
     for setting, e in sorted(errors.items(), key=lambda kv: (order.get(kv[0], len(order)), kv[0])):
         c = contracts.get(setting)
-        accuracy[setting] = SettingAccuracy(len(e), float(np.percentile(np.abs(np.array(e)), 90, axis=0).max()),
+        accuracy[setting] = SettingAccuracy(len(e), epsilon_m(np.array(e)),
                                             None if c is None else c.error_m,
                                             None if c is None else c.error_m_worst_dataset)
     return accuracy

@@ -436,9 +436,10 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
         raise ValueError("--camera replay and --record-camera are for the camera; a LiDAR flight renders its sweeps")
     if contracts is None:
         contracts = str(LIDAR_CONTRACTS) if estimator == "lidar" else str(VO_CONTRACTS)
+    table = flight_contract_table(contracts)
     only = controller_kind(controller)[1]  # before anything is planned or started
     if only is not None:
-        if only not in (names := [s.setting for s in flight_contract_table(contracts).admissible()]):
+        if only not in (names := [s.setting for s in table.admissible()]):
             raise ValueError(f"controller {controller}: {only!r} is not a setting of {contracts} ({', '.join(names)})")
     mission = load_mission(mission_path, drones)
     ids = [d.id for d in mission.drones]
@@ -617,8 +618,7 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
             f.close()
             _strip_terminal_colours(Path(f.name))
     progress("all processes stopped; scoring the flight")
-    flown_contracts = {} if estimator == "autopilot" else \
-        {c.setting: c for c in flight_contract_table(contracts).settings}
+    flown_contracts = {} if estimator == "autopilot" else {c.setting: c for c in table.settings}
     return _score(mission, planned_rho, out, ids, codes, time.monotonic() - started, control.period_s,
                   flown_contracts, rerun)
 
