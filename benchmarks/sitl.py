@@ -83,12 +83,13 @@ class CpuSampler:
         return (b1 - b0) / max(n1 - n0, 1)
 
 
-def default_controllers(estimator: str) -> list[str]:
-    """RAMPC and the fixed-setting robust MPC at the most accurate setting of the SITL contract
-    table of ``estimator`` (RAMPC alone on the autopilot's position, which has no settings)."""
+def default_controllers(estimator: str, contracts: str | None = None) -> list[str]:
+    """RAMPC and the fixed-setting robust MPC at the most accurate setting of ``contracts`` (a
+    table's path; default the SITL contract table of ``estimator``); RAMPC alone on the
+    autopilot's position, which has no settings."""
     if estimator == "autopilot":
         return ["rampc"]
-    table = read_contracts(LIDAR_CONTRACTS if estimator == "lidar" else VO_CONTRACTS)
+    table = read_contracts(contracts or (LIDAR_CONTRACTS if estimator == "lidar" else VO_CONTRACTS))
     return ["rampc", f"fixed:{table.admissible()[-1].setting}"]
 
 
@@ -104,9 +105,12 @@ def main() -> None:
                          "starts at once, and on a busy 2-core machine a 4-drone flight's take 20 s and more)")
     ap.add_argument("--autopilot", default="emulator", choices=["emulator", "px4"])
     ap.add_argument("--estimator", default="vo", choices=["vo", "lidar", "autopilot"])
+    ap.add_argument("--contracts", default=None,
+                    help="the contract table the flights fly with (default: the estimator's SITL table)")
     ap.add_argument("--json")
     args = ap.parse_args()
-    controllers = args.controllers.split(",") if args.controllers else default_controllers(args.estimator)
+    controllers = args.controllers.split(",") if args.controllers else default_controllers(args.estimator,
+                                                                                           args.contracts)
     rows = []
     base = Path(tempfile.mkdtemp(prefix="lf-sitl-bench-"))
     for M in (int(x) for x in args.drones.split(",")):
@@ -122,7 +126,8 @@ def main() -> None:
                         out = base / f"m{M}-s{seed}-{c.replace(':', '').replace('/', '-')}"
                         r = fly_mission(mission, out, controller=c,
                                         start_in_s=args.start_in or 30.0 + 6.0 * (M - 2), autopilot=args.autopilot,
-                                        estimator=args.estimator, progress=lambda *_: None)
+                                        estimator=args.estimator, contracts=args.contracts,
+                                        progress=lambda *_: None)
                 except RuntimeError as e:  # a plan that does not satisfy, or nothing flew
                     print(f"  M={M} seed={seed} {c}: {e}")
                     a["flown"].append(float("-inf"))
@@ -155,7 +160,8 @@ def main() -> None:
             late_ms = np.array(a["late"]) * 1e3
             excess = np.array(a["excess"])
             rows.append({
-                "autopilot": args.autopilot, "estimator": args.estimator, "drones": M, "controller": c, "runs": args.runs,
+                "autopilot": args.autopilot, "estimator": args.estimator, "contracts": args.contracts or "sitl",
+                "drones": M, "controller": c, "runs": args.runs,
                 "satisfied_rate": float(np.mean(np.array(a["flown"]) > 0)),
                 "rho_flown_median": float(np.median(a["flown"])),
                 "rho_planned_median": float(np.median(a["planned"])) if a["planned"] else float("nan"),

@@ -688,7 +688,8 @@ RENDERED = "rendered"
 @app.command()
 def profile(
     datasets: list[str] = typer.Argument(..., help="Dataset folders (EuRoC mav0/, TUM, KITTI), pooled; "
-                                         "'rendered' for the built-in rendered survey flights (with --estimator "
+                                         "a SITL flight's OUT recorded with --record-camera (each drone's "
+                                         "frames over the plan's span); 'rendered' for the built-in rendered survey flights (with --estimator "
                                          "lidar: simulated LiDAR flights through the workspace in the SITL arena)."),
     estimator: Literal["vo", "lidar"] = typer.Option("vo", "--estimator", help="vo or lidar."),
     knobs: Optional[str] = typer.Option(None, "--knobs", help="Settings, cheapest first: VO max features "
@@ -699,8 +700,9 @@ def profile(
     period: float = typer.Option(0.05, "--period", help="Control period (s) for admissibility."),
     aligned: bool = typer.Option(False, "--aligned", help="ε after aligning each replay to the truth (SE(3)) "
                                  "instead of anchored at its first pose (drift included; the default)."),
-    camera: str = typer.Option("profiling", "--camera", help="For 'rendered' VO: profiling (640×480, default "
-                               "VO tuning) or sitl (the 320×240 camera SITL flights render, with their VO tuning)."),
+    camera: str = typer.Option("profiling", "--camera", help="VO: profiling ('rendered' at 640×480, default "
+                               "VO tuning) or sitl (the VO tuning of SITL flights; 'rendered' at the 320×240 camera "
+                               "they render)."),
     out: Path = typer.Option(Path("contracts.json"), "-o", "--out", help="Contract table (JSON)."),
     plot: Optional[Path] = typer.Option(None, "--plot", help="Error-delay curve and per-frame traces (PNG)."),
 ) -> None:
@@ -712,6 +714,7 @@ def profile(
     from profiling.datasets import DatasetError, open_dataset
     from onboard.estimation.base import SettingError
     from profiling.profile import contract_table, knobs_of, profile as run_profile, trade_off_notes
+    from sitl.recordings import flown_datasets, is_recording
     from sitl.sensors.recorder import rendered_datasets, rendered_lidar_datasets
 
     if camera not in ("profiling", "sitl"):
@@ -725,12 +728,18 @@ def profile(
         built_in, vo_tuning = (lambda folder: rendered_datasets(folder, camera=SITL_CAMERA)), SITL_VO_TUNING
     else:
         built_in = rendered_datasets
-    paths: list[Path] = []
-    for d in datasets:
-        paths += built_in(Path("out") / "rendered") if d == RENDERED else [Path(d)]
     sensor = "lidar" if estimator == "lidar" else "camera"
     try:
-        loaded = [open_dataset(p, sensor=sensor) for p in paths]
+        loaded = []
+        for d in datasets:
+            if d == RENDERED:
+                loaded += [open_dataset(p, sensor=sensor) for p in built_in(Path("out") / "rendered")]
+            elif is_recording(d):
+                if estimator == "lidar":
+                    raise ValueError(f"{d}: a flight's camera recording; LiDAR profiles on KITTI scans")
+                loaded += flown_datasets(d)
+            else:
+                loaded.append(open_dataset(d, sensor=sensor))
         settings = [k.strip() for k in knobs.split(",")] if knobs else None
         if estimator == "lidar" and settings:
             settings = [k if k.startswith("v") else f"v{k}" for k in settings]

@@ -189,8 +189,10 @@ VO_CONTRACTS = Path(__file__).resolve().parent / "contracts" / "vo-sitl.json"
 """The VO contract table a SITL flight flies with: the OpenCV VO at the SITL camera's
 resolution and tuning (:data:`SITL_CAMERA`, :data:`SITL_VO_TUNING`) on the rendered survey
 flights, ε after alignment, ``logicflight profile rendered --camera sitl --aligned --repeat 3 -o
-sitl/contracts/vo-sitl.json`` (``scripts/sitl_tables.sh``). Anchored, its ε are 7–26 % larger
-(docs/estimators.md)."""
+sitl/contracts/vo-sitl.json`` (``scripts/sitl_tables.sh``). Anchored, its ε are 7–26 % larger;
+on recorded flights of the built-in mission (``scripts/vo_profiling_flights.py``) 6–69 %
+larger, their worst flight 2.7–5.8× this table's worst; 100 features' p99 delay there sits on
+the 5 ms the sih airframe's 45 ms dead time leaves in the period (docs/estimators.md)."""
 
 LIDAR_CONTRACTS = Path(__file__).resolve().parent / "contracts" / "lidar-arena.json"
 """The LiDAR contract table a SITL flight flies with (kiss-icp on the SITL drone's LiDAR in
@@ -538,7 +540,7 @@ def fly_mission(mission_path: str | Path, out_dir: str | Path, *, controller: st
     recording = script = None
     if record_camera:
         recording = [str(out / "camera" / vid) for vid in ids]
-        write_recording_index(out / "camera", t0, ids, mission.name)
+        write_recording_index(out / "camera", t0, ids, mission.name, horizon_s=mission.horizon)
     fleet_runner = Fleet(len(ids), base_port=base, vehicle_port=base + len(ids), template=template,
                          log_dir=str(out / "vehicles"), camera=(fleet, cameras),
                          starts=[(s[0] + dx, s[1] + dy, 0.0) for s, (dx, dy) in zip(starts, offsets)],

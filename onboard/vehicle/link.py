@@ -57,6 +57,10 @@ def odometry_quality(features: int) -> int:
     return int(min(100, max(1, round(100 * features / FULL_QUALITY_FEATURES))))
 
 
+OFFBOARD_START_TRIES = 4
+"""Offboard.start calls before entering OFFBOARD is given up (a refusal DENIED is retried
+once, after a full setpoint stream; NO_SETPOINT_SET at once)."""
+
 POSE_COVARIANCE_DIAGONAL = (0, 6, 11, 15, 18, 20)
 """Where x, y, z, roll, pitch, yaw variances sit in MAVLink's 21-element pose covariance
 (the upper triangle of the 6×6 matrix, row-major)."""
@@ -407,20 +411,28 @@ class AutopilotLink:
         the watchdog. Re-entering (after Hold) needs only a short stream: MAVSDK has kept the
         setpoint stream alive."""
         stream = self.cfg.offboard_stream_s if stream_s is None else stream_s
-        for attempt in (1, 2):
+        denied_once = False
+        for attempt in range(1, OFFBOARD_START_TRIES + 1):
             end = time.monotonic() + stream
             while time.monotonic() < end:
                 await self._send(initial)
                 await asyncio.sleep(self.cfg.period_s)
+            await self._send(initial)
             try:
                 await self._call("offboard start", self.offboard.start())
                 break
             except LinkError as exc:
+                if "NO_SETPOINT_SET" in str(exc) and attempt < OFFBOARD_START_TRIES:
+                    # outside OFFBOARD, MAVSDK forgets its setpoint at each autopilot heartbeat
+                    # (a heartbeat came between the last setpoint and the start): set it again
+                    stream = 0.0
+                    self._event(f"{exc}: setting the setpoint again")
+                    continue
                 # PX4 refuses OFFBOARD unless the stream it saw was steady; a loaded computer's
                 # first setpoints can come late, so the stream is sent once more, as long again
-                if attempt == 2 or "DENIED" not in str(exc):
+                if denied_once or attempt == OFFBOARD_START_TRIES or "DENIED" not in str(exc):
                     raise
-                stream = self.cfg.offboard_stream_s
+                denied_once, stream = True, self.cfg.offboard_stream_s
                 self._event(f"{exc}: streaming the setpoint {stream:g} s more, then once again")
         if self.watchdog is None:
             c = self.cfg

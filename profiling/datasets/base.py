@@ -7,7 +7,7 @@ position, SLERP in rotation), because ground truth is rarely sampled at the fram
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable, Iterator
 
@@ -134,6 +134,22 @@ class Dataset:
     def frames(self, limit: int | None = None) -> Iterator[SensorFrame]:
         for i in range(len(self) if limit is None else min(limit, len(self))):
             yield self.load(i)
+
+    def window(self, t_from_s: float, t_to_s: float, name: str | None = None) -> "Dataset":
+        """The frames with ``t_from_s`` ≤ t ≤ ``t_to_s`` (s, the dataset's clock; ends within 1 µs
+        count, frame times being whole nanoseconds) as a dataset of
+        their own (same ground truth, camera and notes; ``name`` or this one's).
+
+        Raises:
+            DatasetError: no frame lies in the window.
+        """
+        keep = np.flatnonzero((self.timestamps >= t_from_s - 1e-6) & (self.timestamps <= t_to_s + 1e-6))
+        if len(keep) == 0:
+            raise DatasetError(f"{self.path}: no frame between t = {t_from_s:.3f} and {t_to_s:.3f} s "
+                               f"(its frames span {self.timestamps[0]:.3f}–{self.timestamps[-1]:.3f} s)")
+        load = self.load
+        return replace(self, name=name or self.name, timestamps=self.timestamps[keep],
+                       load=lambda i: load(int(keep[i])), notes=list(self.notes))
 
 
 def read_image(path: Path, flags: int) -> np.ndarray:

@@ -40,6 +40,28 @@ def test_profile_cli_errors_are_clear(tmp_path):
     assert r.exit_code == 2 and "VO setting 'fifty'" in r.output
 
 
+def test_profile_cli_on_a_recorded_flight_profiles_each_drone_over_its_plan(tmp_path):
+    from sitl.harness import SITL_CAMERA
+    from sitl.recordings import write_recording_index
+    from sitl.sensors.camera import DownwardCamera
+    from sitl.sensors.recorder import record_rendered_flight
+
+    camera = tmp_path / "flight" / "camera"
+    for i, d in enumerate(("d1", "d2")):  # 3 s of frames from t = 99 s, a 1.5 s plan from t0 = 100 s
+        record_rendered_flight(camera / d, frames=60, seed=i, t0_s=99.0,
+                               renderer=DownwardCamera(camera=SITL_CAMERA, seed=i))
+    write_recording_index(camera, 100.0, ["d1", "d2"], "m", horizon_s=1.5)
+    out = tmp_path / "c.json"
+    r = CliRunner().invoke(app, ["profile", str(tmp_path / "flight"), "--camera", "sitl", "--knobs", "50,200",
+                                 "--repeat", "1", "-o", str(out)])
+    assert r.exit_code == 0, r.output
+    table = read_contracts(out)
+    assert table.dataset == "flight/d1, flight/d2" and table.error_frame == "anchored"
+    assert [s.frames for s in table.settings] == [62, 62]  # 31 frames of each drone's plan
+    r = CliRunner().invoke(app, ["profile", str(tmp_path / "flight"), "--estimator", "lidar", "-o", str(out)])
+    assert r.exit_code == 2 and "a flight's camera recording; LiDAR profiles on KITTI scans" in r.output
+
+
 def test_rendered_profile_trades_error_for_delay(tmp_path):
     """Three rendered survey flights: 400 features have at most half the error of 50, and
     take longer."""

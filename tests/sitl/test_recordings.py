@@ -7,16 +7,16 @@ import numpy as np
 import pytest
 
 from profiling.datasets import read_euroc
-from sitl.recordings import RecordingError, parse_camera, replay_sources, write_recording_index
+from sitl.recordings import RecordingError, flown_datasets, parse_camera, replay_sources, write_recording_index
 from sitl.sensors.camera import DownwardCamera
 from sitl.sensors.recorder import FrameRecorder, record_rendered_flight
 from sitl.sensors.stream import REPLAY_MAX_LATE_S, ReplaySource
 
 
-def _recording(tmp_path, drones=("d1", "d2"), t0=1000.0):
+def _recording(tmp_path, drones=("d1", "d2"), t0=1000.0, frames=6, horizon_s=None):
     for i, d in enumerate(drones):
-        record_rendered_flight(tmp_path / d, frames=6, seed=i, t0_s=t0 - 1.0)
-    write_recording_index(tmp_path, t0, list(drones), "m")
+        record_rendered_flight(tmp_path / d, frames=frames, seed=i, t0_s=t0 - 1.0)
+    write_recording_index(tmp_path, t0, list(drones), "m", horizon_s=horizon_s)
     return tmp_path
 
 
@@ -73,6 +73,27 @@ def test_bad_recordings_are_refused_with_what_is_wrong(tmp_path):
     (rec / "recording.json").write_text("{not json")
     with pytest.raises(RecordingError, match="not JSON"):
         replay_sources(rec, ["d1"], 0.0)
+
+
+def test_a_flights_datasets_are_its_drones_frames_over_the_plans_span(tmp_path):
+    # frames at 999.00, 999.05, …: the take-off before t0 = 1000 s and the landing after the
+    # 0.5 s plan are not what the estimator flew
+    rec = _recording(tmp_path / "flight" / "camera", frames=40, horizon_s=0.5)
+    d1, d2 = flown_datasets(tmp_path / "flight")
+    assert (d1.name, d2.name) == ("flight/d1", "flight/d2")
+    assert len(d1) == 11 and d1.timestamps[0] == pytest.approx(1000.0) and d1.timestamps[-1] == pytest.approx(1000.5)
+    whole = read_euroc(rec / "d1")
+    assert np.array_equal(d1.load(0).image, whole.load(20).image)  # frame 20 of the whole recording
+    assert d1.ground_truth is whole.ground_truth or np.allclose(d1.ground_truth.T, whole.ground_truth.T)
+
+
+def test_a_recording_without_its_span_is_not_profiled(tmp_path):
+    rec = _recording(tmp_path / "old")
+    with pytest.raises(RecordingError, match="no plan horizon_s .* record the flight again"):
+        flown_datasets(rec)
+    rec = _recording(tmp_path / "late", t0=2000.0, horizon_s=1.0)  # frames 1999.00–1999.25
+    with pytest.raises(RecordingError, match=r"recording of d1: .*no frame between t = 2000.000 and 2001.000 s"):
+        flown_datasets(rec)
 
 
 def test_camera_option_is_render_or_replay():

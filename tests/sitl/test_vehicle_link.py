@@ -475,6 +475,41 @@ def test_offboard_refused_on_a_short_stream_is_streamed_again_and_entered():
         v.stop()
 
 
+def test_offboard_reentered_after_hold_though_a_heartbeat_comes_before_the_start():
+    """Outside OFFBOARD, MAVSDK forgets its setpoint at each autopilot heartbeat (3 s after its
+    last start); a heartbeat between the last setpoint and Offboard.start makes the start fail
+    NO_SETPOINT_SET. Re-entering after Hold sets the setpoint again and enters (here the
+    heartbeat is waited for, so the stream also broke: PX4 refuses once more and it is
+    streamed again)."""
+    v, cfg = _vehicle()
+
+    async def fly():
+        async with AutopilotLink(cfg) as link:
+            await _hover_in_offboard(link, v)
+            await link.hold()
+            await _until(lambda: v.mode_name == "AUTO.LOITER", 3, "hold")
+            await asyncio.sleep(3.5)  # past MAVSDK's grace after its last start
+            real_start, calls = link.offboard.start, []
+
+            async def start_after_a_heartbeat():
+                calls.append(time.monotonic())
+                if len(calls) == 1:
+                    await asyncio.sleep(1.5)  # the emulator's heartbeat is 1 Hz
+                return await real_start()
+
+            link.offboard.start = start_after_a_heartbeat
+            await link.start_offboard(SetpointENU(position_m=v.quad.p.copy()), stream_s=0.2)
+            assert v.mode_name == "OFFBOARD"
+            refusals = [e for _, e in link.events if "offboard start refused" in e]
+            # the setpoint set again; the stream it broke is then refused, streamed and entered
+            assert "NO_SETPOINT_SET" in refusals[0] and "setting the setpoint again" in refusals[0], refusals
+
+    try:
+        asyncio.run(fly())
+    finally:
+        v.stop()
+
+
 def test_side_by_side_flights_never_claim_the_same_ports():
     from sitl.ports import claim_udp_block
 
