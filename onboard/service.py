@@ -429,7 +429,7 @@ class OnboardService:
 
     def _link_event(self, text: str) -> None:
         if text.startswith(("watchdog", "owner back", "link closed", "land on close", "connected to system",
-                            "parameters as expected")):
+                            "parameters as expected", "offboard start refused")):
             self._event(text)  # what the link does or checks on its own (the rest is the service's own doing)
 
     def _on_plan(self, plan: Plan) -> None:
@@ -807,6 +807,9 @@ class OnboardService:
                     ref, plan = taken, new
                     ctl.retarget(ref)
             if holding:
+                # the setpoint stream goes on while PX4 holds (which ignores it): MAVSDK stops its
+                # own outside OFFBOARD, and PX4 takes "resume" at once only after a steady stream
+                await ap.refresh(SetpointENU(position_m=tel.position_m))
                 if k % 2 == 0:
                     self._publish(fleet_link, gate, tel, None, None, plan, misses)
                 k += 1

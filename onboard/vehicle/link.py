@@ -407,9 +407,11 @@ class AutopilotLink:
 
     async def start_offboard(self, initial: SetpointENU, stream_s: float | None = None) -> None:
         """Stream ``initial`` for ``stream_s`` (default ``offboard_stream_s``), then enter
-        OFFBOARD (refused: once more after another ``offboard_stream_s`` of streaming); start
-        the watchdog. Re-entering (after Hold) needs only a short stream: MAVSDK has kept the
-        setpoint stream alive."""
+        OFFBOARD (refused DENIED: once more after another ``offboard_stream_s`` of streaming;
+        NO_SETPOINT_SET: the setpoint set again and started again at once); start the
+        watchdog. Re-entering after Hold needs only a short stream if the owner kept sending
+        setpoints while PX4 held (:meth:`refresh`; MAVSDK stops its own resending outside
+        OFFBOARD)."""
         stream = self.cfg.offboard_stream_s if stream_s is None else stream_s
         denied_once = False
         for attempt in range(1, OFFBOARD_START_TRIES + 1):

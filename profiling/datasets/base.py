@@ -136,9 +136,9 @@ class Dataset:
             yield self.load(i)
 
     def window(self, t_from_s: float, t_to_s: float, name: str | None = None) -> "Dataset":
-        """The frames with ``t_from_s`` ≤ t ≤ ``t_to_s`` (s, the dataset's clock; ends within 1 µs
-        count, frame times being whole nanoseconds) as a dataset of
-        their own (same ground truth, camera and notes; ``name`` or this one's).
+        """The frames with ``t_from_s`` ≤ t ≤ ``t_to_s`` (s, the dataset's clock; frames within
+        1 µs of an end count, their times being whole nanoseconds) as a dataset of their own
+        (same ground truth, camera and notes; ``name`` or this one's).
 
         Raises:
             DatasetError: no frame lies in the window.
