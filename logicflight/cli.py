@@ -689,8 +689,9 @@ RENDERED = "rendered"
 def profile(
     datasets: list[str] = typer.Argument(..., help="Dataset folders (EuRoC mav0/, TUM, KITTI), pooled; "
                                          "a SITL flight's OUT recorded with --record-camera (each drone's "
-                                         "frames over the plan's span); 'rendered' for the built-in rendered survey flights (with --estimator "
-                                         "lidar: simulated LiDAR flights through the workspace in the SITL arena)."),
+                                         "frames over the plan's span); 'rendered' for the built-in rendered "
+                                         "survey flights (with --estimator lidar: simulated LiDAR flights "
+                                         "through the workspace in the SITL arena)."),
     estimator: Literal["vo", "lidar"] = typer.Option("vo", "--estimator", help="vo or lidar."),
     knobs: Optional[str] = typer.Option(None, "--knobs", help="Settings, cheapest first: VO max features "
                                         "(50,100,200,400; N/Lk for k pyramid levels), LiDAR voxel sizes (v2,v1,v0.5)."),
