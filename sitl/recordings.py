@@ -50,10 +50,17 @@ def write_recording_index(folder: str | Path, t0_unix_s: float, drones: list[str
     return path
 
 
+def _recording_folder(folder: str | Path) -> Path:
+    """``folder``, or its ``camera/`` where the index lies there (a flight's OUT)."""
+    folder = Path(folder)
+    if not (folder / RECORDING_FILE).is_file() and (folder / "camera" / RECORDING_FILE).is_file():
+        return folder / "camera"
+    return folder
+
+
 def is_recording(folder: str | Path) -> bool:
     """Whether ``folder`` (or its ``camera/``) holds a recording's index."""
-    folder = Path(folder)
-    return (folder / RECORDING_FILE).is_file() or (folder / "camera" / RECORDING_FILE).is_file()
+    return (_recording_folder(folder) / RECORDING_FILE).is_file()
 
 
 def read_recording_index(folder: str | Path) -> tuple[Path, dict]:
@@ -63,9 +70,7 @@ def read_recording_index(folder: str | Path) -> tuple[Path, dict]:
         RecordingError: no recording.json, one that is not JSON or not a recording, or a t0
             that is not a number.
     """
-    folder = Path(folder)
-    if not (folder / RECORDING_FILE).is_file() and (folder / "camera" / RECORDING_FILE).is_file():
-        folder = folder / "camera"
+    folder = _recording_folder(folder)
     index = folder / RECORDING_FILE
     try:
         doc = json.loads(index.read_text())

@@ -451,8 +451,9 @@ class AutopilotLink:
             self.watchdog.feed(enu_to_ned(self.latest.velocity_mps))
 
     async def refresh(self, sp: SetpointENU) -> bool:
-        """A setpoint between the owner's periods (the attitude law at its own rate, from the
-        latest velocity): sent only while the watchdog is not acting (its brake is never
+        """A setpoint that is not the owner's control (the attitude law at its own rate, from
+        the latest velocity; the stream kept going while PX4 holds): sent only while the
+        watchdog is not acting (its brake is never
         overridden), and it does not feed the watchdog — only the owner's period does. True
         when sent."""
         if self.watchdog_stage:

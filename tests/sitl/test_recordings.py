@@ -84,7 +84,7 @@ def test_a_flights_datasets_are_its_drones_frames_over_the_plans_span(tmp_path):
     assert len(d1) == 11 and d1.timestamps[0] == pytest.approx(1000.0) and d1.timestamps[-1] == pytest.approx(1000.5)
     whole = read_euroc(rec / "d1")
     assert np.array_equal(d1.load(0).image, whole.load(20).image)  # frame 20 of the whole recording
-    assert d1.ground_truth is whole.ground_truth or np.allclose(d1.ground_truth.T, whole.ground_truth.T)
+    assert np.allclose(d1.ground_truth.T, whole.ground_truth.T)  # the whole recording's truth
 
 
 def test_a_recording_without_its_span_is_not_profiled(tmp_path):
