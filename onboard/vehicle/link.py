@@ -345,9 +345,30 @@ class AutopilotLink:
         await self._call(f"set takeoff altitude {alt:g} m", self.action.set_takeoff_altitude(alt))
         await self._call("takeoff", self.action.takeoff())
         if wait:
-            target = self.home[2] + alt
-            await self._gate(f"at takeoff altitude {alt:g} m", lambda: self.latest.position_m[2] > target - 0.2,
-                             self.cfg.command_timeout_s + alt / 0.5)
+            await self._climb_gate(alt)
+
+    async def _climb_gate(self, alt: float) -> None:
+        """Wait until within 0.2 m of the takeoff altitude while the vehicle climbs.
+
+        The gate fails when the altitude has not risen by 0.1 m for ``command_timeout_s``
+        (a refused or stalled takeoff), not at a fixed total time: a simulator starved of CPU
+        climbs slowly but surely. The message says how high it got, in which mode.
+        """
+        name = f"at takeoff altitude {alt:g} m"
+        target = self.home[2] + alt
+        best = self.latest.position_m[2]
+        last_progress = time.monotonic()
+        while self.latest.position_m[2] <= target - 0.2:
+            z = self.latest.position_m[2]
+            if z > best + 0.1:
+                best, last_progress = z, time.monotonic()
+            if time.monotonic() - last_progress > self.cfg.command_timeout_s:
+                t = self.latest
+                raise LinkError(f"gate '{name}' not passed: no climb for {self.cfg.command_timeout_s} s at "
+                                f"{z - self.home[2]:.2f} m above home (mode {t.flight_mode or '?'}, "
+                                f"{'armed' if t.armed else 'disarmed'})")
+            await asyncio.sleep(0.05)
+        self._event(f"gate '{name}' passed")
 
     async def land(self) -> None:
         """Land (PX4 Land mode); offboard is left on purpose, so the watchdog stops watching."""

@@ -526,3 +526,32 @@ def test_side_by_side_flights_never_claim_the_same_ports():
     finally:
         for f in locks_a:
             f.close()
+
+
+@pytest.mark.parametrize("climb_mps, passes", [(0.2, True), (0.0, False)])
+def test_the_takeoff_gate_waits_while_the_vehicle_climbs_and_names_a_stalled_climb(climb_mps, passes):
+    """A slow climb (a simulator starved of CPU) passes after the no-progress timeout; a stall fails."""
+    link = AutopilotLink(LinkConfig(command_timeout_s=0.6, home_enu_m=(0.0, 0.0, 0.0)))
+    link.latest.position_m = np.zeros(3)
+    link.latest.flight_mode, link.latest.armed = "TAKEOFF", True
+
+    async def climb():
+        while True:
+            await asyncio.sleep(0.05)
+            link.latest.position_m = link.latest.position_m + [0.0, 0.0, climb_mps * 0.05]
+
+    async def go():
+        climber = asyncio.create_task(climb())
+        try:
+            start = time.monotonic()
+            await link._climb_gate(0.5)  # 0.3 m to climb: 1.5 s at 0.2 m/s, > the 0.6 s timeout
+            return time.monotonic() - start
+        finally:
+            climber.cancel()
+
+    if passes:
+        assert asyncio.run(go()) > 1.0
+        assert link.events[-1][1] == "gate 'at takeoff altitude 0.5 m' passed"
+    else:
+        with pytest.raises(LinkError, match=r"no climb for 0.6 s at 0.00 m above home \(mode TAKEOFF, armed\)"):
+            asyncio.run(go())
