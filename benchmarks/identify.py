@@ -51,9 +51,9 @@ def main() -> None:
     args = ap.parse_args()
     started = time.perf_counter()
     logs = [emulator_log(args.seconds, seed) for seed in range(args.flights)]
-    sources = {f"emulator in process ({args.flights} × {args.seconds:g} s)": identify(logs, max_dead_time_s=0.045)}
+    sources = {f"emulator in process ({args.flights} × {args.seconds:g} s)": identify(logs)}
     if args.sitl:
-        sources[f"SITL flights ({', '.join(args.sitl)})"] = identify(read_logs(args.sitl), max_dead_time_s=0.045)
+        sources[f"SITL flights ({', '.join(args.sitl)})"] = identify(read_logs(args.sitl))
     rows = []
     for source, model in sources.items():
         print(f"\n{source}\n{format_model(model)}")

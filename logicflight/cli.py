@@ -273,7 +273,7 @@ def _flight_floor(for_flight: Optional[tuple[Path, Path]]) -> float:
 
     contracts, model = for_flight
     try:
-        cfg = ControllerConfig().with_vehicle_model(read_vehicle_model(model))
+        cfg = ControllerConfig(actuation="at_tick").with_vehicle_model(read_vehicle_model(model))
         floor = ContractMPC(read_contracts(contracts), cfg).tube_needed_m()
     except ValueError as e:
         _fail(str(e))
@@ -790,8 +790,8 @@ def identify(
                                      "PX4 ULogs (.ulg), or SETPOINTS.jsonl:STATE.csv pairs."),
     out: Path = typer.Option(Path("model.json"), "-o", "--out", help="Vehicle model (JSON) for the onboard config's model:."),
     quantile: float = typer.Option(0.999, "--quantile", help="W is this quantile of |one-step residual|."),
-    max_dead_time: float = typer.Option(0.03, "--max-dead-time", help="Largest dead time searched, s "
-                                        "(the controller needs the estimator's delay plus it below the period)."),
+    max_dead_time: float = typer.Option(0.15, "--max-dead-time", help="Largest dead time searched, s "
+                                        "(the controller predicts over its whole periods)."),
     period: float = typer.Option(0.05, "--period", help="Control period h, s."),
     no_lag: bool = typer.Option(False, "--no-lag", help="Fit a double integrator with drag (no lag state)."),
     plot: Optional[Path] = typer.Option(None, "--plot", help="Measured vs modelled one-step velocity change (PNG)."),

@@ -274,7 +274,8 @@ class OnboardConfig(BaseModel):
     # an identified vehicle model (logicflight identify): its axes (dead time, lag, drag) and
     # W replace those of ``control``; None: ``control`` as written
     model: Path | None = None
-    control: ControllerConfig = Field(default_factory=ControllerConfig)
+    # the controller's weights and model; the service decides at the tick (actuation: at_tick)
+    control: ControllerConfig = Field(default_factory=lambda: ControllerConfig(actuation="at_tick"))
     failsafe: FailsafePolicy = Field(default_factory=FailsafePolicy)
     log_path: Path | None = None  # JSON lines, a row per control period from takeoff to landing (onboard.log_rows)
     # the gate's memory: the last accepted plan version and command id survive a restart, so
@@ -300,6 +301,18 @@ class OnboardConfig(BaseModel):
         except ValueError as exc:
             raise ValueError(f"vo_tuning: {exc}") from None
         return self
+
+    @field_validator("control", mode="before")
+    @classmethod
+    def _decided_at_the_tick(cls, value):
+        if isinstance(value, ControllerConfig):
+            value = value.model_dump(include=value.model_fields_set)
+        if isinstance(value, dict):
+            if value.get("actuation", "at_tick") != "at_tick":
+                raise ValueError(f"actuation: the onboard service decides at the tick on the estimate carried "
+                                 f"to it (at_tick), not {value['actuation']!r}")
+            return {**value, "actuation": "at_tick"}
+        return value
 
     @field_validator("controller")
     @classmethod
@@ -360,7 +373,10 @@ def contract_table(cfg: OnboardConfig):
 
 def controller_config(cfg: OnboardConfig) -> ControllerConfig:
     """The controller's configuration: ``control`` with the vehicle model's axes and W (if
-    ``model`` is set) and the policy of ``controller``; ValueError names a bad model file."""
+    ``model`` is set), the policy of ``controller`` and the service's timing (``at_tick``: each
+    period decides at its tick on the latest estimate carried to the tick, and the setpoint
+    goes out at once; the identified dead time runs from the tick); ValueError names a bad
+    model file."""
     control = cfg.control
     if cfg.model is not None:
         # fbl-rmpc's law cancels the model's bias (unless the config gives its own)

@@ -14,7 +14,7 @@ model's filter of them), and the one-step residual is
 
 — exactly what the controller's disturbance set must cover, since the controller predicts
 from its estimate the same way. θ is searched on a 2.5 ms grid in [0, max_dead_time_s]
-(the controller needs δ + θ < h), τ, c and a constant acceleration b (a steady wind through the
+(whole periods of it the controller predicts over), τ, c and a constant acceleration b (a steady wind through the
 drag, which would otherwise bias c) by least squares (scipy) for each θ; the best θ wins.
 W is a stated quantile (default 99.9 %) of |r_k| of the model the controller flies — without
 b, so the steady part stays inside W — with its maximum reported beside it, and the fit
@@ -45,6 +45,7 @@ from wire.vehicle_model import AXIS_NAMES, AxisFit, VehicleModel
 
 FINE_DT_S = 0.001
 DEAD_TIME_STEP_S = 0.0025
+MAX_DEAD_TIME_PERIODS = 10  # the controller predicts over the dead time's whole periods: a few at most
 SKIP_S = 1.0  # residuals of the first second are dropped: the model's lag state starts at rest
 MIN_EXCITATION_MPS2 = 0.05
 
@@ -236,7 +237,7 @@ def _residuals(data: list[_AxisData], dead_steps: int, lag_s: float, drag_per_s:
 
 
 def fit_axis(logs: list[FlightLog], axis: int, period_s: float = 0.05, quantile: float = 0.999,
-             max_dead_time_s: float = 0.03, lag: bool = True) -> AxisFit:
+             max_dead_time_s: float = 0.15, lag: bool = True) -> AxisFit:
     """θ, τ, c and W of one axis (0 = x east, 1 = y north, 2 = z up) from the logs."""
     data = [_axis_data(log, axis, period_s) for log in logs]
     if sum(int(d.valid.sum()) for d in data) < 20:
@@ -272,12 +273,13 @@ def fit_axis(logs: list[FlightLog], axis: int, period_s: float = 0.05, quantile:
 
 
 def identify(logs: list[FlightLog], period_s: float = 0.05, quantile: float = 0.999,
-             max_dead_time_s: float = 0.03, lag: bool = True, source: str = "") -> VehicleModel:
+             max_dead_time_s: float = 0.15, lag: bool = True, source: str = "") -> VehicleModel:
     """The vehicle model of all three axes (see the module docstring)."""
     if not 0 < quantile <= 1:
         raise IdentifyError(f"quantile must lie in (0, 1], got {quantile}")
-    if not 0 <= max_dead_time_s < period_s:
-        raise IdentifyError(f"max_dead_time_s must lie in [0, period_s = {period_s}), got {max_dead_time_s}")
+    if not 0 <= max_dead_time_s <= MAX_DEAD_TIME_PERIODS * period_s:
+        raise IdentifyError(f"max_dead_time_s must lie in [0, {MAX_DEAD_TIME_PERIODS} periods = "
+                            f"{MAX_DEAD_TIME_PERIODS * period_s:g} s], got {max_dead_time_s}")
     axes = {name: fit_axis(logs, i, period_s, quantile, max_dead_time_s, lag) for i, name in enumerate(AXIS_NAMES)}
     return VehicleModel(source=source or ", ".join(log.source for log in logs), control_period_s=period_s,
                         w_quantile=quantile, axes=axes)

@@ -12,27 +12,30 @@
 #   sitl/models/*-fbl.json       each of those vehicles' response through the thrust-attitude law
 #                                (fbl-rmpc's attitude setpoints; identified after the models above,
 #                                whose drag the law compensates)
-# About 11 minutes on 2 cores. Usage: bash scripts/sitl_tables.sh
+# (the dead time searched up to identify's default, 0.15 s: the PX4-like vehicles' is about
+# two control periods, which the controller predicts over)
+# About 11 minutes on 2 cores. Usage: bash scripts/sitl_tables.sh [--models]  (--models: the
+# vehicle models alone, about 8 minutes)
 set -euo pipefail
 cd "$(dirname "$0")/.."
-./lf profile rendered --camera sitl --aligned --repeat 3 -o sitl/contracts/vo-sitl.json
-./lf profile rendered --estimator lidar --knobs v1/p3/r20,v0.75/p3/r20,v0.5/p3/r20,v0.3/p2/r20 --repeat 3 \
-  -o sitl/contracts/lidar-arena.json
+if [[ "${1:-}" != "--models" ]]; then
+  ./lf profile rendered --camera sitl --aligned --repeat 3 -o sitl/contracts/vo-sitl.json
+  ./lf profile rendered --estimator lidar --knobs v1/p3/r20,v0.75/p3/r20,v0.5/p3/r20,v0.3/p2/r20 --repeat 3 \
+    -o sitl/contracts/lidar-arena.json
+fi
 ./lf sitl groundstation/missions/reach-avoid-2.yaml --estimator autopilot --calibration --out out/calibration
 ./lf identify out/calibration -o sitl/models/emulator.json --plot out/calibration/fit.png
 ./lf sitl groundstation/missions/reach-avoid-2.yaml --autopilot px4 --estimator autopilot --calibration \
   --out out/calibration-px4
-./lf identify out/calibration-px4 --max-dead-time 0.045 -o sitl/models/px4-sih.json --plot out/calibration-px4/fit.png
+./lf identify out/calibration-px4 -o sitl/models/px4-sih.json --plot out/calibration-px4/fit.png
 ./lf sitl groundstation/missions/reach-avoid-2.yaml --airframe sih --estimator autopilot --calibration \
   --out out/calibration-sih
-./lf identify out/calibration-sih --max-dead-time 0.045 -o sitl/models/emulator-sih.json --plot out/calibration-sih/fit.png
-# (dead time searched up to 30 ms on the default airframe, 45 ms on the PX4-like ones, as above)
-for target in "emulator:--autopilot emulator:emulator-fbl:0.03" "px4:--autopilot px4:px4-sih-fbl:0.045" \
-              "sih:--airframe sih:emulator-sih-fbl:0.045"; do
-  IFS=: read -r name option model dead <<<"$target"
+./lf identify out/calibration-sih -o sitl/models/emulator-sih.json --plot out/calibration-sih/fit.png
+for target in "emulator:--autopilot emulator:emulator-fbl" "px4:--autopilot px4:px4-sih-fbl" \
+              "sih:--airframe sih:emulator-sih-fbl"; do
+  IFS=: read -r name option model <<<"$target"
   read -r -a args <<<"$option"
   ./lf sitl groundstation/missions/reach-avoid-2.yaml "${args[@]}" --estimator autopilot --calibration \
     --controller fbl-rmpc --out "out/calibration-$name-fbl"
-  ./lf identify "out/calibration-$name-fbl" --max-dead-time "$dead" -o "sitl/models/$model.json" \
-    --plot "out/calibration-$name-fbl/fit.png"
+  ./lf identify "out/calibration-$name-fbl" -o "sitl/models/$model.json" --plot "out/calibration-$name-fbl/fit.png"
 done

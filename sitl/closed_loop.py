@@ -71,22 +71,28 @@ class _AxisPlant:
 
 
 class DiscretePlant(_AxisPlant):
-    """x_{k+1} = A x_k + B1 u_{k−1} + B2 u_k + w_k, w uniform in the controller's box W."""
+    """x_{k+1} = A x_k + B1 u_{k−q−1} + B2 u_{k−q} + w_k (the controller's model of the setting
+    whose estimate was used, q its whole periods of delay), w uniform in the controller's box W."""
 
     def __init__(self, ctl: ContractMPC, rng: np.random.Generator, vertex_share: float = 0.3) -> None:
         self.ctl, self.rng, self.vertex_share = ctl, rng, vertex_share
 
     def reset(self, p: np.ndarray, v: np.ndarray) -> None:
         self._start(p, v, self.ctl.n)
+        self.sent = np.zeros((3, int(self.ctl.periods.max()) + 2))  # inputs sent, oldest first
 
     def advance(self, u: np.ndarray, delay_s: float, push: np.ndarray | None = None) -> None:
-        """One period with u applied from δ on; ``push`` (3, n) adds an extra disturbance."""
-        g = next(i for i in self.ctl.ings if abs(i.contract.delay_s - delay_s) < 1e-12)
+        """One period with u sent, acting ``delay_s`` (the actuation delay) + θ later;
+        ``push`` (3, n) adds an extra disturbance."""
+        cfg = self.ctl.cfg
+        g = next(i for i in self.ctl.ings if abs(cfg.actuation_delay_s(i.contract.delay_s) - delay_s) < 1e-12)
         w_half = np.abs(g.W_gen).sum(axis=2)[:, :self.ctl.n]  # (3, n)
         draw = self.rng.uniform(-1.0, 1.0, w_half.shape)
         vertices = self.rng.random(3) < self.vertex_share  # some steps at the worst corners
         draw[vertices] = np.sign(draw[vertices])
-        self.x = self.ctl._advance(g, self.x, self.u_prev, u) + draw * w_half
+        self.sent = np.concatenate([self.sent[:, 1:], np.asarray(u, float)[:, None]], axis=1)
+        axes, q = np.arange(3), g.periods
+        self.x = self.ctl._advance(g, self.x, self.sent[axes, -q - 2], self.sent[axes, -q - 1]) + draw * w_half
         if push is not None:
             self.x += push
         self.u_prev = np.array(u, dtype=float)
@@ -288,9 +294,9 @@ def simulate(ctl: ContractMPC, reference: Reference, plant, rng: np.random.Gener
         for e in d.events:
             events[e.split(":")[0].split(" (")[0]] += 1  # the kind, without its numbers
         if isinstance(plant, DiscretePlant):
-            plant.advance(d.u_mps2, d.delay_s, None if pushes is None else pushes.get(k))
+            plant.advance(d.u_mps2, ctl.cfg.actuation_delay_s(d.delay_s), None if pushes is None else pushes.get(k))
         else:
-            plant.advance(d.u_mps2, d.delay_s, h)
+            plant.advance(d.u_mps2, ctl.cfg.actuation_delay_s(d.delay_s), h)
     t_arr = np.array(ts)
     p_ref, _, _, tube = reference.at(t_arr)
     return ClosedLoopResult(t_arr, np.array(p_true), p_ref, tube, settings, decisions, energy, cpu, events)

@@ -122,9 +122,10 @@ calibration flight)."""
 
 PX4_CONTROL = {**SITL_CONTROL, "lqr_q": (200.0, 10.0, 0.0)}
 """The controller weights of flights on PX4 SIH and on the emulator's ``sih`` airframe: their
-identified response (:data:`PX4_MODEL`: a 0.22–0.24 s lag after 45 ms in x/y; :data:`SIH_AIRFRAME_MODEL`:
-0.20–0.22 s; the default airframe's 0.09 s after 58 ms) leaves no box that the 400-weighted LQR
-gain contracts; 200 contracts (tube 0.20 m with the VO table on PX4, 0.146 m on the airframe)."""
+identified response (:data:`PX4_MODEL`: a 0.19–0.25 s lag after 72–92 ms in x/y; :data:`SIH_AIRFRAME_MODEL`:
+0.16–0.18 s after about 100 ms; the default airframe's 0.08–0.09 s after 55–60 ms) leaves no box
+that the 400-weighted LQR gain contracts on PX4; 200 contracts (tube 0.161 m with the VO table
+on PX4, 0.146 m on the airframe)."""
 
 LIDAR_LQR_Q = (100.0, 10.0, 0.0)
 """The LQR weights of LiDAR flights, on any vehicle: kiss-icp's centimetre errors
@@ -191,8 +192,7 @@ resolution and tuning (:data:`SITL_CAMERA`, :data:`SITL_VO_TUNING`) on the rende
 flights, ε after alignment, ``logicflight profile rendered --camera sitl --aligned --repeat 3 -o
 sitl/contracts/vo-sitl.json`` (``scripts/sitl_tables.sh``). Anchored, its ε are 7–26 % larger;
 on recorded flights of the built-in mission (``scripts/vo_profiling_flights.py``) 6–69 %
-larger, their worst flight 2.7–5.8× this table's worst; 100 features' p99 delay there sits on
-the 5 ms the sih airframe's 45 ms dead time leaves in the period (docs/estimators.md)."""
+larger, their worst flight 2.7–5.8× this table's worst (docs/estimators.md)."""
 
 LIDAR_CONTRACTS = Path(__file__).resolve().parent / "contracts" / "lidar-arena.json"
 """The LiDAR contract table a SITL flight flies with (kiss-icp on the SITL drone's LiDAR in
@@ -248,7 +248,7 @@ def flight_controller_config(calibration: bool = False, autopilot: str = "emulat
     ``calibration`` or no model file: the configured lag alone), as the onboard service's
     ``controller_config`` builds it (fbl-rmpc: the W with the model's bias cancelled; the
     controller adds its law's share itself)."""
-    cfg = ControllerConfig(**flight_control(autopilot, airframe, estimator))
+    cfg = ControllerConfig(**flight_control(autopilot, airframe, estimator), actuation="at_tick")
     model = vehicle_model_path(autopilot, airframe, controller)
     if not calibration and model.exists():
         cfg = cfg.with_vehicle_model(read_vehicle_model(model), bias_compensated=attitude_level(controller))

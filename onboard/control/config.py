@@ -36,7 +36,12 @@ class ControllerConfig(BaseModel):
     horizon: int = Field(20, ge=2, le=200, description="MPC horizon N, periods")
     lag_s: Vec3 = Field((0.0, 0.0, 0.0), description="attitude-loop lag τ per axis, s (0: double integrator)")
     drag_per_s: Vec3 = Field((0.0, 0.0, 0.0), description="linear drag c per axis, 1/s")
-    dead_time_s: Vec3 = Field((0.0, 0.0, 0.0), description="setpoint dead time θ per axis, s (δ + θ < h)")
+    dead_time_s: Vec3 = Field((0.0, 0.0, 0.0), description="setpoint dead time θ per axis, s (below h "
+                              "with actuation after_estimate)")
+    actuation: Literal["after_estimate", "at_tick"] = Field(
+        "after_estimate", description="when an input starts to act: 'after_estimate', δ (the setting's "
+        "delay) + θ after its frame (time-triggered, method.md §4); 'at_tick', θ after the tick, the "
+        "estimate carried to the tick (the onboard service)")
     a_max_mps2: Vec3 = (3.0, 3.0, 3.0)
     workspace_min_m: Vec3 = (-1e3, -1e3, -1e3)
     workspace_max_m: Vec3 = (1e3, 1e3, 1e3)
@@ -79,6 +84,12 @@ class ControllerConfig(BaseModel):
     def _one_for_all_axes(cls, value):
         return (value, value, value) if isinstance(value, (int, float)) else value
 
+    def actuation_delay_s(self, estimate_delay_s: float) -> float:
+        """s from the tick to the moment an input decided on an estimate of that delay starts
+        to act, before the dead time θ: the estimate's delay (``after_estimate``) or none
+        (``at_tick``: the decision is taken at the tick on the estimate carried to it)."""
+        return estimate_delay_s if self.actuation == "after_estimate" else 0.0
+
     def axis_models(self) -> list[AxisModel]:
         """The x, y, z axis models."""
         return [AxisModel(lag_s=l, drag_per_s=c, dead_time_s=d)
@@ -105,8 +116,12 @@ class ControllerConfig(BaseModel):
             raise ValueError("lag_s, drag_per_s, dead_time_s and disturbance_accel_mps2 must be >= 0")
         if any(l > 0 for l in self.lag_s) and not all(l > 0 for l in self.lag_s):
             raise ValueError("lag_s must be positive on every axis or zero on every axis")
-        if any(d >= self.period_s for d in self.dead_time_s):
-            raise ValueError(f"dead_time_s must be below the period ({self.period_s} s) on every axis")
+        if self.actuation == "after_estimate" and any(d >= self.period_s for d in self.dead_time_s):
+            raise ValueError(f"dead_time_s must be below the period ({self.period_s} s) on every axis when "
+                             f"actuation is after_estimate (at_tick predicts over whole periods)")
+        if any(d >= (self.horizon - 1) * self.period_s for d in self.dead_time_s):
+            raise ValueError(f"dead_time_s must be below horizon − 1 periods ({(self.horizon - 1) * self.period_s:g} s) "
+                             f"on every axis: the controller predicts over the whole periods of it")
         if any(a <= 0 for a in self.a_max_mps2):
             raise ValueError("a_max_mps2 must be positive on every axis")
         if any(lo >= hi for lo, hi in zip(self.workspace_min_m, self.workspace_max_m)):

@@ -9,7 +9,11 @@ state z. The true deviation d = ξ − ζ then evolves as::
     d⁺ = Φ d + B K e + w,     Φ = A_aug + B_aug K,   e ∈ E_s,  w ∈ W,
 
 with E_s the estimation-error box of the setting (ε on position, the configured velocity
-(and acceleration) error, nothing on the held input) and W the disturbance box. That is
+(and acceleration) error, nothing on the held input) and W the disturbance box. Where the
+delay spans q whole periods (:mod:`onboard.control.model`), the controller works on the
+state predicted q periods ahead and E_s is the box of that prediction's error: the estimate's
+error carried q periods, A^q E, plus the disturbances of those periods, A^{q−1} W ⊕ … ⊕ W
+(outer boxes of sums of boxes through linear maps). That is
 the *disturbance tube*: constraints on the nominal are tightened by the support of the
 set d can reach (robust policy), or by a Gaussian quantile of its covariance (chance
 policy, SAMPC). What is exact and what is approximated:
@@ -59,7 +63,10 @@ class SettingIngredients:
         A, B1, B2: (3, n, n), (3, n), (3, n) their matrices, stacked.
         A_aug, B_aug: (3, m, m), (3, m) augmented dynamics.
         K: (3, m) ancillary gain; Phi: (3, m, m) closed-loop matrix.
-        e_half: (3, m) estimation-error box half-widths per axis.
+        e_half: (3, m) estimation-error box half-widths per axis (of the predicted state
+            where the delay spans whole periods).
+        e_sigma: (3, m) standard deviations of that error (chance policy).
+        periods: (3,) whole periods q of the delay per axis (the prediction's length).
         G: (3, m, 2m) generators of one step's new deviation B K E ⊕ W.
         G_cov: (3, m, m) covariance of one step's new deviation (chance policy).
         W_gen, W_cov: (3, m, m) the disturbance's part alone (a step without feedback).
@@ -82,6 +89,8 @@ class SettingIngredients:
     K: np.ndarray
     Phi: np.ndarray
     e_half: np.ndarray
+    e_sigma: np.ndarray
+    periods: np.ndarray
     G: np.ndarray
     G_cov: np.ndarray
     W_gen: np.ndarray
@@ -179,6 +188,31 @@ def _error_sigmas(contract: SettingContract, cfg: ControllerConfig, n: int) -> n
     return out
 
 
+def predicted_error(models: list[DelayedDiscreteModel], e_half: np.ndarray, sigma: np.ndarray,
+                    w_half: np.ndarray, w_var: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(half-widths, σ) (3, m) of the error of the state predicted ``periods`` ahead per axis.
+
+    The estimate's error e (box ``e_half``, σ ``sigma``) carried q periods, A^q e, plus
+    Σ_{i<q} A^i w_i (box ``w_half``, variances ``w_var``): the box is the sum of the outer
+    boxes |A^q| e_half + Σ |A^i| w_half (sound); σ the square root of the covariance's
+    diagonal (its cross terms dropped, as for the estimate's own error). The held input is
+    known exactly. q = 0: the estimate's own error.
+    """
+    half, sig = e_half.copy(), sigma.copy()
+    for a, md in enumerate(models):
+        n = md.A.shape[0]
+        power = np.linalg.matrix_power(md.A, md.periods)
+        box = np.abs(power) @ e_half[a, :n]
+        cov = power @ np.diag(sigma[a, :n] ** 2) @ power.T
+        power = np.eye(n)
+        for _ in range(md.periods):
+            box += np.abs(power) @ w_half[a, :n]
+            cov += power @ np.diag(w_var[a, :n]) @ power.T
+            power = md.A @ power
+        half[a, :n], sig[a, :n] = box, np.sqrt(np.diag(cov))
+    return half, sig
+
+
 def disturbance_half_widths(n: int, cfg: ControllerConfig) -> np.ndarray:
     """(3, m): the box W of one period's effect of a constant unmodelled acceleration.
 
@@ -204,7 +238,7 @@ def matrix_powers(Phi: np.ndarray, at_least: int, name: str) -> np.ndarray:
 def build_ingredients(index: int, contract: SettingContract, cfg: ControllerConfig) -> SettingIngredients:
     """All offline quantities of one setting (see the module docstring)."""
     axes = cfg.axis_models()
-    models = [axis.discretize(cfg.period_s, contract.delay_s) for axis in axes]
+    models = [axis.discretize(cfg.period_s, cfg.actuation_delay_s(contract.delay_s)) for axis in axes]
     n = axes[0].n
     m = n + 1
     N = cfg.horizon
@@ -213,10 +247,10 @@ def build_ingredients(index: int, contract: SettingContract, cfg: ControllerConf
     BK = np.einsum("ai,aj->aij", B_aug, K)
     Phi = A_aug + BK
 
-    e_half = _error_half_widths(contract, cfg, n)
     w_half = disturbance_half_widths(n, cfg)
+    e_half, sig = predicted_error(models, _error_half_widths(contract, cfg, n), _error_sigmas(contract, cfg, n),
+                                  w_half, w_half ** 2 / 3.0)
     G = np.stack([np.hstack([BK[a] * e_half[a], np.diag(w_half[a])]) for a in range(AXES)])
-    sig = _error_sigmas(contract, cfg, n)
     W_gen = np.stack([np.diag(w_half[a]) for a in range(AXES)])
     W_cov = np.stack([np.diag(w_half[a] ** 2 / 3.0) for a in range(AXES)])  # uniform in the box
     G_cov = np.stack([BK[a] @ np.diag(sig[a] ** 2) @ BK[a].T for a in range(AXES)]) + W_cov
@@ -267,7 +301,7 @@ def build_ingredients(index: int, contract: SettingContract, cfg: ControllerConf
         expected += float(np.sum(Q * np.diag(S)))
     return SettingIngredients(
         index=index, contract=contract, models=models, A_aug=A_aug, B_aug=B_aug, K=K, Phi=Phi,
-        e_half=e_half, G=G, G_cov=G_cov, W_gen=W_gen, W_cov=W_cov, pos_future=pos_future,
+        e_half=e_half, e_sigma=sig, periods=np.array([md.periods for md in models]), G=G, G_cov=G_cov, W_gen=W_gen, W_cov=W_cov, pos_future=pos_future,
         inp_future=inp_future, c_pos=c_pos_all[:, :N], c_inp=c_inp_all[:, :N], T=T, beta=beta,
         omega_pos=omega_pos, omega_inp=omega_inp, stationary_pos=cum_pos[:, -1],
         stationary_inp=cum_inp[:, -1] + inp_now, minimal_rpi_pos=robust_pos.sum(axis=1),

@@ -11,8 +11,11 @@ and a dead time θ by which every setpoint acts later (link and autopilot loop).
 parameters come from ``logicflight identify`` (:mod:`profiling.identify`), per axis.
 
 Time-triggered sensing and actuation (method.md §4): a frame is taken at k h, its estimate
-is ready δ later, and the new input u_k acts from k h + δ + θ on; until then u_{k−1} acts (δ + θ < h).
-Below, δ stands for δ + θ.
+is ready δ later, and the new input u_k acts from k h + δ + θ on; until then u_{k−1} acts.
+Below, δ stands for δ + θ. A delay of q whole periods and a rest r (δ = q h + r, 0 ≤ r < h)
+acts on the state q periods ahead, x̃_k = x_{k+q}, as the rest r alone acts on x
+(x_{k+q+1} = A x_{k+q} + B1(r) u_{k−1} + B2(r) u_k): the controller predicts x̃ from its
+estimate and the q inputs already sent (:meth:`DelayedDiscreteModel.predict`).
 The exact discretisation over one period h is::
 
     x_{k+1} = A x_k + B1(δ) u_{k−1} + B2(δ) u_k + w_k,
@@ -33,13 +36,32 @@ from scipy.linalg import expm
 
 @dataclass(frozen=True)
 class DelayedDiscreteModel:
-    """x_{k+1} = A x_k + B1 u_{k−1} + B2 u_k for one axis; A (n, n), B1 and B2 (n,)."""
+    """x_{k+q+1} = A x_{k+q} + B1 u_{k−1} + B2 u_k for one axis; A (n, n), B1 and B2 (n,).
+
+    ``delay_s`` is the rest r of the delay within the period, ``periods`` its whole periods q
+    (0: the usual x_{k+1} = A x_k + B1 u_{k−1} + B2 u_k).
+    """
 
     A: np.ndarray
     B1: np.ndarray
     B2: np.ndarray
     period_s: float
     delay_s: float
+    periods: int = 0
+
+    def predict(self, x: np.ndarray, sent: np.ndarray) -> np.ndarray:
+        """x_{k+q} (n,) from x_k (n,) and the inputs already sent, ``sent`` (≥ q + 1,) oldest
+        first and ending with u_{k−1}: each step takes x_{i+1} = A x_i + B1 u_{i−q−1} + B2 u_{i−q}."""
+        q = self.periods
+        if q == 0:
+            return np.asarray(x, float).copy()
+        if len(sent) < q + 1:
+            raise ValueError(f"predicting {q} periods ahead needs the last {q + 1} inputs, got {len(sent)}")
+        u = np.asarray(sent, float)[-(q + 1):]  # u_{k−q−1} .. u_{k−1}
+        out = np.asarray(x, float).copy()
+        for i in range(q):
+            out = self.A @ out + self.B1 * u[i] + self.B2 * u[i + 1]
+        return out
 
     def augmented(self) -> tuple[np.ndarray, np.ndarray]:
         """(A_aug (n+1, n+1), B_aug (n+1,)) for ξ = (x, u_{k−1}): ξ_{k+1} = A_aug ξ_k + B_aug u_k."""
@@ -59,8 +81,8 @@ class AxisModel:
         lag_s: first-order lag τ of the attitude (or thrust) loop, s (0: no lag state).
         drag_per_s: linear drag c, 1/s: v̇ = a − c v (0: none).
         dead_time_s: θ, s: the setpoint acts θ later than the controller's actuation delay
-            (link, autopilot loop); the discretisation's delay is δ + θ, which must stay
-            below the period.
+            (link, autopilot loop); the discretisation's delay is δ + θ (whole periods of it
+            are left to a prediction, see the module docstring).
     """
 
     lag_s: float = 0.0
@@ -98,14 +120,16 @@ class AxisModel:
         return E[:n, :n], E[:n, n]
 
     def discretize(self, period_s: float, delay_s: float = 0.0) -> DelayedDiscreteModel:
-        """Exact discretisation at period h with the input applied δ + θ into the period."""
+        """Exact discretisation at period h with the input applied δ + θ after the frame: its
+        whole periods q and the rest r within the period (see the module docstring)."""
         if not period_s > 0:
             raise ValueError(f"period_s must be positive, got {period_s}")
+        if not (np.isfinite(delay_s) and delay_s >= 0):
+            raise ValueError(f"delay_s must be a finite number >= 0, got {delay_s}")
         total = delay_s + self.dead_time_s
-        if not (delay_s >= 0 and total < period_s):
-            raise ValueError(f"delay_s + dead_time_s must lie in [0, period_s={period_s}), got "
-                             f"{delay_s} + {self.dead_time_s}")
+        periods = int(np.floor(total / period_s + 1e-9))
+        rest = max(total - periods * period_s, 0.0)
         A, gamma_h = self._gamma(period_s)
-        _, gamma_rest = self._gamma(period_s - total)
+        _, gamma_rest = self._gamma(period_s - rest)
         return DelayedDiscreteModel(A=A, B1=gamma_h - gamma_rest, B2=gamma_rest,
-                                    period_s=period_s, delay_s=total)
+                                    period_s=period_s, delay_s=rest, periods=periods)

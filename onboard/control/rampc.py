@@ -4,6 +4,9 @@ Every control period k (a camera frame at t_k = k h, its estimate ready δ later
 
 1. the estimate x̂_k of the setting σ_k chosen last period arrives (or not: a deadline
    miss, then the nominal input alone is applied and the deviation grows open-loop);
+   Where the actuation delay spans q whole periods (``actuation="at_tick"`` with a dead time
+   of a period or more), x̂ is the estimate predicted q periods on with the inputs already
+   sent, z the nominal of that state, and the plan is read q periods on (per axis);
 2. it is checked against the deviation bound (x̂ − z must lie in D_k ⊕ E_σ); outside it,
    a disturbance beyond W or a bad estimate broke the assumptions: the nominal is reset to
    the estimate and the event reported;
@@ -14,7 +17,9 @@ Every control period k (a camera frame at t_k = k h, its estimate ready δ later
    period needs ``admit_margin_m`` of room, a hysteresis); the tightened QP
    (:mod:`onboard.control.qp`) of every admissible setting is solved from the nominal z_k;
 4. the setting minimising  J*_s + N·tr(Q Σ_dev,s) + α π_s  is chosen for the next frame
-   and u_k = v_0 + K_σ (x̂_k − z_k) is applied from t_k + δ_σ on;
+   and u_k = v_0 + K_σ (x̂_k − z_k) is applied from t_k + δ_σ on (``actuation="after_estimate"``,
+   the method's time-triggered loop) or at once (``"at_tick"``, the onboard service, whose
+   estimate was carried to the tick), θ more for the autopilot;
 5. if no setting is admissible or every QP is infeasible: the soft-constrained QP of the
    least-violating setting from the estimate, and if that fails too, braking (u = −g v̂);
    both reported, never raised.
@@ -58,8 +63,9 @@ class Decision:
 
     Attributes:
         t_s: frame time, s since the plan's t0.
-        u_mps2: (3,) acceleration setpoint (ENU), applied from t_s + delay_s.
-        delay_s: actuation delay of this period (the setting whose estimate was used).
+        u_mps2: (3,) acceleration setpoint (ENU).
+        delay_s: the delay δ of the setting whose estimate was used (its contract's); the
+            input acts ``cfg.actuation_delay_s(delay_s)`` + θ after t_s.
         setting: the setting chosen for the next frame.
         fallback: "" (tube MPC), "soft" (soft-constrained QP) or "brake".
         events: what happened ("deadline miss", "outside the deviation bound: nominal reset",
@@ -67,10 +73,11 @@ class Decision:
             input needs break their bounds, "admissible, not solved: …" with the QPs' statuses, ...).
         costs: per setting, the total cost (inf if infeasible or not admissible, NaN if
             pruned: its constant term alone exceeded the best total).
-        tube_margin_m: at the next frame, the smallest distance the true position is
-            guaranteed to keep from the tube's edge (negative: not guaranteed).
+        tube_margin_m: at the next frame (per axis q periods later where the delay spans q
+            whole periods), the smallest distance the true position is guaranteed to keep
+            from the tube's edge (negative: not guaranteed).
         solve_s: wall time of the whole decision, s.
-        nominal_p_m: (3,) the nominal position at this frame.
+        nominal_p_m: (3,) the nominal position at this frame (q periods on, per axis).
         admissible: the settings admissible this period (their QPs were candidates).
     """
 
@@ -107,7 +114,10 @@ class ContractMPC:
         if abs(table.control_period_s - self.cfg.period_s) > 1e-12:
             table = table.model_copy(update={"control_period_s": self.cfg.period_s})
         dead = max(self.cfg.dead_time_s)
-        settings = [s for s in table.settings if s.admissible and s.delay_s + dead < self.cfg.period_s]
+        # after the estimate, the settings' delays differ: the whole periods the prediction
+        # covers must be the same for all (none); at the tick no setting's delay acts
+        settings = [s for s in table.settings if s.admissible and (
+            self.cfg.actuation == "at_tick" or s.delay_s + dead < self.cfg.period_s)]
         if only is not None:
             settings = [s for s in settings if s.setting == only]
             if not settings:
@@ -115,7 +125,8 @@ class ContractMPC:
                 raise ValueError(f"setting {only!r} is not an admissible setting of the table ({names})")
         if not settings:
             raise ValueError(f"no setting of the {table.estimator} table has a delay (plus the model's "
-                             f"{dead:g} s dead time) below the control period {self.cfg.period_s} s")
+                             f"{dead:g} s dead time) below the control period {self.cfg.period_s} s"
+                             + (" (actuation after the estimate)" if self.cfg.actuation == "after_estimate" else ""))
         self.table = table
         self.name = ("sampc" if self.cfg.policy == "chance" else "rampc") if only is None else f"fixed:{only}"
         self.ings: list[SettingIngredients] = [build_ingredients(i, s, self.cfg) for i, s in enumerate(settings)]
@@ -127,6 +138,8 @@ class ContractMPC:
         self.accurate = accurate
         self.m = self.ings[0].A_aug.shape[1]
         self.n = self.m - 1
+        self.periods = self.ings[0].periods  # (3,) whole periods of delay: the state is predicted so far
+        self._ahead = int(self.periods.max())
         z = chance_quantile(self.cfg.risk_zeta) if self.cfg.policy == "chance" else None
         self.dev = DeviationBound(self.m, self.cfg.history_blocks, self.ings[accurate].T, z)
         worst = max(self.dev.contraction(g.Phi) for g in self.ings)
@@ -176,9 +189,10 @@ class ContractMPC:
                 notes.append(f"setting {g.name}: needs a tube of {need:.3f} m; the plan's is narrower for "
                              f"{100 * narrow:.0f} % of its samples (narrowest {reference.tube_m.min():.3f} m)")
         self.sigma = self.accurate if setting is None else self._index(setting)
-        self.u_prev = np.zeros(AXES) if u_prev_mps2 is None else np.asarray(u_prev_mps2, float).copy()
-        self.a_model = self.u_prev.copy()  # the lag state as the model filters the applied inputs
-        self._reset_nominal(self._state(p_est_m, v_est_mps, a_est_mps2))
+        u_prev = np.zeros(AXES) if u_prev_mps2 is None else np.asarray(u_prev_mps2, float)
+        self.sent = np.tile(u_prev[:, None], (1, self._ahead + 2))  # (3, q + 2) inputs sent, oldest first
+        self.a_model = u_prev.copy()  # the lag state as the model filters the applied inputs
+        self._reset_nominal(self._estimated_state(p_est_m, v_est_mps, a_est_mps2))
         self.misses = 0
         self.fallbacks = 0
         return notes
@@ -196,8 +210,9 @@ class ContractMPC:
         """Model-consistent references of every setting on the ticks phase_s + j h up to until_s + N h."""
         h = self.cfg.period_s
         self._phase = phase_s % h
-        count = int(np.ceil((until_s - self._phase) / h)) + self.cfg.horizon + 3
-        self._ticks = self._phase + h * np.arange(max(count, self.cfg.horizon + 3))
+        ahead = self.cfg.horizon + self._ahead + 3
+        count = int(np.ceil((until_s - self._phase) / h)) + ahead
+        self._ticks = self._phase + h * np.arange(max(count, ahead))
         self._xi_star, self._u_star = consistent_reference(self.ings, self.reference, self._ticks, self._drag,
                                                                  self._lag)
         p, _, _, tube = self.reference.at(self._ticks, beyond="coast")
@@ -207,7 +222,8 @@ class ContractMPC:
         """Index of t_s on the tick grid; the grid is rebuilt when t_s is off it or past it."""
         h = self.cfg.period_s
         j = int(round((t_s - self._phase) / h))
-        if abs(t_s - self._phase - j * h) > 1e-6 or j < 0 or j + self.cfg.horizon + 1 >= len(self._ticks):
+        if (abs(t_s - self._phase - j * h) > 1e-6 or j < 0
+                or j + self.cfg.horizon + self._ahead + 1 >= len(self._ticks)):
             self._grid(t_s, max(self.reference.duration_s, t_s))
             j = int(round((t_s - self._phase) / h))
         return j
@@ -218,35 +234,41 @@ class ContractMPC:
                 return i
         raise ValueError(f"unknown setting {name!r}")
 
-    def _state(self, p, v, a) -> np.ndarray:
+    @property
+    def u_prev(self) -> np.ndarray:
+        """(3,) the input sent last period."""
+        return self.sent[:, -1]
+
+    def _estimated_state(self, p, v, a) -> np.ndarray:
+        """(3, n) the state the controller works on: the estimate (p, v[, a]), predicted over the
+        delay's whole periods with the inputs already sent (:meth:`DelayedDiscreteModel.predict`)."""
         x = np.zeros((AXES, self.n))
         x[:, 0] = p
         x[:, 1] = v
         if self.n == 3:
             x[:, 2] = self.a_model if a is None else a
-        return x
+        if self._ahead == 0:
+            return x
+        models = self.ings[self.sigma].models
+        return np.stack([models[a].predict(x[a], self.sent[a]) for a in range(AXES)])
 
     def _reset_nominal(self, x_hat: np.ndarray) -> None:
         """Nominal := estimate; the deviation is then the estimation error of σ."""
         g = self.ings[self.sigma]
         self.z = x_hat.copy()
         self.v_prev = self.u_prev.copy()
-        self.dev.reset(g.e_half, self._sigmas(g))
+        self.dev.reset(g.e_half, g.e_sigma)
         for qp in self.qps + list(self._soft_qps.values()):
             qp._last_x = None
 
-    def _sigmas(self, g: SettingIngredients) -> np.ndarray:
-        """(3, m) standard deviations of the estimation error of setting g."""
-        sig = np.zeros((AXES, self.m))
-        sig[:, 0] = g.contract.sigma_m
-        sig[:, 1:self.n] = g.e_half[:, 1:self.n] / 1.645
-        return sig
-
     def _apply(self, g: SettingIngredients, u: np.ndarray) -> None:
-        """Book-keeping of an applied input: the model's lag state and the held input."""
+        """Book-keeping of an applied input: the inputs sent and the model's lag state (of the
+        present, not the predicted, state: it takes u_{k−q−1} and u_{k−q})."""
+        self.sent = np.concatenate([self.sent[:, 1:], np.asarray(u, float)[:, None]], axis=1)
         if self.n == 3:
-            self.a_model = g.A[:, 2, 2] * self.a_model + g.B1[:, 2] * self.u_prev + g.B2[:, 2] * u
-        self.u_prev = u
+            q = self.periods
+            held, new = self.sent[np.arange(AXES), -q - 2], self.sent[np.arange(AXES), -q - 1]
+            self.a_model = g.A[:, 2, 2] * self.a_model + g.B1[:, 2] * held + g.B2[:, 2] * new
 
     @staticmethod
     def _advance(g: SettingIngredients, x: np.ndarray, u_held: np.ndarray, u: np.ndarray) -> np.ndarray:
@@ -270,7 +292,7 @@ class ContractMPC:
             self.misses += 1
             return self._open_loop_step(t_s, g, events, started)
 
-        x_hat = self._state(p_est_m, v_est_mps, a_est_mps2)
+        x_hat = self._estimated_state(p_est_m, v_est_mps, a_est_mps2)
         diff = np.hstack([x_hat - self.z, (self.u_prev - self.v_prev)[:, None]])
         if not self._consistent(diff, g):
             events.append("outside the deviation bound (disturbance beyond W or a bad estimate): nominal reset")
@@ -327,7 +349,7 @@ class ContractMPC:
             self.v_prev, self.z = v0, z_next
             self.sigma = best
             t = tightening[best]
-            margin = float(np.min(win["tube"][0] - t["pos"][:, 0] + self.cfg.solver_margin_m
+            margin = float(np.min(win["tube"][:, 0] - t["pos"][:, 0] + self.cfg.solver_margin_m
                                   - np.abs(z_next[:, 0] - win["p_ref"][:, 0])))
             return Decision(t_s, u, g.contract.delay_s, self.ings[best].name, "", events, totals, margin,
                             time.perf_counter() - started, nominal_p_m=xi_nom[:, 0].copy(),
@@ -342,15 +364,18 @@ class ContractMPC:
         return bool(np.all(np.abs(diff[:, :self.n]) <= bound[:, :self.n] + g.e_half[:, :self.n] + CONSISTENCY_TOL))
 
     def _windows(self, t_s: float) -> dict:
-        """The plan at x_1..x_N (p_ref, tube), and per setting its model-consistent
-        reference for x_1..x_N, the terminal ξ*_N and u* for v_0..v_{N−1}."""
+        """The plan at x_1..x_N (p_ref (3, N), tube (3, N)), and per setting its model-consistent
+        reference for x_1..x_N, the terminal ξ*_N and u* for v_0..v_{N−1}; per axis q periods
+        on where the delay spans q whole periods (x_j is the state at t_{j+q})."""
         N = self.cfg.horizon
         j = self._tick_index(t_s)
-        xi = self._xi_star[:, j + 1:j + N + 1]  # (S, N, 3, m)
-        return {"p_ref": self._p_ticks[:, j + 1:j + N + 1], "tube": self._tube_ticks[j + 1:j + N + 1],
-                "x_ref": np.transpose(xi[..., :self.n], (0, 2, 1, 3)),  # (S, 3, N, n)
-                "xi_N": xi[:, -1],  # (S, 3, m)
-                "u_ref": np.transpose(self._u_star[:, j:j + N], (0, 2, 1))}  # (S, 3, N)
+        ticks = j + self.periods[:, None] + np.arange(1, N + 1)[None, :]  # (3, N): x_1..x_N's ticks
+        axis = np.arange(AXES)[:, None]
+        xi = self._xi_star[:, ticks, axis]  # (S, 3, N, m)
+        return {"p_ref": self._p_ticks[axis, ticks], "tube": self._tube_ticks[ticks],
+                "x_ref": xi[..., :self.n],  # (S, 3, N, n)
+                "xi_N": xi[:, :, -1],  # (S, 3, m)
+                "u_ref": self._u_star[:, ticks - 1, axis]}  # (S, 3, N)
 
     def _tightening(self, win: dict, cand: SettingIngredients, sup: np.ndarray) -> dict:
         """Candidate's tightening over the window, and by how much it breaks the tube ahead.
@@ -375,7 +400,7 @@ class ContractMPC:
         offset_N = np.abs(win["xi_N"][cand.index][:, 0] - win["p_ref"][:, -1])
         need = pos.copy()
         need[:, -1] = np.maximum(need[:, -1], cand.stationary_pos + self.cfg.solver_margin_m) + cand.omega_pos + offset_N
-        pos_excess = float((need - win["tube"][None, :]).max())
+        pos_excess = float((need - win["tube"]).max())
         inp_excess = float((inp + np.abs(win["u_ref"][cand.index]) - self._a_max[:, None]).max())
         h = self.cfg.period_s
         return {"pos": pos, "inp": inp, "pos_excess": pos_excess, "inp_excess": inp_excess,
@@ -447,7 +472,7 @@ class ContractMPC:
         self._apply(g, u)
         self.v_prev, self.z = u.copy(), z_next
         # True state − z_next = −A_aug e_k + w_k: the current estimate's error carried one step.
-        self.dev.reset(g.e_half, self._sigmas(g))
+        self.dev.reset(g.e_half, g.e_sigma)
         self.dev.propagate(g.A_aug, g.W_gen, g.W_cov)
         for qp in self.qps:
             qp._last_x = None

@@ -61,11 +61,41 @@ def test_dead_time_adds_to_the_actuation_delay():
     assert np.allclose(with_dead.B1, plain.B1) and np.allclose(with_dead.B2, plain.B2)
 
 
+@pytest.mark.parametrize("dead, periods", [(0.047, 1), (0.082, 1), (0.121, 2)])
+def test_a_delay_of_whole_periods_acts_on_the_predicted_state(dead, periods):
+    """δ + θ = q h + r: x_{k+q} is predicted from x_k and the inputs sent, and the rest r
+    alone steps it on (fine integration of the input switching at i h + δ + θ)."""
+    model, h, delay = AxisModel(lag_s=0.11, drag_per_s=0.25, dead_time_s=dead), 0.05, 0.003
+    d = model.discretize(h, delay)
+    total = delay + dead
+    assert d.periods == periods and d.delay_s == pytest.approx(total - periods * h)
+    Ac, Bc = model.continuous()
+    rng = np.random.default_rng(3)
+    u = dict(zip(range(-periods - 2, 3), rng.normal(size=periods + 5)))  # u_i acts from i h + δ + θ
+
+    def at(t1: float, x0: np.ndarray) -> np.ndarray:
+        """x(t1) from x(0) = x0 (t1 a multiple of h)."""
+        edges = sorted({0.0, t1, *[i * h + total for i in u if 0.0 < i * h + total < t1]})
+        x = x0.copy()
+        for a, b in zip(edges[:-1], edges[1:]):
+            active = max(i for i in u if i * h + total <= a + 1e-12)
+            x = solve_ivp(lambda t, x: Ac @ x + Bc * u[active], (a, b), x, rtol=1e-11, atol=1e-12).y[:, -1]
+        return x
+
+    x0 = rng.normal(size=model.n)
+    sent = [u[i] for i in range(-periods - 1, 0)]  # u_{−q−1} .. u_{−1}
+    ahead = d.predict(x0, sent)
+    assert np.allclose(ahead, at(periods * h, x0), atol=1e-9)
+    assert np.allclose(d.A @ ahead + d.B1 * u[-1] + d.B2 * u[0], at((periods + 1) * h, x0), atol=1e-9)
+    with pytest.raises(ValueError, match=f"needs the last {periods + 1} inputs"):
+        d.predict(x0, sent[1:])
+
+
 def test_bad_model_arguments():
     with pytest.raises(ValueError, match="delay_s"):
-        AxisModel().discretize(0.05, 0.05)
-    with pytest.raises(ValueError, match=r"delay_s \+ dead_time_s"):
-        AxisModel(dead_time_s=0.03).discretize(0.05, 0.03)
+        AxisModel().discretize(0.05, -0.01)
+    with pytest.raises(ValueError, match="period_s"):
+        AxisModel().discretize(0.0, 0.01)
     with pytest.raises(ValueError, match="lag_s"):
         AxisModel(lag_s=-1.0)
     with pytest.raises(ValueError, match="drag_per_s"):

@@ -175,8 +175,12 @@ def test_config_errors_name_the_field():
 
     with pytest.raises(ValueError, match="identified at a 0.05 s period, the controller runs at 0.1 s"):
         ControllerConfig(period_s=0.1).with_vehicle_model(read_vehicle_model(SITL_MODEL))
+    with pytest.raises(ValueError, match="when actuation is after_estimate"):  # its dead time spans a period
+        ControllerConfig().with_vehicle_model(read_vehicle_model(SITL_MODEL))
     with pytest.raises(ValueError, match=r"delay \(plus the model's 0.03 s dead time\)"):
-        ContractMPC(published_svo_table(), ControllerConfig().with_vehicle_model(read_vehicle_model(SITL_MODEL)))
+        ContractMPC(published_svo_table(), ControllerConfig(dead_time_s=0.03))  # 24–38 ms + 30 ms > h
+    at_tick = ControllerConfig(actuation="at_tick", dead_time_s=0.03)  # no setting's delay acts
+    assert len(ContractMPC(published_svo_table(), at_tick).ings) == 4
 
 
 def test_the_choice_follows_the_tube_ahead(table):
@@ -268,3 +272,51 @@ def test_pruning_by_the_unconstrained_bound_changes_no_decision(table):
     assert pruned.settings == full.settings
     assert np.allclose([d.u_mps2 for d in pruned.decisions], [d.u_mps2 for d in full.decisions], atol=1e-3)
     assert n_pruned < 0.8 * n_full, (n_pruned, n_full)
+
+
+@pytest.mark.parametrize("dead_time_s", [0.085, 0.13])
+def test_a_dead_time_of_whole_periods_keeps_the_guarantee(table, dead_time_s):
+    """Deciding at the tick with a dead time of one or two periods and more (x/y; z none): the
+    controller predicts the state over the whole periods with the inputs it sent, the error
+    box covers the prediction's error, and the references are read that far on; disturbances
+    in W and errors within ε leave the true position inside the tube, with no fallback,
+    and the choice still moves between settings."""
+    cfg = ControllerConfig(actuation="at_tick", dead_time_s=(dead_time_s, dead_time_s, 0.0), alpha=1.0)
+    ctl = ContractMPC(table, cfg)
+    periods = int(dead_time_s / cfg.period_s)
+    assert list(ctl.periods) == [periods, periods, 0]
+    g = ctl.ings[0]
+    assert np.all(g.e_half[:2, 0] > g.contract.error_m)  # the prediction's error on top of ε
+    assert g.e_half[2, 0] == pytest.approx(g.contract.error_m)
+    rng = np.random.default_rng(5)
+    res = simulate(ctl, spiral(), DiscretePlant(ctl, rng), rng)
+    assert res.fallbacks == 0 and res.tube_violation_m <= 0
+    assert not res.events  # every estimate (predicted) within the deviation bound: the model holds
+    assert len(set(res.settings)) >= 2
+    with pytest.raises(ValueError, match="after_estimate"):
+        ControllerConfig(dead_time_s=dead_time_s)
+
+
+@pytest.mark.parametrize("dead_time_s", [0.085, 0.13])
+def test_the_state_predicted_over_whole_periods_is_the_state_then(table, dead_time_s):
+    """With no disturbance and exact estimates, the state the controller works on at frame k
+    (the estimate predicted over the delay's whole periods with the inputs sent, the lag
+    state filtered from them) is the plant's state q periods later, to rounding."""
+    cfg = ControllerConfig(actuation="at_tick", lag_s=(0.1, 0.1, 0.03), drag_per_s=0.25,
+                           dead_time_s=(dead_time_s, dead_time_s, 0.0), disturbance_accel_mps2=0.0)
+    ctl = ContractMPC(table, cfg)
+    plant = DiscretePlant(ctl, np.random.default_rng(1))
+    ref = spiral()
+    p0 = ref.at(np.array([0.0]))[0][0]
+    plant.reset(p0, np.zeros(3))
+    ctl.start(ref, p0, np.zeros(3))
+    predicted, true = [], []
+    for k in range(80):
+        predicted.append(ctl._estimated_state(plant.position, plant.velocity, None))
+        true.append(plant.x.copy())
+        d = ctl.step(k * cfg.period_s, plant.position, plant.velocity)
+        plant.advance(d.u_mps2, cfg.actuation_delay_s(d.delay_s))
+    q = int(dead_time_s / cfg.period_s)
+    for k in range(len(true) - q):
+        assert np.allclose(predicted[k][:2], true[k + q][:2], atol=1e-9), k  # x, y: q periods on
+        assert np.allclose(predicted[k][2], true[k][2], atol=1e-9), k  # z: no dead time

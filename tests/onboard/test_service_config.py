@@ -123,6 +123,23 @@ def test_a_vehicle_model_sets_the_controllers_axes_and_a_bad_one_is_named(tmp_pa
     assert r.returncode == 2 and "bad.json: " in r.stderr and "control_period_s" in r.stderr, r.stderr
 
 
+def test_the_service_decides_at_the_tick_and_takes_a_dead_time_of_whole_periods(tmp_path):
+    """The service's controller models its own timing (the input acts θ after the tick), so a
+    control block may give a dead time past the period; another actuation is named."""
+    from onboard.control.config import ControllerConfig
+    from onboard.service import controller_config
+
+    base = {"vehicle": "d1", "public_key": str(tmp_path / "gs.pub")}
+    assert controller_config(OnboardConfig.model_validate(base)).actuation == "at_tick"
+    slow = controller_config(OnboardConfig.model_validate({**base, "control": {"dead_time_s": 0.09}}))
+    assert slow.actuation == "at_tick" and slow.dead_time_s == (0.09, 0.09, 0.09)
+    assert OnboardConfig(**base, control=ControllerConfig(alpha=2.0)).control.actuation == "at_tick"
+    with pytest.raises(ValidationError, match="decides at the tick"):
+        OnboardConfig.model_validate({**base, "control": {"actuation": "after_estimate"}})
+    with pytest.raises(ValidationError, match="when actuation is after_estimate"):
+        ControllerConfig(dead_time_s=0.09)
+
+
 def _service(tmp_path):
     from onboard.service import OnboardService
 
