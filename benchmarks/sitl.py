@@ -16,16 +16,19 @@ the largest tube excess (max over runs and drones of |true − planned|∞ − t
 samples: ≤ 0 is inside) and the share of runs with none, the share of runs whose estimates
 kept their contracts (each setting's flown ε within its table's worst profiled flight's,
 ``FlightReport.contracts_kept``), the median number of settings
-flown per drone, the median estimator energy per drone (its CPU time × 2 W), control-period
+flown per drone, the median estimator energy per drone (its CPU time × 2 W, from its start while
+hovering) and over the plan alone ("plan J": from t0 to the plan's end, the part the controller's
+choice decides; the start-up and hover before t0 are the same for every controller), control-period
 jitter p99, deadline-miss rate (periods a late loop skipped or that started more than one
 period late, ``sitl.harness.missed_periods``, over all periods of the flights), CPU load
 (the machine's busy share while the drones fly, from /proc/stat, median over runs), wall
-time per flight; then RAMPC's energy over the fixed setting's.
+time per flight; then RAMPC's energy over the fixed setting's, whole and over the plan.
 ``--autopilot px4`` flies the real PX4 (SITL with SIH, motion capture; :mod:`sitl.vehicle.px4_sitl`);
 ``--estimator`` as ``logicflight sitl`` (default vo).
 JSON rows: {"autopilot", "estimator", "drones", "controller", "runs", "satisfied_rate", "rho_flown_median",
 "rho_planned_median", "fallback_share", "tube_excess_m_max", "tube_kept_rate",
-"contracts_kept_rate", "settings_used_median", "estimator_energy_j_median", "jitter_ms_p99", "deadline_miss_rate",
+"contracts_kept_rate", "settings_used_median", "estimator_energy_j_median", "estimator_energy_plan_j_median",
+"jitter_ms_p99", "deadline_miss_rate",
 "cpu_load_median", "wall_s_median"}.
 """
 
@@ -83,6 +86,18 @@ class CpuSampler:
         return (b1 - b0) / max(n1 - n0, 1)
 
 
+def plan_cpu_s(log: list[dict]) -> float:
+    """The estimator's CPU time over the plan (s): ``est_cpu_s`` of an onboard log's last plan
+    row less that of its first (NaN where the log has none: flights on the autopilot's position)."""
+    cpu = [r["est_cpu_s"] for r in log if r.get("phase") == "plan" and r.get("est_cpu_s") is not None]
+    return cpu[-1] - cpu[0] if len(cpu) >= 2 else float("nan")
+
+
+def _nanmedian(values: list[float]) -> float:
+    finite = [v for v in values if np.isfinite(v)]
+    return float(np.median(finite)) if finite else float("nan")
+
+
 def default_controllers(estimator: str, contracts: str | None = None) -> list[str]:
     """RAMPC and the fixed-setting robust MPC at the most accurate setting of ``contracts`` (a
     table's path; default the SITL contract table of ``estimator``); RAMPC alone on the
@@ -115,7 +130,7 @@ def main() -> None:
     base = Path(tempfile.mkdtemp(prefix="lf-sitl-bench-"))
     for M in (int(x) for x in args.drones.split(",")):
         acc = {c: {"flown": [], "planned": [], "late": [], "fallbacks": [], "walls": [], "loads": [], "excess": [],
-                   "settings": [], "energy": [], "missed": [], "periods": [], "contracts": []} for c in controllers}
+                   "settings": [], "energy": [], "plan_energy": [], "missed": [], "periods": [], "contracts": []} for c in controllers}
         for seed in range(args.runs):
             mission = base / f"m{M}-s{seed}.yaml"
             mission.write_text(yaml.safe_dump(reach_avoid_mission(M, seed=seed)))
@@ -150,6 +165,7 @@ def main() -> None:
                     a["settings"].append(r.settings_used(d))
                     cpu_s = r.estimator_cpu_s.get(d)
                     a["energy"].append(CORE_WATTS * cpu_s if cpu_s is not None else float("nan"))
+                    a["plan_energy"].append(CORE_WATTS * plan_cpu_s(log))
                 if ticks:
                     a["loads"].append(cpu.load(min(ticks), max(ticks)))
                 print(f"  M={M} seed={seed} {c:9s}: flown {r.rho_flown:+.4f} planned {r.rho_planned:+.4f} "
@@ -170,19 +186,20 @@ def main() -> None:
                 "contracts_kept_rate": float(np.mean(a["contracts"])),
                 "settings_used_median": float(np.median(a["settings"])) if a["settings"] else float("nan"),
                 "estimator_energy_j_median": float(np.nanmedian(a["energy"])) if a["energy"] else float("nan"),
+                "estimator_energy_plan_j_median": _nanmedian(a["plan_energy"]),
                 "jitter_ms_p99": float(np.percentile(late_ms, 99)) if len(late_ms) else float("nan"),
                 "deadline_miss_rate": sum(a["missed"]) / sum(a["periods"]) if sum(a["periods"]) else float("nan"),
                 "cpu_load_median": float(np.nanmedian(a["loads"])) if a["loads"] else float("nan"),
                 "wall_s_median": float(np.median(a["walls"])) if a["walls"] else float("nan")})
     print(f"\n{'drones':>6s} {'controller':>10s} {'runs':>4s} {'satisfied':>9s} {'ρ flown':>8s} {'ρ planned':>9s} "
-          f"{'fallback':>8s} {'excess max':>10s} {'kept':>5s} {'contracts':>9s} {'settings':>8s} {'energy J':>8s} "
+          f"{'fallback':>8s} {'excess max':>10s} {'kept':>5s} {'contracts':>9s} {'settings':>8s} {'energy J':>8s} {'plan J':>6s} "
           f"{'jitter p99':>10s} {'misses':>7s} {'CPU':>5s} {'wall':>6s}")
     for r in rows:
         print(f"{r['drones']:6d} {r['controller']:>10s} {r['runs']:4d} {r['satisfied_rate']:9.0%} "
               f"{r['rho_flown_median']:+8.4f} {r['rho_planned_median']:+9.4f} {r['fallback_share']:8.1%} "
               f"{r['tube_excess_m_max']:+9.3f}m {r['tube_kept_rate']:5.0%} {r['contracts_kept_rate']:9.0%} "
               f"{r['settings_used_median']:8.1f} "
-              f"{r['estimator_energy_j_median']:8.2f} {r['jitter_ms_p99']:8.2f}ms {r['deadline_miss_rate']:7.2%} "
+              f"{r['estimator_energy_j_median']:8.2f} {r['estimator_energy_plan_j_median']:6.2f} {r['jitter_ms_p99']:8.2f}ms {r['deadline_miss_rate']:7.2%} "
               f"{r['cpu_load_median']:5.0%} {r['wall_s_median']:5.0f}s")
     for M in sorted({r["drones"] for r in rows}):
         by = {r["controller"]: r for r in rows if r["drones"] == M}
@@ -190,7 +207,8 @@ def main() -> None:
             for c, r in by.items():
                 if c != "rampc":
                     print(f"{M} drones: RAMPC estimator energy / {c}'s = "
-                          f"{by['rampc']['estimator_energy_j_median'] / r['estimator_energy_j_median']:.3f} "
+                          f"{by['rampc']['estimator_energy_j_median'] / r['estimator_energy_j_median']:.3f}, "
+                          f"over the plan {by['rampc']['estimator_energy_plan_j_median'] / r['estimator_energy_plan_j_median']:.3f} "
                           f"(satisfied {by['rampc']['satisfied_rate']:.0%} vs {r['satisfied_rate']:.0%})")
     real_time = [r["drones"] for r in rows if r["deadline_miss_rate"] < 1e-3 and r["satisfied_rate"] >= 0.95]
     print(f"largest fleet flown in real time here (deadline misses < 0.1 %, ≥ 95 % satisfied): "

@@ -200,7 +200,7 @@ its arena, on ten flights through the workspace at the missions' speeds, ε anch
 ``logicflight profile rendered --estimator lidar --knobs v1/p3/r20,v0.75/p3/r20,v0.5/p3/r20,v0.3/p2/r20
 --repeat 3 -o sitl/contracts/lidar-arena.json`` (``scripts/sitl_tables.sh``). Few points per
 voxel (3, 2): 1.6–3× more accurate on these flights than kiss-icp's default 20
-(docs/estimators.md); finer voxels than 0.3 m are slower than the period leaves room for."""
+(docs/estimators.md); finer voxels than 0.3 m take 17–22 ms and more at p99 (not profiled here)."""
 
 
 LIDAR_MAX_AGE_S = 0.4

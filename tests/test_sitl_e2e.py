@@ -171,9 +171,9 @@ def test_vo_flight_on_px4_sihs_airframe_keeps_its_tube(tmp_path):
     """The emulator flying as PX4 SIH responds (the sih airframe: twice the lag of the default,
     four times the drag), under the default wind, gusts and telemetry noise, with its own
     identified model: the planner leaves the tube that controller needs and the flight keeps
-    it, the controller choosing among admissible settings. Not yet the default airframe's 5 %
-    fallback share: measured 2–3 % on d1 and 5–16 % on d2 over nine flights. Those periods
-    break the input bound, not the tube: the acceleration the plan asks of this draggy,
+    it, the controller choosing among admissible settings (the dead time of about two periods
+    predicted over). Not the default airframe's 5 % fallback share with room to spare: 4–5 %
+    in the flight measured (docs/sitl.md). Those periods break the input bound, not the tube: the acceleration the plan asks of this draggy,
     lagging vehicle (drag 0.5–1 /s, lag 0.2 s) plus the input tightening exceeds the 4 m/s²
     (z: 3) bound by up to 0.04 m/s², which the planner's own acceleration limit does not
     foresee; so this asserts the 25 % it does keep."""
@@ -185,6 +185,21 @@ def test_vo_flight_on_px4_sihs_airframe_keeps_its_tube(tmp_path):
     assert "the identified vehicle model sitl/models/emulator-sih.json" in r.stdout
     assert "vehicles: emulated (sih airframe), wind, gusts" in r.stdout
     _assert_the_promise_was_kept(tmp_path, fallback_share_max=0.25)
+
+
+@pytest.mark.slow
+def test_vo_flight_on_the_real_px4_keeps_its_tube(tmp_path):
+    """The VO mission on the real PX4 (SITL with SIH, motion capture) with PX4's identified
+    model (72–92 ms of dead time in x/y, predicted over): the planner leaves the 0.161 m the
+    controller needs, and the flight keeps it. Its fallback share is PX4's slower, noisier
+    response's: 22–23 % and 1 % in the two flights measured (docs/sitl.md), so this asserts 30 %."""
+    from groundstation.examples import MISSIONS_DIR
+
+    r = run("sitl", str(MISSIONS_DIR / "reach-avoid-2.yaml"), "--autopilot", "px4", "--out", str(tmp_path),
+            timeout=300)
+    assert r.returncode == 0 and "(satisfied)" in r.stdout, r.stdout[-3000:] + r.stderr[-3000:]
+    assert "the identified vehicle model sitl/models/px4-sih.json" in r.stdout
+    _assert_the_promise_was_kept(tmp_path, fallback_share_max=0.30)
 
 
 def test_fbl_rmpc_flies_attitude_setpoints_inside_its_tube(tmp_path):

@@ -250,7 +250,7 @@ class ContractMPC:
         if self._ahead == 0:
             return x
         models = self.ings[self.sigma].models
-        return np.stack([models[a].predict(x[a], self.sent[a]) for a in range(AXES)])
+        return np.stack([models[axis].predict(x[axis], self.sent[axis]) for axis in range(AXES)])
 
     def _reset_nominal(self, x_hat: np.ndarray) -> None:
         """Nominal := estimate; the deviation is then the estimation error of σ."""
