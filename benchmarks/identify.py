@@ -4,7 +4,7 @@
 
 1. In process: ``--flights`` calibration flights of the emulator's rigid body and cascade
    (:func:`sitl.calibration.emulator_log`, 200 Hz physics, setpoints at 20 Hz), identified
-   with ``profiling.identify`` (dead time searched up to 45 ms); per axis and parameter the
+   with ``profiling.identify`` (dead time searched up to its default 0.15 s); per axis and parameter the
    configured truth (:func:`sitl.calibration.emulator_truth`: the drag, and dead time + lag
    = 1/att horizontally, the motor lag vertically), the identified value and the relative
    error; the fit's W, RMS and R².

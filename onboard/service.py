@@ -373,10 +373,10 @@ def contract_table(cfg: OnboardConfig):
 
 def controller_config(cfg: OnboardConfig) -> ControllerConfig:
     """The controller's configuration: ``control`` with the vehicle model's axes and W (if
-    ``model`` is set), the policy of ``controller`` and the service's timing (``at_tick``: each
-    period decides at its tick on the latest estimate carried to the tick, and the setpoint
-    goes out at once; the identified dead time runs from the tick); ValueError names a bad
-    model file."""
+    ``model`` is set) and the policy of ``controller``, with the service's timing, which
+    ``OnboardConfig.control`` always has (``at_tick``: each period decides at its tick on the
+    latest estimate carried to the tick, and the setpoint goes out at once; the identified dead
+    time runs from the tick); ValueError names a bad model file."""
     control = cfg.control
     if cfg.model is not None:
         # fbl-rmpc's law cancels the model's bias (unless the config gives its own)

@@ -248,11 +248,12 @@ def build_ingredients(index: int, contract: SettingContract, cfg: ControllerConf
     Phi = A_aug + BK
 
     w_half = disturbance_half_widths(n, cfg)
+    w_var = w_half ** 2 / 3.0  # uniform in the box
     e_half, sig = predicted_error(models, _error_half_widths(contract, cfg, n), _error_sigmas(contract, cfg, n),
-                                  w_half, w_half ** 2 / 3.0)
+                                  w_half, w_var)
     G = np.stack([np.hstack([BK[a] * e_half[a], np.diag(w_half[a])]) for a in range(AXES)])
     W_gen = np.stack([np.diag(w_half[a]) for a in range(AXES)])
-    W_cov = np.stack([np.diag(w_half[a] ** 2 / 3.0) for a in range(AXES)])  # uniform in the box
+    W_cov = np.stack([np.diag(w_var[a]) for a in range(AXES)])
     G_cov = np.stack([BK[a] @ np.diag(sig[a] ** 2) @ BK[a].T for a in range(AXES)]) + W_cov
 
     per_axis = [matrix_powers(Phi[a], N, contract.setting) for a in range(AXES)]
@@ -301,7 +302,8 @@ def build_ingredients(index: int, contract: SettingContract, cfg: ControllerConf
         expected += float(np.sum(Q * np.diag(S)))
     return SettingIngredients(
         index=index, contract=contract, models=models, A_aug=A_aug, B_aug=B_aug, K=K, Phi=Phi,
-        e_half=e_half, e_sigma=sig, periods=np.array([md.periods for md in models]), G=G, G_cov=G_cov, W_gen=W_gen, W_cov=W_cov, pos_future=pos_future,
+        e_half=e_half, e_sigma=sig, periods=np.array([md.periods for md in models]), G=G, G_cov=G_cov,
+        W_gen=W_gen, W_cov=W_cov, pos_future=pos_future,
         inp_future=inp_future, c_pos=c_pos_all[:, :N], c_inp=c_inp_all[:, :N], T=T, beta=beta,
         omega_pos=omega_pos, omega_inp=omega_inp, stationary_pos=cum_pos[:, -1],
         stationary_inp=cum_inp[:, -1] + inp_now, minimal_rpi_pos=robust_pos.sum(axis=1),
