@@ -74,7 +74,7 @@ def _assert_the_promise_was_kept(out, fallback_share_max=0.05):
     its flown ε against the true position beside the table's. Whether one flight keeps them
     is not asserted: a fresh flight's ε lies beyond the least accurate of the n flights a
     table was profiled on about once in n + 1 (LiDAR: 1 of 8 start sets of the SITL benchmark,
-    whose contracts column measures that rate; VO: 3 of 8)."""
+    whose contracts column measures that rate; VO: 4 of 8)."""
     import json
 
     import numpy as np
