@@ -94,6 +94,7 @@ def plan_cpu_s(log: list[dict]) -> float:
 
 
 def _nanmedian(values: list[float]) -> float:
+    """The median of the finite values (NaN where there are none, without numpy's warning)."""
     finite = [v for v in values if np.isfinite(v)]
     return float(np.median(finite)) if finite else float("nan")
 
@@ -185,7 +186,7 @@ def main() -> None:
                 "tube_excess_m_max": float(excess.max()), "tube_kept_rate": float(np.mean(excess <= 0)),
                 "contracts_kept_rate": float(np.mean(a["contracts"])),
                 "settings_used_median": float(np.median(a["settings"])) if a["settings"] else float("nan"),
-                "estimator_energy_j_median": float(np.nanmedian(a["energy"])) if a["energy"] else float("nan"),
+                "estimator_energy_j_median": _nanmedian(a["energy"]),
                 "estimator_energy_plan_j_median": _nanmedian(a["plan_energy"]),
                 "jitter_ms_p99": float(np.percentile(late_ms, 99)) if len(late_ms) else float("nan"),
                 "deadline_miss_rate": sum(a["missed"]) / sum(a["periods"]) if sum(a["periods"]) else float("nan"),

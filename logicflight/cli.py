@@ -268,12 +268,13 @@ def _flight_floor(for_flight: Optional[tuple[Path, Path]]) -> float:
         return 0.0
     from onboard.control.config import ControllerConfig
     from onboard.control.rampc import ContractMPC
+    from onboard.service import SERVICE_ACTUATION
     from wire.contracts import read_contracts
     from wire.vehicle_model import read_vehicle_model
 
     contracts, model = for_flight
     try:
-        cfg = ControllerConfig(actuation="at_tick").with_vehicle_model(read_vehicle_model(model))
+        cfg = ControllerConfig(actuation=SERVICE_ACTUATION).with_vehicle_model(read_vehicle_model(model))
         floor = ContractMPC(read_contracts(contracts), cfg).tube_needed_m()
     except ValueError as e:
         _fail(str(e))

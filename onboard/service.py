@@ -229,6 +229,13 @@ def attitude_level(name: str) -> bool:
     return name == "fbl-rmpc"
 
 
+SERVICE_ACTUATION = "at_tick"
+"""When the service's inputs act (``ControllerConfig.actuation``): each period decides at its tick
+on the latest estimate carried to the tick and sends the setpoint at once, so an input acts the
+identified dead time after the tick, whatever the setting. Every controller that stands for the
+service's (SITL flights, ``plan --for-flight``) takes this."""
+
+
 class OnboardConfig(BaseModel):
     """The onboard service's configuration (YAML; ``dump()`` writes every default)."""
 
@@ -274,8 +281,8 @@ class OnboardConfig(BaseModel):
     # an identified vehicle model (logicflight identify): its axes (dead time, lag, drag) and
     # W replace those of ``control``; None: ``control`` as written
     model: Path | None = None
-    # the controller's weights and model; the service decides at the tick (actuation: at_tick)
-    control: ControllerConfig = Field(default_factory=lambda: ControllerConfig(actuation="at_tick"))
+    # the controller's weights and model; the service decides at the tick (SERVICE_ACTUATION)
+    control: ControllerConfig = Field(default_factory=lambda: ControllerConfig(actuation=SERVICE_ACTUATION))
     failsafe: FailsafePolicy = Field(default_factory=FailsafePolicy)
     log_path: Path | None = None  # JSON lines, a row per control period from takeoff to landing (onboard.log_rows)
     # the gate's memory: the last accepted plan version and command id survive a restart, so
@@ -308,10 +315,10 @@ class OnboardConfig(BaseModel):
         if isinstance(value, ControllerConfig):
             value = value.model_dump(include=value.model_fields_set)
         if isinstance(value, dict):
-            if value.get("actuation", "at_tick") != "at_tick":
+            if value.get("actuation", SERVICE_ACTUATION) != SERVICE_ACTUATION:
                 raise ValueError(f"actuation: the onboard service decides at the tick on the estimate carried "
-                                 f"to it (at_tick), not {value['actuation']!r}")
-            return {**value, "actuation": "at_tick"}
+                                 f"to it ({SERVICE_ACTUATION}), not {value['actuation']!r}")
+            return {**value, "actuation": SERVICE_ACTUATION}
         return value
 
     @field_validator("controller")

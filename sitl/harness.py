@@ -51,7 +51,7 @@ from onboard.control.rampc import ContractMPC
 from onboard.estimation.base import Camera
 from onboard.log_rows import PHASES, PLAN, read_log
 from onboard.reference import Reference
-from onboard.service import FailsafePolicy, attitude_level, controller_kind
+from onboard.service import SERVICE_ACTUATION, FailsafePolicy, attitude_level, controller_kind
 from sitl.estimates_in_flight import SettingAccuracy, estimate_accuracy
 from sitl.faults import EMULATOR_FAULTS, LOOP_FAULTS, parse_faults
 from sitl.flight_figure import CORE_WATTS, plot_flight
@@ -248,7 +248,7 @@ def flight_controller_config(calibration: bool = False, autopilot: str = "emulat
     ``calibration`` or no model file: the configured lag alone), as the onboard service's
     ``controller_config`` builds it (fbl-rmpc: the W with the model's bias cancelled; the
     controller adds its law's share itself)."""
-    cfg = ControllerConfig(**flight_control(autopilot, airframe, estimator), actuation="at_tick")
+    cfg = ControllerConfig(**flight_control(autopilot, airframe, estimator), actuation=SERVICE_ACTUATION)
     model = vehicle_model_path(autopilot, airframe, controller)
     if not calibration and model.exists():
         cfg = cfg.with_vehicle_model(read_vehicle_model(model), bias_compensated=attitude_level(controller))

@@ -97,6 +97,26 @@ def test_plan_writes_plan_and_csv_that_check_accepts(tmp_path):
     assert float(r.stdout.split()[1]) == pytest.approx(rho_sampled, abs=1e-5)
 
 
+def test_plan_for_flight_leaves_the_tube_the_services_controller_needs(tmp_path):
+    """``--for-flight`` with the emulator's identified model, whose dead time spans a period:
+    the floor is the service's controller's (deciding at the tick) and every tube meets it."""
+    import json
+    import re
+
+    import numpy as np
+
+    from groundstation.examples import MISSIONS_DIR
+    from sitl.harness import SITL_MODEL, VO_CONTRACTS
+
+    r = run("plan", str(MISSIONS_DIR / "reach-avoid-2.yaml"), "-o", str(tmp_path / "p.json"),
+            "--for-flight", str(VO_CONTRACTS), str(SITL_MODEL))
+    assert r.returncode == 0, r.stdout + r.stderr
+    floor = float(re.search(r"every tube at least ([0-9.]+) m", r.stdout).group(1))
+    assert floor > 0
+    for d in json.loads((tmp_path / "p.json").read_text())["drones"]:
+        assert np.min(d["tube_m"]) >= floor - 5e-4, d["id"]  # the printed floor is rounded to mm
+
+
 def test_plan_refuses_to_write_a_violating_plan(tmp_path):
     (tmp_path / "m.yaml").write_text(MISSION.replace("horizon: 6.0", "horizon: 2.0")
                                      .replace("G[0,6]", "G[0,2]").replace("F[0,6]", "F[0,2]"))

@@ -173,8 +173,8 @@ def test_vo_flight_on_px4_sihs_airframe_keeps_its_tube(tmp_path):
     identified model: the planner leaves the tube that controller needs and the flight keeps
     it, the controller choosing among admissible settings (the dead time of about two periods
     predicted over). Not the default airframe's 5 % fallback share with room to spare: 4–5 %
-    in the flight measured (docs/sitl.md). Those periods break the input bound, not the tube: the acceleration the plan asks of this draggy,
-    lagging vehicle (drag 0.5–1 /s, lag 0.2 s) plus the input tightening exceeds the 4 m/s²
+    in the flight measured (docs/sitl.md). Those periods break the input bound, not the tube:
+    the acceleration the plan asks of this draggy, lagging vehicle (drag 0.5–1 /s, lag 0.2 s) plus the input tightening exceeds the 4 m/s²
     (z: 3) bound by up to 0.04 m/s², which the planner's own acceleration limit does not
     foresee; so this asserts the 25 % it does keep."""
     from groundstation.examples import MISSIONS_DIR
